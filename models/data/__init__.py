@@ -1,0 +1,1 @@
+"""The motion dataset: CMU BVH takes retargeted to our skeleton, windows, split and card."""

@@ -1,0 +1,54 @@
+"""`goalmotion data build | card`."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Annotated
+
+import typer
+
+from models.data.build import build
+from models.data.card import contact_sheet, data_card
+from models.settings import get_settings
+
+app = typer.Typer(no_args_is_help=True, add_completion=False)
+
+
+@app.command("build")
+def build_cmd(
+    force: Annotated[bool, typer.Option(help="Rebuild even if the cache is current.")] = False,
+    workers: Annotated[int, typer.Option(help="Processes for parsing BVH files.")] = 2,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the card as JSON.")] = False,
+) -> None:
+    """Retarget every CMU take to our skeleton (cached; rebuilt only when inputs change)."""
+    s = get_settings()
+    print(f"building the motion dataset from {s.mocap_dir} ...", file=sys.stderr)
+    data = build(s.mocap_dir, s.cache_dir, workers=workers, force=force)
+    _report(data, as_json)
+
+
+@app.command("card")
+def card_cmd(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the card as JSON.")] = False,
+) -> None:
+    """Print the data card and write the contact-sheet PNG."""
+    s = get_settings()
+    data = build(s.mocap_dir, s.cache_dir)
+    _report(data, as_json)
+
+
+def _report(data, as_json: bool) -> None:
+    s = get_settings()
+    card = data_card(data)
+    card["contact_sheet"] = str(contact_sheet(data, s.artifacts_dir / "data_contact_sheet.png"))
+    if as_json:
+        print(json.dumps(card))
+        return
+    print(f"{card['clips']} clips, {card['frames']} frames at {card['fps']:g} fps = "
+          f"{card['minutes']} min (built in {card['build_seconds']} s)")  # fmt: skip
+    for split, row in card["splits"].items():
+        print(f"  {split:5s} clips {row['clips']:3d}  windows {row['windows']:5d}  "
+              f"subjects {row['subjects']}  {row['categories']}")  # fmt: skip
+    print(f"  categories {card['categories']}")
+    print(f"  contact sheet: {card['contact_sheet']}")

@@ -1,0 +1,84 @@
+import numpy as np
+import roma
+import torch
+
+from models.kinematics import canonicalize, facing_yaw, fk, fk_6d, local_from_global
+from models.rotations import (
+    matrix_to_6d,
+    matrix_to_quat,
+    quat_to_matrix,
+    sixd_to_matrix,
+    yaw_matrix,
+)
+from models.skeleton import NUM_JOINTS, canonical_directions, rest_positions
+
+
+def _offsets() -> torch.Tensor:
+    d = canonical_directions() * 0.2
+    return torch.from_numpy(d)
+
+
+def test_6d_matrix_quat_round_trips():
+    g = torch.Generator().manual_seed(0)
+    r = roma.random_rotmat(64, generator=g).double()
+    assert torch.allclose(sixd_to_matrix(matrix_to_6d(r)), r, atol=1e-10)
+    assert torch.allclose(quat_to_matrix(matrix_to_quat(r)), r, atol=1e-10)
+    # 6D of a non-orthonormal pair still gives a rotation
+    m = sixd_to_matrix(torch.randn(10, 6, generator=g).double())
+    assert torch.allclose(m @ m.transpose(-1, -2), torch.eye(3, dtype=m.dtype).expand(10, 3, 3),
+                          atol=1e-10)  # fmt: skip
+    assert torch.allclose(torch.linalg.det(m), torch.ones(10, dtype=m.dtype))
+
+
+def test_fk_identity_is_rest_pose():
+    off = _offsets()
+    rot = torch.eye(3, dtype=off.dtype).expand(NUM_JOINTS, 3, 3)
+    pos, glob = fk(rot, torch.zeros(3, dtype=off.dtype), off)
+    assert np.allclose(pos.numpy(), rest_positions(off.numpy()))
+    assert torch.allclose(glob, rot)
+
+
+def test_fk_batched_and_differentiable():
+    g = torch.Generator().manual_seed(1)
+    d6 = matrix_to_6d(roma.random_rotmat((2, 5, NUM_JOINTS), generator=g)).double()
+    d6.requires_grad_(True)
+    root = torch.zeros(2, 5, 3, dtype=torch.float64)
+    pos, _ = fk_6d(d6, root, _offsets())
+    assert pos.shape == (2, 5, NUM_JOINTS, 3)
+    pos[..., 21, :].sum().backward()
+    assert d6.grad is not None and d6.grad.abs().sum() > 0
+    # bones keep their lengths
+    off_len = _offsets().norm(dim=-1)
+    from models.skeleton import PARENTS
+
+    for j, p in enumerate(PARENTS):
+        if p >= 0:
+            assert torch.allclose((pos[..., j, :] - pos[..., p, :]).norm(dim=-1),
+                                  off_len[j].expand(2, 5), atol=1e-9)  # fmt: skip
+
+
+def test_local_from_global_inverts_fk():
+    g = torch.Generator().manual_seed(2)
+    loc = roma.random_rotmat((4, NUM_JOINTS), generator=g).double()
+    _, glob = fk(loc, torch.zeros(4, 3, dtype=torch.float64), _offsets())
+    assert torch.allclose(local_from_global(glob), loc, atol=1e-6)
+
+
+def test_canonicalize_puts_root_at_origin_facing_plus_z():
+    g = torch.Generator().manual_seed(3)
+    rot = roma.random_rotmat((3, 10, NUM_JOINTS), generator=g).double()
+    rot[:, :, 0] = yaw_matrix(torch.tensor([0.7, -2.0, 3.0], dtype=torch.float64))[:, None]
+    root = torch.randn(3, 10, 3, generator=g, dtype=torch.float64)
+    new_rot, new_root, yaw, _shift = canonicalize(rot, root)
+    assert torch.allclose(new_root[:, 0, [0, 2]], torch.zeros(3, 2, dtype=torch.float64),
+                          atol=1e-10)  # fmt: skip
+    assert torch.allclose(new_root[:, 0, 1], root[:, 0, 1])
+    assert torch.allclose(facing_yaw(new_rot[:, 0, 0]), torch.zeros(3, dtype=torch.float64),
+                          atol=1e-9)  # fmt: skip
+    assert torch.allclose(yaw, torch.tensor([0.7, -2.0, 3.0], dtype=torch.float64))
+    # joint positions are moved rigidly
+    p0, _ = fk(rot, root, _offsets())
+    p1, _ = fk(new_rot, new_root, _offsets())
+    d0 = (p0[:, :, 21] - p0[:, :, 0]).norm(dim=-1)
+    d1 = (p1[:, :, 21] - p1[:, :, 0]).norm(dim=-1)
+    assert torch.allclose(d0, d1)
