@@ -32,9 +32,9 @@ def test_fk_of_stored_6d_reproduces_stored_positions_for_every_clip(dataset):
     worst = 0.0
     for c in range(len(dataset.clips)):
         a = dataset.clip_arrays(c)
-        pos, _ = fk_6d(torch.from_numpy(np.asarray(a["rot6d"])).double(),
-                       torch.from_numpy(np.asarray(a["root"])).double(),
-                       torch.from_numpy(np.asarray(a["offsets"])).double())  # fmt: skip
+        pos, _ = fk_6d(torch.from_numpy(np.array(a["rot6d"])).double(),
+                       torch.from_numpy(np.array(a["root"])).double(),
+                       torch.from_numpy(np.array(a["offsets"])).double())  # fmt: skip
         worst = max(worst, float(np.abs(pos.numpy() - np.asarray(a["positions"])).max()))
     assert worst < 1e-3, worst
 
