@@ -1,0 +1,1 @@
+"""Diffusion building blocks: the noise schedule and one sampler per module."""

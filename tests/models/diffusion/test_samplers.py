@@ -1,0 +1,72 @@
+"""Noise schedule and samplers, checked against their closed forms with an oracle x_0."""
+
+import pytest
+import torch
+
+from models.diffusion.ddim import DDIMScheduler
+from models.diffusion.ddpm import DDPMScheduler
+from models.diffusion.schedule import cosine_schedule
+
+
+def test_cosine_schedule_is_monotone_and_ends_near_pure_noise():
+    s = cosine_schedule(1000)
+    abar = s.alphas_cumprod
+    assert (abar[1:] < abar[:-1]).all()
+    assert abar[0] > 0.9999 and abar[-1] < 1e-4
+    assert (s.betas <= 0.999).all() and (s.betas > 0).all()
+
+
+def test_q_sample_has_the_forward_marginal():
+    s = cosine_schedule(100)
+    g = torch.Generator().manual_seed(0)
+    x0 = torch.full((20000, 1), 2.0, dtype=torch.float64)
+    t = torch.full((20000,), 40)
+    xt = s.q_sample(x0, t, torch.randn(x0.shape, generator=g, dtype=torch.float64))
+    a = s.abar(torch.tensor(40))
+    assert xt.mean().item() == pytest.approx(2.0 * a.sqrt().item(), abs=0.02)
+    assert xt.var().item() == pytest.approx(1 - a.item(), abs=0.02)
+    eps = s.eps_from_x0(xt, x0, t)
+    assert eps.mean().abs() < 0.03
+
+
+def test_ddim_with_an_oracle_x0_lands_on_x0_deterministically():
+    s = cosine_schedule(1000)
+    target = torch.randn(4, 7, 9, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    sched = DDIMScheduler(s, num_inference_steps=10, eta=0.0)
+    assert sched.timesteps[0] == 999 and sched.timesteps[-1] == 0 and len(sched.timesteps) == 10
+    x = torch.randn(target.shape, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    for t in sched.timesteps:
+        x = sched.step(target, t, x).prev_sample
+    assert torch.allclose(x, target, atol=1e-6)
+
+
+def test_ddpm_posterior_matches_the_closed_form_and_is_seeded():
+    s = cosine_schedule(50)
+    sched = DDPMScheduler(s)
+    x0 = torch.ones(2, 3, dtype=torch.float64)
+    xt = torch.zeros(2, 3, dtype=torch.float64)
+    t = 20
+    mean, var = sched.posterior(xt, x0, t)
+    abar, abar_prev, beta = s.alphas_cumprod[t], s.alphas_cumprod[t - 1], s.betas[t]
+    assert torch.allclose(mean, (abar_prev.sqrt() * beta / (1 - abar)).expand(2, 3))
+    assert torch.allclose(var, (1 - abar_prev) / (1 - abar) * beta)
+    a = sched.step(x0, t, xt, torch.Generator().manual_seed(5)).prev_sample
+    b = sched.step(x0, t, xt, torch.Generator().manual_seed(5)).prev_sample
+    assert torch.equal(a, b)
+    assert torch.equal(sched.step(x0, 0, xt).prev_sample, sched.posterior(xt, x0, 0)[0])
+
+
+def test_ddpm_with_an_oracle_x0_converges_to_x0():
+    s = cosine_schedule(100)
+    sched = DDPMScheduler(s)
+    target = torch.randn(3, 5, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    g = torch.Generator().manual_seed(4)
+    x = torch.randn(target.shape, generator=g, dtype=torch.float64)
+    for t in sched.timesteps:
+        x = sched.step(target, t, x, g).prev_sample
+    assert torch.allclose(x, target, atol=1e-3)
+
+
+def test_ddim_rejects_bad_step_counts():
+    with pytest.raises(ValueError):
+        DDIMScheduler(cosine_schedule(10), num_inference_steps=11)
