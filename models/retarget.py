@@ -29,7 +29,7 @@ from models.bvh import BvhClip
 from models.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, canonical_directions, children
 
 # our joint -> (position source, rotation source); "X@end" is X's End Site.
-_MB = {
+MB_JOINTS = {
     "pelvis": ("Hips", "Hips"),
     "left_hip": ("LeftUpLeg", "LeftUpLeg"),
     "right_hip": ("RightUpLeg", "RightUpLeg"),
@@ -63,7 +63,7 @@ _ASF_NAMES = {
     "LeftForeArm": "lradius", "RightForeArm": "rradius", "LeftHand": "lwrist",
     "RightHand": "rwrist",
 }  # fmt: skip
-_ASF = {k: (_ASF_NAMES[p], _ASF_NAMES[r]) for k, (p, r) in _MB.items()}
+_ASF = {k: (_ASF_NAMES[p], _ASF_NAMES[r]) for k, (p, r) in MB_JOINTS.items()}
 _DAZ = {
     "pelvis": ("hip", "hip"),
     "left_hip": ("lThigh", "lThigh"),
@@ -92,7 +92,7 @@ _DAZ = {
 CMU_UNIT_M = 2.54 / 45.0  # ASF length unit: (1 / 0.45) inch
 SKELETONS = {
     # kind: (mapping, meters per file unit, frame 0 is a converter-added T-pose)
-    "mb": (_MB, CMU_UNIT_M, True),
+    "mb": (MB_JOINTS, CMU_UNIT_M, True),
     "daz": (_DAZ, 0.01, True),
     "asf": (_ASF, CMU_UNIT_M, False),
 }
@@ -135,7 +135,7 @@ def _positions(clip: BvhClip, mapping: dict, glob_r: np.ndarray, glob_p: np.ndar
     return out
 
 
-def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def swing_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Minimal rotation taking direction a onto direction b."""
     a = a / np.linalg.norm(a)
     b = b / np.linalg.norm(b)
@@ -180,7 +180,7 @@ def rest_alignment(ref_pos: np.ndarray) -> np.ndarray:
             q[j] = _frame(ref_pos[left] - ref_pos[right], ref_pos[up] - ref_pos[j])
         elif len(vecs) == 1:
             c, v = vecs[0]
-            q[j] = _swing(qp @ canon[c], v) @ qp
+            q[j] = swing_rotation(qp @ canon[c], v) @ qp
         else:
             q[j] = qp
     return q
