@@ -52,3 +52,35 @@ def _report(data, as_json: bool) -> None:
               f"subjects {row['subjects']}  {row['categories']}")  # fmt: skip
     print(f"  categories {card['categories']}")
     print(f"  contact sheet: {card['contact_sheet']}")
+
+
+@app.command("agreement")
+def agreement_cmd(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,
+) -> None:
+    """Compare the 42 takes that exist in both mb/ and daz/ after retargeting."""
+    import numpy as np
+
+    from models.data.agreement import compare_files
+    from models.data.build import paired_takes
+    from models.data.index import read_index
+
+    s = get_settings()
+    index = read_index(s.mocap_dir / "cmu-index.csv")
+    rows = [compare_files(a, b, index[a.stem]) for a, b in paired_takes(s.mocap_dir)]
+    bones = rows[0]["bone_angle_per_bone_deg"]
+    summary = {
+        "takes": len(rows),
+        "position_m": round(float(np.mean([r["position_m"] for r in rows])), 4),
+        "pose_m": round(float(np.mean([r["pose_m"] for r in rows])), 4),
+        "pose_m_max_take": round(float(max(r["pose_m"] for r in rows)), 4),
+        "bone_angle_deg": {b: round(float(np.mean([r["bone_angle_per_bone_deg"][b]
+                                                   for r in rows])), 2) for b in bones},
+        "pose_per_joint_m": {j: round(float(np.mean([r["pose_per_joint_m"][j] for r in rows])), 4)
+                             for j in rows[0]["pose_per_joint_m"]},
+    }  # fmt: skip
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        for k, v in summary.items():
+            print(f"{k}: {v}")
