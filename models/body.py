@@ -58,9 +58,9 @@ from models.skeleton import (
     MIRROR,
     NUM_JOINTS,
     PARENTS,
-    SEGMENTS,
     canonical_directions,
     children,
+    scale_segments,
 )
 
 OBJ_UNIT_M = 0.1  # MakeHuman base-mesh unit: decimeter
@@ -418,13 +418,7 @@ class BodyModel:
     ) -> np.ndarray:
         """The body's offsets scaled so that its mesh is `height_m` tall (soles to crown), then
         per-segment scales (names from `models.skeleton.SEGMENTS`)."""
-        out = self.rest_offsets * (height_m / self.mesh_height)
-        for seg, s in (segment_scales or {}).items():
-            if seg not in SEGMENTS:
-                raise ValueError(f"unknown segment {seg!r}; known: {', '.join(SEGMENTS)}")
-            for n in SEGMENTS[seg]:
-                out[JOINT_INDEX[n]] *= s
-        return out
+        return scale_segments(self.rest_offsets * (height_m / self.mesh_height), segment_scales)
 
     def rest_vertices_for(
         self, offsets: torch.Tensor, vertex_ids: np.ndarray | None = None

@@ -127,7 +127,12 @@ def scale_offsets(
     offsets: np.ndarray, height_m: float, segment_scales: dict[str, float] | None = None
 ) -> np.ndarray:
     """Scale rest offsets to a target standing height, then apply optional per-segment scales."""
-    out = offsets * (height_m / float(standing_height(offsets)))
+    return scale_segments(offsets * (height_m / float(standing_height(offsets))), segment_scales)
+
+
+def scale_segments(offsets: np.ndarray, segment_scales: dict[str, float] | None) -> np.ndarray:
+    """Multiply the offsets of named segments (keys of SEGMENTS) by their scale factors."""
+    out = offsets.copy()
     for seg, s in (segment_scales or {}).items():
         if seg not in SEGMENTS:
             raise ValueError(f"unknown segment {seg!r}; known: {', '.join(SEGMENTS)}")
