@@ -1,0 +1,132 @@
+"""The SDF grid as a queryable field: trilinear lookup in numpy and a differentiable torch query.
+
+Grid point (i, j, k) sits at `origin + voxel * (i, j, k)`; values are stored [nx, ny, nz]
+(x-major), float16 on disk. Outside the grid box the field is extended by the distance to the
+box: f(p) = f(c) + sign(f(c)) * |p - c| with c the nearest box point, so free space stays free
+and grows away from the scene, a solid border (the outside of a room shell) stays solid, and the
+gradient points away from / into the box as it should.
+
+The torch query is a custom autograd function: one gather of the 8 corner values gives both the
+trilinear value and its exact (piecewise-linear-cell) gradient, which backward only scales;
+about 3x cheaper than `grid_sample` forward + backward. It is first-order only
+(double backward raises).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.autograd.function import once_differentiable
+
+_CORNERS = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    origin: tuple[float, float, float]
+    voxel: float
+    shape: tuple[int, int, int]
+
+    def points(self) -> np.ndarray:
+        """All grid points, [nx * ny * nz, 3] float64, x-major like the value array."""
+        axes = [self.origin[d] + self.voxel * np.arange(self.shape[d]) for d in range(3)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.asarray(self.origin) + self.voxel * (np.asarray(self.shape) - 1)
+
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        p = np.asarray(p, dtype=np.float64)
+        return np.all((p >= np.asarray(self.origin) - 1e-9) & (p <= self.upper + 1e-9), axis=-1)
+
+
+class SdfGrid:
+    """Signed distance field on a regular grid (meters; negative inside obstacles)."""
+
+    def __init__(self, values: np.ndarray, spec: GridSpec) -> None:
+        if values.shape != tuple(spec.shape):
+            raise ValueError(f"grid values {values.shape} do not match spec {spec.shape}")
+        self.values = values  # float16 memmap on load; float32 during a build
+        self.spec = spec
+        self._torch: tuple[torch.Tensor, ...] | None = None
+
+    # ---------------------------------------------------------------- numpy
+    def sample(self, points: np.ndarray) -> np.ndarray:
+        """Trilinear value at points [..., 3] (float64 in, float32 out), extended outside."""
+        p = np.asarray(points, dtype=np.float64)
+        flat = p.reshape(-1, 3)
+        origin, h = np.asarray(self.spec.origin), self.spec.voxel
+        hi = np.asarray(self.spec.shape) - 1
+        u = (flat - origin) / h
+        uc = np.clip(u, 0, hi)
+        i0 = np.minimum(np.floor(uc), hi - 1).astype(np.int64)
+        f = uc - i0
+        v = self.values
+        out = np.zeros(len(flat), dtype=np.float64)
+        for c in _CORNERS:
+            w = np.prod(np.where(c == 1, f, 1 - f), axis=1)
+            out += w * v[i0[:, 0] + c[0], i0[:, 1] + c[1], i0[:, 2] + c[2]]
+        d_out = np.linalg.norm((u - uc) * h, axis=1)
+        out += np.where(out >= 0, 1.0, -1.0) * d_out
+        return out.astype(np.float32).reshape(p.shape[:-1])
+
+    # ---------------------------------------------------------------- torch
+    def _tensors(self) -> tuple[torch.Tensor, ...]:
+        if self._torch is None:
+            vol = torch.from_numpy(np.asarray(self.values, dtype=np.float32)).contiguous()
+            strides = torch.tensor(vol.stride(), dtype=torch.long)
+            offsets = (torch.tensor(_CORNERS, dtype=torch.long) * strides).sum(1)[None]
+            shape_f = torch.tensor(self.spec.shape, dtype=torch.float32)
+            origin = torch.tensor(self.spec.origin, dtype=torch.float32)
+            self._torch = (vol.reshape(-1), strides, offsets, shape_f, origin)
+        return self._torch
+
+    def query(self, points: torch.Tensor) -> torch.Tensor:
+        """Differentiable SDF at points [..., 3] (torch, any float dtype); returns [...]."""
+        flat, strides, offsets, shape_f, origin = self._tensors()
+        p = points.reshape(-1, 3)
+        out = _TrilinearSdf.apply(
+            p, flat, strides, offsets, shape_f, origin, 1.0 / self.spec.voxel
+        )
+        return out.reshape(points.shape[:-1])
+
+
+class _TrilinearSdf(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, p, flat, strides, offsets, shape_f, origin, inv_h):
+        dtype = p.dtype
+        pf = p.detach().to(torch.float32)
+        u = (pf - origin) * inv_h
+        hi = shape_f - 1
+        uc = torch.minimum(torch.clamp(u, min=0.0), hi)
+        i0 = torch.minimum(uc.floor(), hi - 1)
+        f = uc - i0
+        base = (i0.long() * strides).sum(-1)
+        c = flat[base[:, None] + offsets]
+        c000, c001, c010, c011, c100, c101, c110, c111 = c.unbind(-1)
+        fx, fy, fz = f.unbind(-1)
+        gx, gy, gz = 1 - fx, 1 - fy, 1 - fz
+        c00, c01 = c000 * gz + c001 * fz, c010 * gz + c011 * fz
+        c10, c11 = c100 * gz + c101 * fz, c110 * gz + c111 * fz
+        c0, c1 = c00 * gy + c01 * fy, c10 * gy + c11 * fy
+        val = c0 * gx + c1 * fx
+        dz = ((c001 - c000) * gy + (c011 - c010) * fy) * gx + (
+            (c101 - c100) * gy + (c111 - c110) * fy
+        ) * fx
+        grad = torch.stack([c1 - c0, (c01 - c00) * gx + (c11 - c10) * fx, dz], -1) * inv_h
+        outside = u != uc
+        grad = grad.masked_fill(outside, 0.0)
+        delta = (u - uc) / inv_h
+        d_out = delta.norm(dim=-1)
+        sign = torch.where(val >= 0, 1.0, -1.0)
+        val = val + sign * d_out
+        grad = grad + (sign / d_out.clamp(min=1e-12))[:, None] * delta
+        ctx.save_for_backward(grad.to(dtype))
+        return val.to(dtype)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_out):
+        (grad,) = ctx.saved_tensors
+        return grad_out[:, None] * grad, None, None, None, None, None, None

@@ -1,0 +1,320 @@
+"""Suggestive paths (the paper's 3.1.2): A* on the free-space grid for an end effector from its
+start to the goal with a clearance from obstacles, and a 2D root path on the walkable map; both
+shortcut (line of sight), corner-cut (Chaikin) and resampled to the motion's frame count.
+
+A* (Hart, Nilsson, Raphael 1968) runs on a compact heapq implementation over flat numpy indices:
+26-connected in 3D / 8-connected in 2D, step costs 1, sqrt 2, sqrt 3 voxels, and the octile
+distance as heuristic (the exact obstacle-free cost on such a lattice, so admissible and
+consistent, and the search expands little more than the path in open rooms). The 3D search runs
+on the SDF grid subsampled to `path_voxel_m` (8 cm by default); a node is free when its SDF is at
+least the clearance. Start and goal may lie within `attach_radius_m` of free space (a hand goal
+sits on a surface) and are joined to the nearest free node. Connected components of free space
+are labelled once per clearance, so an enclosed goal is refused without a search.
+"""
+
+import heapq
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from models.scene.bps import resample_polyline
+from models.scene.config import SceneConfig
+from models.scene.errors import InvalidStart, Unreachable
+from models.scene.grid import SdfGrid
+from models.scene.walkable import Floor, WalkableMap
+
+
+@dataclass
+class SuggestivePath:
+    points: np.ndarray  # [n_frames, 3] float32, meters
+    waypoints: np.ndarray  # [m, 3] the shortcut polyline before resampling
+    length_m: float
+    min_clearance_m: float  # smallest SDF (3D) or capsule clearance (2D) along the path
+    expanded: int  # A* node expansions
+    seconds: float
+    info: dict = field(default_factory=dict)
+
+
+def astar(free: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]) -> tuple[list, int]:
+    """Shortest 8/26-connected path over True cells of a 2D/3D boolean array.
+
+    Returns (list of index tuples from start to goal, or [] if none; number of expansions).
+    """
+    nd = free.ndim
+    padded = np.pad(free, 1, constant_values=False)
+    shape = padded.shape
+    strides = [int(np.prod(shape[d + 1 :])) for d in range(nd)]
+    grid = padded.reshape(-1).tobytes()
+    steps = [s for s in np.ndindex(*(3,) * nd) if any(v != 1 for v in s)]
+    moves = [
+        (sum((v - 1) * st for v, st in zip(s, strides, strict=True)),
+         math.sqrt(sum((v - 1) ** 2 for v in s)))
+        for s in steps
+    ]
+
+    def flat(idx: tuple[int, ...]) -> int:
+        return sum((i + 1) * st for i, st in zip(idx, strides, strict=True))
+
+    s, g = flat(start), flat(goal)
+    if not (grid[s] and grid[g]):
+        return [], 0
+    gcoord = [goal[d] + 1 for d in range(nd)]
+    c2, c3 = math.sqrt(2) - 1, math.sqrt(3) - math.sqrt(2)
+
+    def heuristic(node: int) -> float:
+        rest, dist = node, []
+        for st in strides:
+            q, rest = divmod(rest, st)
+            dist.append(abs(q - gcoord[len(dist)]))
+        dist.sort()
+        if nd == 2:
+            return dist[1] + c2 * dist[0]
+        return dist[2] + c2 * dist[1] + c3 * dist[0]
+
+    best = {s: 0.0}
+    parent = {s: -1}
+    heap = [(heuristic(s), 0.0, s)]
+    closed = set()
+    expanded = 0
+    while heap:
+        _, cost, node = heapq.heappop(heap)
+        if node in closed:
+            continue
+        if node == g:
+            break
+        closed.add(node)
+        expanded += 1
+        for off, step in moves:
+            nb = node + off
+            if not grid[nb] or nb in closed:
+                continue
+            new = cost + step
+            if new < best.get(nb, math.inf):
+                best[nb] = new
+                parent[nb] = node
+                heapq.heappush(heap, (new + heuristic(nb), new, nb))
+    if g not in parent:
+        return [], expanded
+    out, node = [], g
+    while node != -1:
+        rest, idx = node, []
+        for st in strides:
+            q, rest = divmod(rest, st)
+            idx.append(q - 1)
+        out.append(tuple(idx))
+        node = parent[node]
+    return out[::-1], expanded
+
+
+class PathPlanner:
+    """End-effector (3D) and root (2D) suggestive paths in one scene."""
+
+    def __init__(self, grid: SdfGrid, floor: Floor, config: SceneConfig) -> None:
+        self.grid, self.floor, self.config = grid, floor, config
+        self.stride = max(1, round(config.path_voxel_m / grid.spec.voxel))
+        self.node_voxel = self.stride * grid.spec.voxel
+        self._nodes = np.asarray(
+            grid.values[:: self.stride, :: self.stride, :: self.stride], dtype=np.float32
+        )
+        self._labels: dict[float, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ 3D
+    def _free(self, clearance: float) -> tuple[np.ndarray, np.ndarray]:
+        if clearance not in self._labels:
+            free = self._nodes >= clearance
+            self._labels[clearance] = ndimage.label(free, structure=np.ones((3, 3, 3)))[0]
+        labels = self._labels[clearance]
+        return labels > 0, labels
+
+    def _node_pos(self, idx: np.ndarray) -> np.ndarray:
+        return np.asarray(self.grid.spec.origin) + self.node_voxel * np.asarray(idx)
+
+    def _attach(self, p: np.ndarray, free: np.ndarray) -> tuple[int, ...] | None:
+        """Nearest free node within the attach radius of point p."""
+        u = (p - np.asarray(self.grid.spec.origin)) / self.node_voxel
+        r = math.ceil(self.config.attach_radius_m / self.node_voxel) + 1
+        lo = np.maximum(np.floor(u).astype(int) - r, 0)
+        hi = np.minimum(np.floor(u).astype(int) + r + 2, free.shape)
+        win = free[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+        cand = np.argwhere(win) + lo
+        if len(cand) == 0:
+            return None
+        dist = np.linalg.norm(self._node_pos(cand) - p, axis=1)
+        best = int(np.argmin(dist))
+        if dist[best] > self.config.attach_radius_m + self.node_voxel:
+            return None
+        return tuple(int(v) for v in cand[best])
+
+    def end_effector_path(
+        self,
+        start: np.ndarray,
+        goal: np.ndarray,
+        n_frames: int,
+        body_height_m: float = 1.70,
+        clearance: float | None = None,
+    ) -> SuggestivePath:
+        """Path of an end effector (hand, foot) from `start` to `goal`, [n_frames, 3].
+
+        Raises `Unreachable` (goal) or `InvalidStart` (start) with the reason.
+        """
+        t0 = time.perf_counter()
+        clearance = self.config.clearance_m if clearance is None else clearance
+        start, goal = np.asarray(start, np.float64), np.asarray(goal, np.float64)
+        cfg, spec = self.config, self.grid.spec
+        g_txt = "goal ({:.2f}, {:.2f}, {:.2f})".format(*goal)
+        if not spec.contains(goal):
+            raise Unreachable(f"{g_txt} is outside the scene", reason="outside_scene")
+        if not spec.contains(start):
+            raise InvalidStart("end-effector start is outside the scene", reason="outside_scene")
+        depth = -float(self.grid.sample(goal[None])[0])
+        if depth > cfg.goal_tolerance_m:
+            raise Unreachable(
+                f"{g_txt} is {depth:.2f} m inside an obstacle", reason="inside_obstacle"
+            )
+        reach = cfg.reach_height_ratio * body_height_m
+        if goal[1] - self.floor.y > reach:
+            raise Unreachable(
+                f"{g_txt} is {goal[1] - self.floor.y:.2f} m above the floor; standing reach "
+                f"for a {body_height_m:.2f} m body is {reach:.2f} m",
+                reason="too_high",
+            )
+        free, labels = self._free(clearance)
+        a_goal = self._attach(goal, free)
+        if a_goal is None:
+            raise Unreachable(
+                f"{g_txt} is enclosed: no free space with {clearance:.2f} m clearance within "
+                f"{cfg.attach_radius_m:.2f} m of it",
+                reason="enclosed",
+            )
+        a_start = self._attach(start, free)
+        if a_start is None:
+            raise InvalidStart(
+                "end-effector start has no free space around it", reason="inside_obstacle"
+            )
+        if labels[a_goal] != labels[a_start]:
+            raise Unreachable(
+                f"{g_txt} is enclosed: its free space is not connected to the start's",
+                reason="enclosed",
+            )
+        nodes, expanded = astar(free, a_start, a_goal)
+        if not nodes:
+            raise Unreachable(f"no free-space path to {g_txt}", reason="no_path")
+        poly = np.vstack([start, self._node_pos(np.array(nodes)), goal])
+        ok = self._segment_ok_3d(clearance, start, goal)
+        poly = _smooth(_shortcut(poly, ok), ok, cfg.smoothing_iterations)
+        dense = resample_polyline(poly, max(64, 4 * len(poly)))
+        sdf = self.grid.sample(dense)
+        return SuggestivePath(
+            points=resample_polyline(poly, n_frames).astype(np.float32),
+            waypoints=poly,
+            length_m=_length(poly),
+            min_clearance_m=float(sdf.min()),
+            expanded=expanded,
+            seconds=time.perf_counter() - t0,
+            info={"node_voxel_m": self.node_voxel, "clearance_m": clearance},
+        )
+
+    def _segment_ok_3d(self, clearance: float, start: np.ndarray, goal: np.ndarray):
+        """Segment test: SDF >= clearance along it, relaxed near the endpoints (which may lie
+        on surfaces) to SDF >= -goal_tolerance."""
+        step = 0.5 * self.grid.spec.voxel
+        near = self.config.attach_radius_m + self.node_voxel
+
+        def ok(a: np.ndarray, b: np.ndarray) -> bool:
+            n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
+            pts = a + np.linspace(0, 1, n)[:, None] * (b - a)
+            d_end = np.minimum(np.linalg.norm(pts - start, axis=1),
+                               np.linalg.norm(pts - goal, axis=1))
+            need = np.where(d_end <= near, -self.config.goal_tolerance_m, clearance)
+            return bool(np.all(self.grid.sample(pts) >= need - 1e-6))
+
+        return ok
+
+    # ------------------------------------------------------------------ 2D
+    def root_path(
+        self, walk: WalkableMap, start: np.ndarray, goal: np.ndarray, n_frames: int
+    ) -> SuggestivePath:
+        """Ground-projected root path (y = floor) from a validated start to a standing spot
+        within `reach_horizontal_m` of the goal's (x, z): [n_frames, 3]."""
+        t0 = time.perf_counter()
+        start = walk.validate_start(start)
+        s = self.stride
+        free = walk.walkable[::s, ::s]
+        labels = ndimage.label(free, structure=np.ones((3, 3)))[0]
+        cell = walk.cell(start[0], start[2])
+        a_start = (cell[0] // s, cell[1] // s)
+        if not free[a_start]:  # the start is walkable at full resolution: take the next node
+            cells = np.argwhere(free)
+            if len(cells) == 0:
+                raise Unreachable("the walkable area is too small to plan on", reason="no_path")
+            near = cells[np.argmin(np.linalg.norm(cells - np.array(cell) / s, axis=1))]
+            a_start = (int(near[0]), int(near[1]))
+        xs, zs = walk.xs[::s], walk.zs[::s]
+        same = np.argwhere(labels == labels[a_start])
+        d = np.hypot(xs[same[:, 0]] - goal[0], zs[same[:, 1]] - goal[2])
+        best = int(np.argmin(d))
+        if d[best] > self.config.reach_horizontal_m:
+            raise Unreachable(
+                "no standing spot reachable from the start lies within "
+                f"{self.config.reach_horizontal_m:.2f} m of the goal (nearest {d[best]:.2f} m)",
+                reason="no_standing_spot",
+            )
+        a_goal = tuple(int(v) for v in same[best])
+        nodes, expanded = astar(free, a_start, a_goal)
+        idx = np.array(nodes)
+        poly = np.stack([xs[idx[:, 0]], zs[idx[:, 1]]], axis=1)
+        poly = np.vstack([start[[0, 2]], poly])
+
+        def ok(a: np.ndarray, b: np.ndarray) -> bool:
+            n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.5 * walk.grid.spec.voxel))) + 1)
+            pts = a + np.linspace(0, 1, n)[:, None] * (b - a)
+            return bool(np.all(walk.clearance_at(pts[:, 0], pts[:, 1]) >= walk.radius - 1e-6))
+
+        poly = _smooth(_shortcut(poly, ok), ok, self.config.smoothing_iterations)
+        dense = resample_polyline(poly, max(64, 4 * len(poly)))
+        pts2 = resample_polyline(poly, n_frames)
+        lift = np.insert(pts2, 1, walk.floor.y, axis=1)
+        return SuggestivePath(
+            points=lift.astype(np.float32),
+            waypoints=np.insert(poly, 1, walk.floor.y, axis=1),
+            length_m=_length(poly),
+            min_clearance_m=float(walk.clearance_at(dense[:, 0], dense[:, 1]).min()),
+            expanded=expanded,
+            seconds=time.perf_counter() - t0,
+            info={"radius_m": walk.radius, "goal_distance_m": float(d[best])},
+        )
+
+
+def _shortcut(poly: np.ndarray, ok) -> np.ndarray:
+    """Greedy line-of-sight shortcutting: from each kept point, jump to the farthest visible."""
+    out, i = [poly[0]], 0
+    while i < len(poly) - 1:
+        j = i + 1
+        while j + 1 < len(poly) and ok(poly[i], poly[j + 1]):
+            j += 1
+        out.append(poly[j])
+        i = j
+    return np.array(out)
+
+
+def _smooth(poly: np.ndarray, ok, iterations: int) -> np.ndarray:
+    """Chaikin corner cutting (ends kept); a pass is dropped if it breaks the clearance."""
+    for _ in range(iterations):
+        if len(poly) < 3:
+            break
+        a, b = poly[:-1], poly[1:]
+        cut = np.empty((2 * len(a), poly.shape[1]))
+        cut[0::2], cut[1::2] = 0.75 * a + 0.25 * b, 0.25 * a + 0.75 * b
+        new = np.vstack([poly[0], cut[1:-1], poly[-1]])
+        if not all(ok(p, q) for p, q in itertools.pairwise(new)):
+            break
+        poly = new
+    return poly
+
+
+def _length(poly: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(poly, axis=0), axis=1).sum())
