@@ -49,7 +49,7 @@ class SdfGrid:
             raise ValueError(f"grid values {values.shape} do not match spec {spec.shape}")
         self.values = values  # float16 memmap on load; float32 during a build
         self.spec = spec
-        self._torch: tuple[torch.Tensor, ...] | None = None
+        self._torch: dict[torch.device, tuple[torch.Tensor, ...]] = {}
 
     # ---------------------------------------------------------------- numpy
     def sample(self, points: np.ndarray) -> np.ndarray:
@@ -72,19 +72,23 @@ class SdfGrid:
         return out.astype(np.float32).reshape(p.shape[:-1])
 
     # ---------------------------------------------------------------- torch
-    def _tensors(self) -> tuple[torch.Tensor, ...]:
-        if self._torch is None:
+    def _tensors(self, device: torch.device) -> tuple[torch.Tensor, ...]:
+        """float32 volume and index helpers on `device`, made on first use there."""
+        if device not in self._torch:
             vol = torch.from_numpy(np.asarray(self.values, dtype=np.float32)).contiguous()
             strides = torch.tensor(vol.stride(), dtype=torch.long)
             offsets = (torch.tensor(_CORNERS, dtype=torch.long) * strides).sum(1)[None]
             shape_f = torch.tensor(self.spec.shape, dtype=torch.float32)
             origin = torch.tensor(self.spec.origin, dtype=torch.float32)
-            self._torch = (vol.reshape(-1), strides, offsets, shape_f, origin)
-        return self._torch
+            self._torch[device] = tuple(
+                t.to(device) for t in (vol.reshape(-1), strides, offsets, shape_f, origin)
+            )
+        return self._torch[device]
 
     def query(self, points: torch.Tensor) -> torch.Tensor:
-        """Differentiable SDF at points [..., 3] (torch, any float dtype); returns [...]."""
-        flat, strides, offsets, shape_f, origin = self._tensors()
+        """Differentiable SDF at points [..., 3] (torch, any float dtype, any device; the grid
+        is copied to that device once); returns [...] in the points' dtype."""
+        flat, strides, offsets, shape_f, origin = self._tensors(points.device)
         p = points.reshape(-1, 3)
         out = _TrilinearSdf.apply(
             p, flat, strides, offsets, shape_f, origin, 1.0 / self.spec.voxel

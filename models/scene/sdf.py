@@ -28,6 +28,9 @@ box) is closed by a "soap film" across its opening, so its inside up to the rim 
 and the field jumps from -d to +d across the film (d = distance to the nearest real surface).
 Trilinear lookups in the cell that straddles such a film are off by up to 2d; these cells set the
 max error figures of scenes like the kitchen, while rms and p99 stay at the voxel scale.
+Resolution: solid parts thinner than about a voxel (a chair's 2 cm tubes at 4 cm) may have no
+negative grid point and read slightly positive; open sheets are thickened to a voxel for that
+reason, solids are not (that would dilate every obstacle).
 """
 
 import igl
