@@ -15,7 +15,7 @@ from models.data.build import MotionData
 from models.data.clips import FPS
 from models.data.split import SPLITS
 from models.data.windows import WINDOW_FRAMES, WINDOW_STRIDE, window_index
-from models.skeleton import PARENTS, standing_height
+from models.skeleton import JOINT_NAMES, PARENTS, standing_height
 
 
 def data_card(data: MotionData) -> dict:
@@ -66,15 +66,15 @@ def contact_sheet(data: MotionData, path: Path, names: list[str] | None = None,
             dx = k * 1.2
             for j, par in enumerate(PARENTS):
                 if par >= 0:
-                    col = "tab:red" if "left" in _name(j) else "tab:blue" if "right" in _name(
-                        j) else "k"
+                    side = JOINT_NAMES[j].split("_")[0]
+                    col = {"left": "tab:red", "right": "tab:blue"}.get(side, "k")
                     ax.plot([p[par, 0] + dx, p[j, 0] + dx], [p[par, 1], p[j, 1]], c=col, lw=1.5)
             ax.text(dx, -0.15, f"t={f / FPS:.1f}s", fontsize=7, ha="center")
         ax.axhline(0, c="0.6", lw=0.8)
         ax.set_aspect("equal")
         ax.set_ylim(-0.25, 2.2)
         meta = data.clips[c]
-        ax.set_title(f"{name} ({meta['source']}, {meta['description']}) — front view, "
+        ax.set_title(f"{name} ({meta['source']}, {meta['description']}) — world x-y, "
                      "red = left", fontsize=9, loc="left")  # fmt: skip
         ax.set_xticks([])
     fig.tight_layout()
@@ -83,8 +83,3 @@ def contact_sheet(data: MotionData, path: Path, names: list[str] | None = None,
     plt.close(fig)
     return path
 
-
-def _name(j: int) -> str:
-    from models.skeleton import JOINT_NAMES
-
-    return JOINT_NAMES[j]
