@@ -4,10 +4,13 @@ import typer
 
 from models.data.cli import app as data_app
 from models.scene.cli import app as scene_app
+from service.cli import serve, worker
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Goal-driven motion synthesis.")
 app.add_typer(data_app, name="data", help="Build and describe the motion dataset.")
 app.add_typer(scene_app, name="scene", help="Ingest scenes: SDF grids, walkable maps, paths, BPS.")
+app.command("serve")(serve)
+app.command("worker")(worker)
 
 if __name__ == "__main__":
     app()

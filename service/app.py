@@ -1,0 +1,108 @@
+"""The FastAPI application: `create_app(settings, backend)`.
+
+With no backend given, one is made from the settings: `REDIS_URL` set -> a real Redis (the API
+alone; `goalmotion worker` processes do the work), unset -> the embedded mode (fakeredis's
+in-process server and a worker thread). The web client's build (clients/web/dist) is served at
+/ when present; the API is under /v1.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from service import problems
+from service.backend import backend_for
+from service.context import ServiceContext
+from service.problems import Problem
+from service.routes import health, jobs, results, samples, scenes
+from service.settings import ServiceSettings, get_service_settings
+
+log = logging.getLogger(__name__)
+
+DESCRIPTION = """\
+Goal-driven, scene-aware human motion synthesis. Upload a scene mesh (`POST /v1/scenes`),
+submit a job with a start and goals (`POST /v1/jobs`), follow it (`GET /v1/jobs/{id}` or the
+Server-Sent Events at `/v1/jobs/{id}/events`) and download the motion as JSON, BVH or glTF.
+Every error is `application/problem+json` (RFC 9457). Units: meters, seconds, +Y up, 30 fps.
+"""
+
+TAGS = [
+    {"name": "scenes", "description": "Scene meshes: upload, build status, delete."},
+    {"name": "jobs", "description": "Motion jobs: submit, status, cancel, events."},
+    {"name": "results", "description": "Motions of succeeded jobs."},
+    {"name": "operations", "description": "Health, readiness, Prometheus metrics."},
+]
+
+
+def create_app(settings: ServiceSettings | None = None, backend=None) -> FastAPI:
+    settings = settings or get_service_settings()
+    backend = backend or backend_for(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        backend.start(settings)
+        ctx = ServiceContext(settings, backend, backend.make_async())
+        app.state.svc = ctx
+        if settings.preload_pipeline and backend.mode == "redis":
+            threading.Thread(target=_preload, args=(settings,), daemon=True).start()
+        try:
+            yield
+        finally:
+            backend.stop()
+            await ctx.aredis.aclose()
+
+    app = FastAPI(
+        title="goalmotion", version="1.0.0", description=DESCRIPTION, openapi_tags=TAGS,
+        lifespan=lifespan,
+    )
+    problems.install(app)
+    app.include_router(scenes.router)
+    app.include_router(samples.router)  # sample scenes + scene mesh.glb (web client)
+    app.include_router(jobs.router)
+    app.include_router(results.router)
+    app.include_router(health.router)
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+
+    web = settings.web_dir
+    if web.is_dir() and (web / "index.html").exists():
+        app.mount("/", StaticFiles(directory=web, html=True), name="web")
+    else:
+        @app.get("/", include_in_schema=False)
+        async def index():
+            return JSONResponse({"service": "goalmotion", "api": "/v1", "docs": "/docs",
+                                 "openapi": "/openapi.json"})
+    return app
+
+
+def _preload(settings: ServiceSettings) -> None:
+    from worker.runtime import get_pipeline
+
+    try:
+        get_pipeline(settings)
+    except Exception:
+        log.exception("the pipeline failed to load; job submissions will fail until it does")
+
+
+def _openapi(app: FastAPI) -> dict:
+    """FastAPI's schema plus the Problem component every 4xx response refers to."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    from fastapi.openapi.utils import get_openapi
+
+    schema = get_openapi(
+        title=app.title, version=app.version, description=app.description, routes=app.routes,
+        tags=app.openapi_tags,
+    )
+    comps = schema.setdefault("components", {}).setdefault("schemas", {})
+    defs = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+    for name, sub in defs.pop("$defs", {}).items():
+        comps.setdefault(name, sub)
+    comps["Problem"] = defs
+    app.openapi_schema = schema
+    return schema

@@ -1,0 +1,64 @@
+"""What the routes share: settings, Redis clients, RQ queues, the scene cache, the pipeline."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import anyio
+from fastapi import Request
+from rq import Queue, Worker
+
+from service.settings import ServiceSettings
+from service.state import Keys
+from worker.runtime import SceneLRU, get_pipeline, make_scene_cache
+from worker.worker import queue_names
+
+
+@dataclass
+class ServiceContext:
+    settings: ServiceSettings
+    backend: object
+    aredis: object  # redis.asyncio.Redis or fakeredis.FakeAsyncRedis
+    keys: Keys = field(init=False)
+    jobs_queue: Queue = field(init=False)
+    scenes_queue: Queue = field(init=False)
+    scenes: SceneLRU = field(init=False)
+    _workers_seen: tuple[float, int] = (0.0, 0)
+
+    def __post_init__(self) -> None:
+        s = self.settings
+        self.keys = Keys(s.key_prefix)
+        scenes_q, jobs_q = queue_names(s)
+        self.jobs_queue = Queue(jobs_q, connection=self.backend.sync)
+        self.scenes_queue = Queue(scenes_q, connection=self.backend.sync)
+        self.scenes = SceneLRU(make_scene_cache(s), s.scene_lru)
+
+    @property
+    def mode(self) -> str:
+        return self.backend.mode
+
+    @property
+    def store(self):
+        return self.scenes.cache.store
+
+    async def pipeline(self):
+        return await anyio.to_thread.run_sync(get_pipeline, self.settings)
+
+    def live_workers(self) -> int:
+        """Workers of our queues whose last heartbeat is recent (cached for 1 s)."""
+        t, n = self._workers_seen
+        if time.monotonic() - t < 1.0:
+            return n
+        limit = self.settings.worker_ttl_s + 5
+        n = 0
+        for w in Worker.all(queue=self.jobs_queue):
+            beat = w.last_heartbeat
+            if beat is not None and (time.time() - beat.timestamp()) < limit:
+                n += 1
+        self._workers_seen = (time.monotonic(), n)
+        return n
+
+
+def get_ctx(request: Request) -> ServiceContext:
+    return request.app.state.svc

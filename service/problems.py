@@ -1,0 +1,188 @@
+"""RFC 9457 problem details: one model, one exception, handlers for every error path.
+
+Every error the service answers is `application/problem+json` with a `detail` a person can act
+on and a stable `code` that clients switch on. FastAPI's request-validation errors (its default
+422 body) and Starlette's 404 / 405 are rewritten into the same shape.
+"""
+
+from __future__ import annotations
+
+import logging
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+log = logging.getLogger(__name__)
+
+PROBLEM_JSON = "application/problem+json"
+TYPE_BASE = "https://goalmotion.dev/problems/"
+
+
+class FieldError(BaseModel):
+    loc: list[str | int] = Field(description="Where in the request: e.g. [\"body\", \"goals\", 0].")
+    msg: str = Field(description="What is wrong with it.")
+    type: str = Field(description="Machine-readable error type.")
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem detail."""
+
+    model_config = ConfigDict(
+        extra="allow",
+        json_schema_extra={"examples": [{
+            "type": TYPE_BASE + "unreachable_goal", "title": "Unprocessable Content",
+            "status": 422, "code": "unreachable_goal",
+            "detail": "goals[0]: right_wrist at [2.0, 1.0, 1.5] is 0.12 m inside an obstacle",
+            "field": "goals[0].position",
+        }]},
+    )
+
+    type: str = Field("about:blank", description="URI naming the problem type.")
+    title: str = Field(description="Short summary of the problem type (the HTTP reason).")
+    status: int = Field(description="The HTTP status code.")
+    detail: str = Field(description="What went wrong, for a person, with how to fix it.")
+    code: str = Field(description="Stable machine-readable code, e.g. `file_too_large`.")
+    instance: str | None = Field(None, description="The request path.")
+    field: str | None = Field(None, description="The request field at fault, if one is.")
+    errors: list[FieldError] | None = Field(
+        None, description="Every field error of a request that failed validation."
+    )
+
+
+class ProblemError(Exception):
+    """Raise anywhere in a route; becomes a problem+json response."""
+
+    def __init__(
+        self, status: int, code: str, detail: str, *, field: str | None = None,
+        headers: dict[str, str] | None = None, **extra: Any,
+    ) -> None:
+        super().__init__(detail)
+        self.status, self.code, self.detail, self.field = status, code, detail, field
+        self.headers = headers or {}
+        self.extra = extra
+
+
+_TITLES = {413: "Content Too Large", 422: "Unprocessable Content"}  # RFC 9110 names
+
+
+def title(status: int) -> str:
+    return _TITLES.get(status) or HTTPStatus(status).phrase
+
+
+def problem_body(
+    status: int, code: str, detail: str, instance: str | None = None, **extra: Any
+) -> dict[str, Any]:
+    body = {
+        "type": TYPE_BASE + code, "title": title(status), "status": status,
+        "detail": detail, "code": code,
+    }
+    if instance:
+        body["instance"] = instance
+    body.update({k: v for k, v in extra.items() if v is not None})
+    return body
+
+
+def problem_response(
+    status: int, code: str, detail: str, instance: str | None = None,
+    headers: dict[str, str] | None = None, **extra: Any,
+) -> JSONResponse:
+    return JSONResponse(
+        problem_body(status, code, detail, instance, **extra), status_code=status,
+        media_type=PROBLEM_JSON, headers=headers,
+    )
+
+
+def _loc_str(loc: tuple | list) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+_STATUS_CODES = {
+    404: "not_found", 405: "method_not_allowed", 406: "not_acceptable", 409: "conflict",
+    410: "gone", 413: "payload_too_large", 415: "unsupported_media_type", 400: "bad_request",
+}
+
+
+async def _problem_error(request: Request, exc: ProblemError) -> JSONResponse:
+    return problem_response(
+        exc.status, exc.code, exc.detail, request.url.path, headers=exc.headers,
+        field=exc.field, **exc.extra,
+    )
+
+
+async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+    errors = []
+    for e in exc.errors():
+        loc = [p for p in e.get("loc", ()) if p != "body"] or list(e.get("loc", ()))
+        errors.append({"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
+                       "type": e.get("type", "value_error"), "_path": _loc_str(loc)})
+    parts = [f"{e['_path']}: {e['msg']}" if e["_path"] else e["msg"] for e in errors[:5]]
+    more = f" (and {len(errors) - 5} more)" if len(errors) > 5 else ""
+    detail = "; ".join(parts) + more if parts else "the request is not valid"
+    field = errors[0]["_path"] if errors else None
+    for e in errors:
+        del e["_path"]
+    return problem_response(
+        422, "validation_error", detail, request.url.path, field=field, errors=errors
+    )
+
+
+async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    status = exc.status_code
+    detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(status).phrase
+    if status == 404 and detail == "Not Found":
+        detail = f"nothing at {request.url.path}; the API lives under /v1 (see /docs)"
+    elif status == 405:
+        detail = f"{request.method} is not allowed on {request.url.path}"
+    code = _STATUS_CODES.get(status, "http_error")
+    return problem_response(status, code, detail, request.url.path, headers=exc.headers)
+
+
+async def _unhandled(request: Request, exc: Exception) -> JSONResponse:
+    log.exception("unhandled error on %s %s", request.method, request.url.path)
+    return problem_response(
+        500, "internal_error", "the server failed to answer this request; it has been logged",
+        request.url.path,
+    )
+
+
+def install(app) -> None:
+    app.add_exception_handler(ProblemError, _problem_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
+    app.add_exception_handler(Exception, _unhandled)
+
+
+_DESCRIPTIONS = {
+    400: "Bad request (malformed multipart body or header).",
+    404: "No such resource.",
+    405: "Method not allowed.",
+    409: "Conflict with the resource's state (e.g. results of a job that has not succeeded, "
+         "a scene that is still processing).",
+    410: "Gone: the job finished longer ago than the result TTL.",
+    413: "Upload larger than the limit, or a scene with too many triangles.",
+    415: "Unsupported media type or scene file format.",
+    422: "The request is not valid: the detail names the field and the reason.",
+    503: "Not ready / overloaded (no Redis, no worker, or the queue is full); see Retry-After.",
+}
+
+
+def responses(*codes: int, **descriptions: str) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI `responses` entries for problem+json errors."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for code in codes:
+        out[code] = {
+            "description": descriptions.get(f"d{code}", _DESCRIPTIONS[code]),
+            "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}},
+        }
+    return out

@@ -1,0 +1,95 @@
+"""A stand-in pipeline for the queue-mechanics tests (cancel, retry, TTL, idempotency): the
+real request model, errors and scene checks (start validation and the suggestive-path
+reachability test of `models.scene`), but no networks: each "sampler step" sleeps
+`GOALMOTION_STUB_STEP_S` seconds (default 0.005), so a test can make a job as long as it needs.
+The real sampler is exercised by test_e2e_real.py and test_embedded.py.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from models.environment import SceneEnvironment
+from models.pipeline import (
+    GenerateResult,
+    JobCanceled,
+    JobRequest,
+    PipelineError,
+    ProgressEvent,
+)
+from models.scene.errors import InvalidStart, Unreachable
+from models.skeleton import JOINT_NAMES, PARENTS
+from models.stage1.keyjoints import TASK_KEY_JOINTS
+
+
+class StubPipeline:
+    tasks = ("reach",)
+
+    def validate(self, scene, req: JobRequest):
+        env = SceneEnvironment(scene)
+        if req.task not in self.tasks:
+            raise PipelineError("task_unavailable", f"task {req.task!r} has no model", "task")
+        try:
+            start = np.asarray(env.validate_start(tuple(req.start.position)))
+        except InvalidStart as e:
+            raise PipelineError(e.reason, f"start: {e.detail}", "start.position") from e
+        for i, g in enumerate(req.goals):
+            if g.joint not in TASK_KEY_JOINTS[req.task]:
+                raise PipelineError("invalid_goal", f"goals[{i}]: joint {g.joint!r} is not a "
+                                    f"key joint of {req.task}", f"goals[{i}].joint")
+            try:
+                env.end_effector_path(start + np.array([0, 1.0, 0]), np.asarray(g.position), 120,
+                                      req.body.height_m)
+            except (Unreachable, InvalidStart) as e:
+                raise PipelineError(e.reason, f"goals[{i}]: {e.detail}",
+                                    f"goals[{i}].position") from e
+        return start
+
+    def generate(self, scene, req: JobRequest, progress=None, cancel=None) -> GenerateResult:
+        step_s = float(os.environ.get("GOALMOTION_STUB_STEP_S", "0.005"))
+        start = self.validate(scene, req)
+        t0 = time.perf_counter()
+        seconds = {}
+        for stage, n in (("stage1", req.options.stage1_steps),
+                         ("stage2", req.options.stage2_steps)):
+            ts = time.perf_counter()
+            for i in range(n):
+                if cancel is not None and cancel():
+                    raise JobCanceled("canceled")
+                time.sleep(step_s)
+                if progress is not None:
+                    progress(ProgressEvent(stage, i + 1, n))
+            if stage == "stage1" and progress is not None:
+                progress(ProgressEvent("stage1", n, n, {"right_wrist": [list(start)]}))
+            seconds[stage] = time.perf_counter() - ts
+        motions = [_motion(req, start, s) for s in range(req.samples)]
+        if progress is not None:
+            progress(ProgressEvent("metrics", 1, 1))
+        seconds["metrics"] = 0.0
+        seconds["total"] = time.perf_counter() - t0
+        return GenerateResult(motions, seconds)
+
+
+def _motion(req: JobRequest, start: np.ndarray, sample: int) -> dict:
+    n = req.frames
+    pos = np.zeros((n, 22, 3)) + start
+    pos[:, :, 1] += np.linspace(0, 1.6, 22)
+    rot = np.tile(np.array([1.0, 0, 0, 0, 1.0, 0]), (n, 22, 1))
+    goal = req.goals[-1]
+    return {
+        "fps": 30, "joint_names": list(JOINT_NAMES), "parents": list(PARENTS), "frames": n,
+        "positions": pos.round(4).tolist(), "rotations_6d": rot.tolist(),
+        "root_translation": pos[:, 0].round(4).tolist(),
+        "goals": [g.model_dump() for g in req.goals],
+        "key_joints": {goal.joint: pos[:, 21].round(4).tolist()},
+        "metrics": {"dist_to_goal_m": [0.01 * (sample + 1)], "max_penetration_m": 0.0,
+                    "collision_frame_ratio": 0.0, "foot_skating_ratio": 0.0},
+        "seed": req.seed + sample, "model_versions": {"stub": "1"},
+    }
+
+
+def load(threads: int | None = None) -> StubPipeline:
+    return StubPipeline()

@@ -1,0 +1,86 @@
+"""Per-process singletons: the pipeline (checkpoints loaded once per process) and an LRU of
+loaded scenes. Used by the worker's job functions and by the API's job validation; in the
+embedded mode both run in one process and share them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import threading
+import time
+from collections import OrderedDict
+from typing import Any
+
+from models.scene.cache import SceneCache
+from models.scene.scene import Scene
+from models.scene.store import LocalBlobStore
+from service.settings import ServiceSettings
+
+log = logging.getLogger(__name__)
+
+_lock = threading.Lock()
+_pipelines: dict[tuple[str, int], Any] = {}
+
+
+def import_string(path: str) -> Any:
+    """`package.module:attr.attr` -> the object."""
+    module, _, attr = path.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in attr.split(".") if attr else ():
+        obj = getattr(obj, part)
+    return obj
+
+
+def get_pipeline(settings: ServiceSettings) -> Any:
+    """The process's pipeline, loaded on first use (thread-safe; later calls are a dict hit)."""
+    key = (settings.pipeline_loader, settings.torch_threads)
+    pipe = _pipelines.get(key)
+    if pipe is not None:
+        return pipe
+    with _lock:
+        if key not in _pipelines:
+            t0 = time.perf_counter()
+            loader = import_string(settings.pipeline_loader)
+            _pipelines[key] = loader(threads=settings.torch_threads)
+            log.info("pipeline loaded in %.2f s (%s)", time.perf_counter() - t0,
+                     settings.pipeline_loader)
+        return _pipelines[key]
+
+
+def pipeline_loaded(settings: ServiceSettings) -> bool:
+    return (settings.pipeline_loader, settings.torch_threads) in _pipelines
+
+
+def make_scene_cache(settings: ServiceSettings) -> SceneCache:
+    config = settings.scene_config()
+    store = LocalBlobStore(settings.scene_root(), config.cache_budget_bytes)
+    return SceneCache(store, config)
+
+
+class SceneLRU:
+    """Loaded `Scene` objects by id; a scene keeps its walkable maps and planner between jobs."""
+
+    def __init__(self, cache: SceneCache, size: int) -> None:
+        self.cache, self.size = cache, max(1, size)
+        self._items: OrderedDict[str, Scene] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, scene_id: str) -> Scene | None:
+        with self._lock:
+            scene = self._items.get(scene_id)
+            if scene is not None:
+                self._items.move_to_end(scene_id)
+                return scene
+        scene = self.cache.load(scene_id)
+        if scene is None:
+            return None
+        with self._lock:
+            self._items[scene_id] = scene
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+        return scene
+
+    def forget(self, scene_id: str) -> None:
+        with self._lock:
+            self._items.pop(scene_id, None)

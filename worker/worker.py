@@ -1,0 +1,79 @@
+"""RQ workers that keep the pipeline loaded: no fork per job (torch has run in this process, and
+forking after that is unsafe and would reload the checkpoints each time).
+
+`GoalmotionWorker` is RQ's `SimpleWorker` (jobs run in the worker's own process) plus a lease:
+while a job runs, a heartbeat thread renews the job's entry in RQ's StartedJobRegistry every
+`heartbeat_s` for `heartbeat_s + heartbeat_grace_s`. If the process dies, the entry expires
+that long after its last renewal and the next maintenance pass of any other worker (every
+`maintenance_interval_s`; an idle worker wakes every `worker_ttl_s - 15` s) finds it abandoned
+and puts it back on the queue (RQ `Retry`). With the defaults (5 + 10 s lease, 10 s maintenance,
+15 s wake-up) a killed worker's job is running again elsewhere within about 30-40 s.
+
+`ThreadWorker` runs in a thread of the API process (the embedded mode): timer-based job timeout
+instead of SIGALRM, no signal handlers.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+from rq import Queue, SimpleWorker
+from rq.job import Job
+from rq.timeouts import TimerDeathPenalty
+
+from service.settings import ServiceSettings
+
+log = logging.getLogger(__name__)
+
+
+def queue_names(settings: ServiceSettings) -> tuple[str, str]:
+    """(scene-build queue, job queue); workers serve them in this order."""
+    return f"{settings.queue_name}-scenes", settings.queue_name
+
+
+class GoalmotionWorker(SimpleWorker):
+    def __init__(self, queues, *, settings: ServiceSettings, **kwargs) -> None:
+        kwargs.setdefault("worker_ttl", settings.worker_ttl_s)
+        kwargs.setdefault("maintenance_interval", settings.maintenance_interval_s)
+        kwargs.setdefault("job_monitoring_interval", settings.heartbeat_s)
+        super().__init__(queues, **kwargs)
+        self.settings = settings
+
+    @classmethod
+    def for_settings(cls, settings: ServiceSettings, connection, **kwargs) -> GoalmotionWorker:
+        queues = [Queue(n, connection=connection) for n in queue_names(settings)]
+        return cls(queues, settings=settings, connection=connection, **kwargs)
+
+    def get_heartbeat_ttl(self, job: Job) -> int:
+        return int(self.settings.heartbeat_s + self.settings.heartbeat_grace_s)
+
+    def execute_job(self, job: Job, queue: Queue) -> None:
+        stop = threading.Event()
+        beat = threading.Thread(target=self._lease, args=(job, stop), daemon=True,
+                                name=f"lease-{job.id[:8]}")
+        beat.start()
+        try:
+            super().execute_job(job, queue)
+        finally:
+            stop.set()
+            beat.join(timeout=5)
+
+    def _lease(self, job: Job, stop: threading.Event) -> None:
+        while not stop.wait(self.settings.heartbeat_s):
+            try:
+                self.maintain_heartbeats(job)
+            except Exception:  # a missed beat is retried next time; the lease has slack
+                log.warning("heartbeat for job %s failed", job.id, exc_info=True)
+
+
+class ThreadWorker(GoalmotionWorker):
+    """For a worker thread inside the API process (embedded mode)."""
+
+    death_penalty_class = TimerDeathPenalty
+
+    def _install_signal_handlers(self) -> None:
+        pass
+
+    def procline(self, message: str) -> None:  # do not retitle the API process
+        pass
