@@ -187,7 +187,21 @@ def write_bvh(
     fps: float,
     end_sites: dict[int, np.ndarray] | None = None,
 ) -> None:
-    """Write a BVH with ZYX rotation channels per joint and XYZ position channels at the root.
+    """`bvh_text` written to `path`."""
+    text = bvh_text(names, parents, offsets, local_rotations, root_translation, fps, end_sites)
+    Path(path).write_text(text)
+
+
+def bvh_text(
+    names: list[str],
+    parents: list[int],
+    offsets: np.ndarray,
+    local_rotations: np.ndarray,
+    root_translation: np.ndarray,
+    fps: float,
+    end_sites: dict[int, np.ndarray] | None = None,
+) -> str:
+    """A BVH document with ZYX rotation channels per joint and XYZ position channels at the root.
 
     offsets: (J, 3) rest offsets (meters); local_rotations: (F, J, 3, 3); root_translation:
     (F, 3). Joints must be ordered parents-first (as our skeleton is). Leaves get an End Site
@@ -248,4 +262,4 @@ def write_bvh(
     out.append(f"Frames: {frames}")
     out.append(f"Frame Time: {1.0 / fps:.8f}")
     body = "\n".join(" ".join(f"{v:.6f}" for v in row) for row in data)
-    Path(path).write_text("\n".join(out) + "\n" + body + "\n")
+    return "\n".join(out) + "\n" + body + "\n"

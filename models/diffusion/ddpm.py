@@ -4,6 +4,10 @@ Posterior q(x_{t-1} | x_t, x_0) = N(mu, beta_tilde I) with (eq. 7)
   mu = sqrt(abar_{t-1}) beta_t / (1 - abar_t) x_0
        + sqrt(alpha_t) (1 - abar_{t-1}) / (1 - abar_t) x_t
   beta_tilde = (1 - abar_{t-1}) / (1 - abar_t) beta_t.
+
+With `num_inference_steps` < T the chain runs on an evenly spaced subsequence of timesteps
+with respaced betas, beta'_t = 1 - abar_t / abar_{t'} for t' the previous kept step (Nichol &
+Dhariwal 2021, sec. 4): the same equations with t - 1 replaced by t'.
 """
 
 from __future__ import annotations
@@ -26,16 +30,21 @@ class DDPMStepOutput:
 class DDPMScheduler:
     def __init__(self, schedule: NoiseSchedule, num_inference_steps: int | None = None) -> None:
         self.schedule = schedule
-        self.timesteps = list(range(schedule.num_steps - 1, -1, -1))
-        if num_inference_steps is not None and num_inference_steps != schedule.num_steps:
-            raise ValueError("DDPM runs every training step; use DDIM for fewer steps")
+        n = schedule.num_steps if num_inference_steps is None else num_inference_steps
+        if not 1 <= n <= schedule.num_steps:
+            raise ValueError(f"num_inference_steps must be in 1..{schedule.num_steps}")
+        steps = torch.linspace(schedule.num_steps - 1, 0, n)
+        self.timesteps = [round(float(t)) for t in steps]
+        self._prev = {t: (self.timesteps[i + 1] if i + 1 < n else -1)
+                      for i, t in enumerate(self.timesteps)}  # fmt: skip
 
     def posterior(self, x_t: torch.Tensor, x0: torch.Tensor, t: int
                   ) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
         s = self.schedule
-        beta = s.betas[t]
+        t_prev = self._prev.get(t, t - 1)
         abar = s.alphas_cumprod[t]
-        abar_prev = s.alphas_cumprod[t - 1] if t > 0 else torch.ones((), dtype=abar.dtype)
+        abar_prev = s.alphas_cumprod[t_prev] if t_prev >= 0 else torch.ones((), dtype=abar.dtype)
+        beta = 1 - abar / abar_prev  # = betas[t] when t_prev = t - 1
         c0 = (abar_prev.sqrt() * beta / (1 - abar)).to(x_t.dtype)
         ct = ((1 - beta).sqrt() * (1 - abar_prev) / (1 - abar)).to(x_t.dtype)
         var = ((1 - abar_prev) / (1 - abar) * beta).to(x_t.dtype)
@@ -44,7 +53,7 @@ class DDPMScheduler:
     def step(self, pred_x0: torch.Tensor, t: int, x_t: torch.Tensor,
              generator: torch.Generator | None = None) -> DDPMStepOutput:  # fmt: skip
         mean, var = self.posterior(x_t, pred_x0, t)
-        if t > 0:
+        if self._prev.get(t, t - 1) >= 0:
             noise = torch.randn(x_t.shape, generator=generator, dtype=x_t.dtype)
             prev = mean + var.sqrt() * noise
         else:

@@ -83,8 +83,13 @@ class UNet1d(nn.Module):
             emb = emb + self.cond_mlp(cond)
         return emb
 
-    def encode(self, x: torch.Tensor, emb: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    def encode(self, x: torch.Tensor, emb: torch.Tensor, added: torch.Tensor | None = None
+               ) -> tuple[torch.Tensor, list[torch.Tensor]]:  # fmt: skip
+        """Encoder pass; `added` (B, widths[0], N) is summed after the input conv (the
+        ControlNet hint)."""
         h = self.inp(x)
+        if added is not None:
+            h = h + added
         skips = []
         for block1, block2, pool in self.down:
             h = block2(block1(h, emb), emb)

@@ -1,0 +1,115 @@
+"""`goalmotion bench stage1`: key-joint-level evaluation on held-out takes with clutter.
+
+Episodes: every test-split window with one clutter draw of the training types (seed 1) and
+one of the held-out types (seed 2, "novel scenes"); `--episodes` of each, in a fixed order.
+The start state and goal (right wrist at the last frame) come from the captured motion.
+Per configuration: goal distance of the key joint (median, mean), success (goal <= 10 cm and
+max box penetration <= 4 cm), the collision rate (episodes whose boxes penetrate > 4 cm) and
+the seconds per sample. The captured motion itself is scored the same way for reference.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from models.body import BodyModel
+from models.data.build import MotionData
+from models.environment import Frame
+from models.stage1.checkpoint import load_stage1, stage1_path
+from models.stage1.clutter import NOVEL_TYPES, TRAIN_TYPES
+from models.stage1.episodes import GOAL_JOINT, Episodes, build_episodes
+from models.stage1.guidance import Goal, GuidanceConfig, Objective
+from models.stage1.keyjoints import ALL_KEY_JOINTS
+from models.stage1.sampler import Stage1Sampler
+
+SUCCESS_GOAL_M = 0.10
+SUCCESS_PEN_M = 0.04
+
+CONFIGS = {
+    "full (DDIM-20)": {"kind": "ddim", "steps": 20, "path": True, "collision": True},
+    "no collision guidance": {"kind": "ddim", "steps": 20, "path": True, "collision": False},
+    "no path feature": {"kind": "ddim", "steps": 20, "path": False, "collision": True},
+    "DDPM-100": {"kind": "ddpm", "steps": 100, "path": True, "collision": True},
+}
+
+
+def test_episodes(data: MotionData, body: BodyModel, cache_dir, task: str = "reach"
+                  ) -> dict[str, Episodes]:  # fmt: skip
+    return {
+        "seen": build_episodes(data, body, "test", task, TRAIN_TYPES, 1, False, 1, cache_dir),
+        "novel": build_episodes(data, body, "test", task, NOVEL_TYPES, 1, False, 2, cache_dir),
+    }
+
+
+def objective_for(ep: Episodes, i: int, sampler: Stage1Sampler, guidance: GuidanceConfig
+                  ) -> tuple[Objective, torch.Tensor, torch.Tensor]:  # fmt: skip
+    cfg = sampler.model.config
+    sel = [ALL_KEY_JOINTS.index(j) for j in cfg.joints]
+    feats = torch.from_numpy(ep.features[i][:, sel])
+    gj = cfg.joints.index(GOAL_JOINT[cfg.task])
+    n = feats.shape[0]
+    goal = Goal(gj, n - 1, feats[-1, gj, :3].numpy().astype(np.float64))
+    obj = Objective(guidance, ep.environment(i), Frame((0.0, 0.0, 0.0), 0.0), sampler.box_mlp,
+                    torch.from_numpy(ep.shape[i]), feats[0], [goal])  # fmt: skip
+    hint = sampler.model.hint(torch.from_numpy(ep.path[i])[None], torch.from_numpy(ep.bps[i])[None])
+    return obj, feats, hint
+
+
+def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
+              episodes: int = 100, configs: dict | None = None, threads: int = 2,
+              log=print) -> dict:  # fmt: skip
+    torch.set_num_threads(threads)
+    model, box = load_stage1(stage1_path(task))
+    sampler = Stage1Sampler(model, box)
+    sets = test_episodes(data, body, cache_dir, task)
+    configs = configs or CONFIGS
+    rows = []
+    for set_name, ep in sets.items():
+        idx = list(range(min(episodes, len(ep))))
+        names = list(configs) if set_name == "seen" else [next(iter(configs))]
+        # the captured motion, scored with the same boxes and SDF
+        gt = {"goal": [], "pen": []}
+        for i in idx:
+            obj, feats, _ = objective_for(ep, i, sampler, GuidanceConfig())
+            rep = obj.report(feats[None])
+            gt["goal"].append(float(rep["goal_error_m"][0]))
+            gt["pen"].append(float(rep["max_penetration_m"][0]))
+        rows.append(_row(set_name, "captured motion", gt, [0.0] * len(idx)))
+        for name in names:
+            c = configs[name]
+            g = GuidanceConfig(collision=c["collision"])
+            res = {"goal": [], "pen": []}
+            secs = []
+            for i in idx:
+                obj, _, hint = objective_for(ep, i, sampler, g)
+                t0 = time.perf_counter()
+                out = sampler.sample(obj, model.config.frames, 1, c["steps"], c["kind"],
+                                     hint if c["path"] else None, seed=i)  # fmt: skip
+                secs.append(time.perf_counter() - t0)
+                res["goal"].append(float(out.report["goal_error_m"][out.best]))
+                res["pen"].append(float(out.report["max_penetration_m"][out.best]))
+            rows.append(_row(set_name, name, res, secs))
+            log(rows[-1])
+    fast = next(r for r in rows if r["config"] == "full (DDIM-20)" and r["set"] == "seen")
+    slow = next((r for r in rows if r["config"] == "DDPM-100"), None)
+    return {
+        "task": task, "episodes_per_set": episodes, "threads": threads, "rows": rows,
+        "ddpm100_over_ddim20_time": (round(slow["seconds_per_sample"] / fast["seconds_per_sample"], 2)
+                                     if slow else None),
+    }  # fmt: skip
+
+
+def _row(set_name: str, config: str, res: dict, secs: list[float]) -> dict:
+    goal, pen = np.array(res["goal"]), np.array(res["pen"])
+    return {
+        "set": set_name, "config": config, "episodes": len(goal),
+        "goal_m_median": round(float(np.median(goal)), 4),
+        "goal_m_mean": round(float(goal.mean()), 4),
+        "success": round(float(((goal <= SUCCESS_GOAL_M) & (pen <= SUCCESS_PEN_M)).mean()), 3),
+        "collision_rate": round(float((pen > SUCCESS_PEN_M).mean()), 3),
+        "max_penetration_m_mean": round(float(pen.mean()), 4),
+        "seconds_per_sample": round(float(np.mean(secs)), 3),
+    }  # fmt: skip

@@ -1,0 +1,24 @@
+"""Load a trained Stage 1 checkpoint: the denoiser (EMA weights) and its box MLP."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from models.stage1.boxmlp import BoxMLP
+from models.stage1.model import KeyJointDenoiser, Stage1Config
+from models.training import CHECKPOINT_DIR, load_checkpoint
+
+
+def stage1_path(task: str) -> Path:
+    return CHECKPOINT_DIR / f"stage1_{task}.pt"
+
+
+def load_stage1(path: Path) -> tuple[KeyJointDenoiser, BoxMLP]:
+    ck = load_checkpoint(path)
+    if ck.get("kind") != "stage1":
+        raise ValueError(f"{path} is not a Stage 1 checkpoint")
+    model = KeyJointDenoiser(Stage1Config.from_dict(ck["config"]))
+    model.load_state_dict(ck["state_dict"])
+    box = BoxMLP(**ck["extra"]["box_mlp_config"])
+    box.load_state_dict(ck["extra"]["box_mlp"])
+    return model.eval(), box.eval()

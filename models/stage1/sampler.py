@@ -1,0 +1,137 @@
+"""Stage 1 sampling: DDPM or DDIM over the key-joint denoiser, with start / goal imputation,
+guidance on the x_0 estimate (gradients through the denoiser), a final refinement and
+best-of-N ranking.
+
+Per step t (paper Alg. 1 with x_0 parameterization):
+  x_0 = D(x_t, t, c)                       (one forward pass, graph kept when guiding)
+  g   = d L(x_0) / d x_t                   (L = `Objective.total`, backprop through D)
+  x_0 <- x_0 - scale * clip(g / ||g||_rms) (normalized step, clipped per entry)
+  x_0[given] <- given                      (imputation of the start and goal entries)
+  x_{t-1} = scheduler.step(x_0, t, x_t)    (DDPM posterior or DDIM eq. 12)
+After the last step, `refine_steps` gradient steps on x_0 itself (no network) with an
+acceleration penalty keep the goal and clear the boxes. The N samples of a request are one
+batch; `best` is the one with the smallest goal error + w * max box penetration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from models.diffusion.ddim import DDIMScheduler
+from models.diffusion.ddpm import DDPMScheduler
+from models.diffusion.schedule import cosine_schedule
+from models.stage1.guidance import GuidanceConfig, Objective
+from models.stage1.model import KeyJointDenoiser
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class Stage1Result:
+    features: torch.Tensor  # (S, N, K, 9) canonical, every sample
+    best: int
+    report: dict[str, torch.Tensor]  # per-sample figures (S,)
+    order: list[int]  # samples ranked best first
+
+
+class Stage1Sampler:
+    def __init__(self, model: KeyJointDenoiser, box_mlp) -> None:
+        self.model = model.eval()
+        self.box_mlp = box_mlp.eval() if box_mlp is not None else None
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        if self.box_mlp is not None:
+            for p in self.box_mlp.parameters():
+                p.requires_grad_(False)
+        self.schedule = cosine_schedule(model.config.diffusion_steps)
+
+    def scheduler(self, kind: str, steps: int):
+        if kind == "ddim":
+            return DDIMScheduler(self.schedule, steps, eta=0.0)
+        if kind == "ddpm":
+            return DDPMScheduler(self.schedule, steps)
+        raise ValueError(f"unknown sampler {kind!r} (ddim | ddpm)")
+
+    def known(self, objective: Objective, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Given entries as normalized (1, C, N) values and mask."""
+        k = len(self.model.config.joints)
+        vals = torch.zeros(1, n, k, 9)
+        mask = torch.zeros(1, n, k, 9)
+        if objective.start is not None:
+            vals[0, 0], mask[0, 0] = objective.start, 1.0
+        for g in objective.goals:
+            vals[0, g.frame, g.joint, :3] = torch.as_tensor(g.position, dtype=torch.float32)
+            mask[0, g.frame, g.joint, :3] = 1.0
+        m = self.model
+        norm = ((vals.flatten(-2) - m.mean) / m.std).transpose(1, 2)
+        return norm, mask.flatten(-2).transpose(1, 2)
+
+    def sample(self, objective: Objective, n_frames: int, n_samples: int = 1,
+               steps: int = 20, kind: str = "ddim", hint: torch.Tensor | None = None,
+               seed: int = 0, progress: Progress | None = None) -> Stage1Result:  # fmt: skip
+        cfg: GuidanceConfig = objective.config
+        m = self.model
+        gen = torch.Generator().manual_seed(seed)
+        sched = self.scheduler(kind, steps)
+        c = m.config.channels
+        known, mask = self.known(objective, n_frames)
+        known, mask = known.expand(n_samples, -1, -1), mask.expand(n_samples, -1, -1)
+        shape = objective.shape.expand(n_samples, -1)
+        h = None if hint is None else hint.expand(n_samples, -1, -1)
+        x = torch.randn((n_samples, c, n_frames), generator=gen)
+        timesteps = list(sched.timesteps)
+        start_guide = int(cfg.guide_after * len(timesteps))
+        for i, t in enumerate(timesteps):
+            tt = torch.full((n_samples,), t, dtype=torch.long)
+            guide = i >= start_guide and (cfg.w_goal > 0 or cfg.w_start > 0 or cfg.collision)
+            if guide:
+                with torch.enable_grad():
+                    xg = x.detach().requires_grad_(True)
+                    x0 = m(xg, tt, known, mask, shape, h)
+                    loss = objective.total(m.denormalize(x0)).sum()
+                    (grad,) = torch.autograd.grad(loss, xg)
+                x0 = x0.detach()
+                rms = grad.square().mean((1, 2), keepdim=True).sqrt().clamp_min(1e-8)
+                x0 = x0 - (cfg.scale * grad / rms).clamp(-cfg.max_step, cfg.max_step)
+            else:
+                with torch.no_grad():
+                    x0 = m(x, tt, known, mask, shape, h)
+            if cfg.impute:
+                x0 = torch.where(mask > 0, known, x0)
+            x = sched.step(x0, t, x, generator=gen).prev_sample.detach()
+            if progress is not None:
+                progress(i + 1, len(timesteps))
+        feats = self.refine(objective, m.denormalize(x0), mask)
+        report = objective.report(feats)
+        score = report["goal_error_m"] + cfg.rank_w_penetration * report["max_penetration_m"]
+        order = torch.argsort(score).tolist()
+        return Stage1Result(feats.detach(), order[0], report, order)
+
+    def refine(self, objective: Objective, feats: torch.Tensor, mask: torch.Tensor
+               ) -> torch.Tensor:  # fmt: skip
+        """A few Adam steps on the positions of x_0 (rotations kept) against the guidance
+        losses plus an acceleration penalty; the given entries stay fixed."""
+        cfg = objective.config
+        if cfg.refine_steps <= 0:
+            return feats
+        fixed = mask.transpose(1, 2).unflatten(-1, (-1, 9))[..., :3] > 0  # (B, N, K, 3)
+        base = feats.detach()
+        delta = torch.zeros_like(base[..., :3], requires_grad=True)
+        opt = torch.optim.Adam([delta], lr=cfg.refine_lr)
+        for _ in range(cfg.refine_steps):
+            with torch.enable_grad():
+                pos = base[..., :3] + torch.where(fixed, 0.0, delta)
+                f = torch.cat([pos, base[..., 3:]], -1)
+                acc = pos[:, 2:] - 2 * pos[:, 1:-1] + pos[:, :-2]
+                base_acc = base[:, 2:, :, :3] - 2 * base[:, 1:-1, :, :3] + base[:, :-2, :, :3]
+                smooth = (acc - base_acc).square().sum((-1, -2)).mean(-1)
+                loss = (objective.total(f) + cfg.w_smooth * smooth).sum()
+                opt.zero_grad()
+                loss.backward()
+            opt.step()
+        with torch.no_grad():
+            pos = base[..., :3] + torch.where(fixed, 0.0, delta)
+            return torch.cat([pos, base[..., 3:]], -1)

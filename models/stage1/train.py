@@ -1,0 +1,109 @@
+"""Train the Stage 1 key-joint denoiser (and its box MLP) on clutter episodes.
+
+Loss: || x_0 - D(x_t, t, known, mask, shape, hint) ||^2 on normalized features (the x_0
+parameterization of the paper), t uniform over the 1000 cosine-schedule steps. Per sample:
+the start state is given with p = 0.9, the goal (the task's goal joint at the last frame)
+with p = 0.8, one extra goal (a random key joint's xyz at a random frame: intermediate goals)
+with p = 0.3, and the suggestive-path branch is switched off with p = 0.25 (so the same
+weights serve the "w/o feature" ablation, and requests that switch the feature off). The path
+hint is jittered by N(0, 2 cm) per point so the model does not trust it blindly.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from models.body import BodyModel
+from models.data.build import MotionData
+from models.diffusion.schedule import cosine_schedule
+from models.stage1.boxmlp import train_box_mlp
+from models.stage1.clutter import TRAIN_TYPES
+from models.stage1.episodes import GOAL_JOINT, build_episodes
+from models.stage1.keyjoints import ALL_KEY_JOINTS
+from models.stage1.model import KeyJointDenoiser, Stage1Config
+from models.training import CHECKPOINT_DIR, loss_png, save_checkpoint, train_loop
+
+P_START, P_GOAL, P_EXTRA, P_NO_PATH = 0.9, 0.8, 0.3, 0.25
+
+
+def goal_masks(b: int, n: int, joints: tuple[str, ...], goal_joint: str,
+               gen: torch.Generator) -> torch.Tensor:  # fmt: skip
+    """(B, C, N) float mask of the given entries for one training batch."""
+    k = len(joints)
+    mask = torch.zeros(b, n, k, 9)
+    start = torch.rand(b, generator=gen) < P_START
+    mask[start, 0] = 1.0
+    goal = torch.rand(b, generator=gen) < P_GOAL
+    mask[goal, n - 1, joints.index(goal_joint), :3] = 1.0
+    extra = torch.where(torch.rand(b, generator=gen) < P_EXTRA)[0]
+    if len(extra):
+        f = torch.randint(1, n, (len(extra),), generator=gen)
+        j = torch.randint(0, k, (len(extra),), generator=gen)
+        mask[extra, f, j, :3] = 1.0
+    return mask.flatten(-2).transpose(1, 2)
+
+
+def train_stage1(data: MotionData, body: BodyModel, cache_dir: Path, task: str = "reach",
+                 max_minutes: float = 70.0, max_steps: int = 30000, batch: int = 32,
+                 seed: int = 0, out: Path | None = None, log=print) -> dict:  # fmt: skip
+    torch.manual_seed(seed)
+    cfg = Stage1Config(task=task)
+    t0 = time.perf_counter()
+    ep = build_episodes(data, body, "train", task, TRAIN_TYPES, draws=2, mirror=True,
+                        seed=0, cache_dir=cache_dir)  # fmt: skip
+    log(f"episodes: {len(ep)} in {time.perf_counter() - t0:.1f} s, "
+        f"planned {ep.planned.mean():.2%}")  # fmt: skip
+    sel = [ALL_KEY_JOINTS.index(j) for j in cfg.joints]
+    feats = torch.from_numpy(ep.features[:, :, sel])  # (E, N, K, 9)
+    shape = torch.from_numpy(ep.shape)
+    path = torch.from_numpy(ep.path)
+    bps = torch.from_numpy(ep.bps)
+    model = KeyJointDenoiser(cfg)
+    flat = feats.flatten(-2).reshape(-1, cfg.channels)
+    model.mean.copy_(flat.mean(0))
+    model.std.copy_(flat.std(0).clamp_min(1e-3))
+    sched = cosine_schedule(cfg.diffusion_steps)
+    gen = torch.Generator().manual_seed(seed)
+    n = cfg.frames
+    log(f"stage1 model: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters")
+
+    def loss_fn(step: int):
+        idx = torch.randint(len(ep), (batch,), generator=gen)
+        x0 = model.normalize(feats[idx])
+        t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
+        noise = torch.randn(x0.shape, generator=gen)
+        x_t = sched.q_sample(x0, t, noise).float()
+        mask = goal_masks(batch, n, cfg.joints, GOAL_JOINT[task], gen)
+        jitter = 0.02 * torch.randn(path[idx].shape, generator=gen)
+        hint = model.hint(path[idx] + jitter, bps[idx])
+        scale = (torch.rand(batch, generator=gen) >= P_NO_PATH).float()
+        pred = model(x_t, t, x0, mask, shape[idx], hint, scale)
+        loss = (pred - x0).square().mean()
+        return loss, {}
+
+    ema, history = train_loop(model, loss_fn, max_steps, max_minutes, lr=3e-4, log=log)
+    boxes = train_box_mlp(data, body, cfg.joints, seed=seed, log=log)
+    out = out or CHECKPOINT_DIR / f"stage1_{task}.pt"
+    png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 1 ({task}) training loss")
+    card = {
+        "task": task, "data_key": data.key, "episodes": len(ep), "steps": history[-1]["step"],
+        "train_seconds": history[-1]["seconds"], "final_loss": history[-1]["loss"],
+        "batch": batch, "seed": seed, "loss_png": png.name,
+        "parameters": sum(p.numel() for p in model.parameters()),
+        "box_mlp": boxes["metrics"],
+    }  # fmt: skip
+    save_checkpoint(out, "stage1", cfg.to_dict(), ema.model.state_dict(),
+                    {"box_mlp": boxes["state_dict"], "box_mlp_config": boxes["config"]},
+                    card)  # fmt: skip
+    (out.with_suffix(".history.json")).write_text(json.dumps(history))
+    return card
+
+
+def _seed_everything(seed: int) -> None:
+    np.random.seed(seed)
+    torch.manual_seed(seed)

@@ -1,0 +1,21 @@
+"""Load a trained Stage 2 checkpoint (EMA weights)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from models.stage2.model import MotionDenoiser, Stage2Config
+from models.training import CHECKPOINT_DIR, load_checkpoint
+
+
+def stage2_path() -> Path:
+    return CHECKPOINT_DIR / "stage2.pt"
+
+
+def load_stage2(path: Path) -> MotionDenoiser:
+    ck = load_checkpoint(path)
+    if ck.get("kind") != "stage2":
+        raise ValueError(f"{path} is not a Stage 2 checkpoint")
+    model = MotionDenoiser(Stage2Config.from_dict(ck["config"]))
+    model.load_state_dict(ck["state_dict"])
+    return model.eval()

@@ -1,0 +1,115 @@
+"""Train the Stage 2 full-body denoiser on captured motion windows.
+
+Condition: the key joints of the captured motion (plus noise augmentation, so that the model
+tolerates Stage 1's imperfect trajectories: per sample sigma ~ U(0, 3 cm) on positions, 2 sigma
+on the 6D entries) with a per-joint availability mask drawn from the tasks' key-joint sets
+(reach 35%, climb/contact 25%, sit 15%, all five 15%, a random subset 10%). The branch is off
+with p = 0.15: the base then learns the unconditional prior used by the single-stage baseline.
+
+Loss: x_0 MSE on normalized features + lambda_fk * mean squared FK joint-position error (m^2,
+divided by (10 cm)^2), which is what makes FK of the output land on the key joints.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from models.data.build import MotionData
+from models.data.windows import WindowSampler, feature_stats
+from models.diffusion.schedule import cosine_schedule
+from models.kinematics import fk
+from models.rotations import sixd_to_matrix
+from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, key_joint_features
+from models.stage2.model import MotionDenoiser, Stage2Config, motion_tensor, split_motion
+from models.training import CHECKPOINT_DIR, loss_png, save_checkpoint, train_loop
+
+LAMBDA_FK = 0.1
+P_NO_CONTROL = 0.15
+MASK_SETS = [
+    (0.35, TASK_KEY_JOINTS["reach"]),
+    (0.25, TASK_KEY_JOINTS["climb"]),
+    (0.15, TASK_KEY_JOINTS["sit"]),
+    (0.15, ALL_KEY_JOINTS),
+]
+
+
+def joint_masks(b: int, gen: torch.Generator) -> torch.Tensor:
+    """(B, 5) availability masks over ALL_KEY_JOINTS."""
+    out = torch.zeros(b, len(ALL_KEY_JOINTS))
+    u = torch.rand(b, generator=gen)
+    lo = 0.0
+    for p, names in MASK_SETS:
+        sel = (u >= lo) & (u < lo + p)
+        for n in names:
+            out[sel, ALL_KEY_JOINTS.index(n)] = 1.0
+        lo += p
+    rest = u >= lo
+    out[rest] = (torch.rand(int(rest.sum()), len(ALL_KEY_JOINTS), generator=gen) < 0.5).float()
+    return out
+
+
+def augment(feats: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+    sigma = 0.03 * torch.rand(feats.shape[0], 1, 1, 1, generator=gen)
+    noise = torch.randn(feats.shape, generator=gen) * sigma
+    noise[..., 3:] *= 2.0
+    return feats + noise
+
+
+def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 30000,
+                 batch: int = 32, seed: int = 0, out: Path | None = None, log=print) -> dict:  # fmt: skip
+    torch.manual_seed(seed)
+    cfg = Stage2Config()
+    model = MotionDenoiser(cfg)
+    stats = feature_stats(data, "train")
+    model.mean.copy_(torch.cat([stats["rot6d"]["mean"], stats["root"]["mean"],
+                                stats["contacts"]["mean"]]))  # fmt: skip
+    model.std.copy_(torch.cat([stats["rot6d"]["std"], stats["root"]["std"],
+                               stats["contacts"]["std"]]).clamp_min(1e-2))  # fmt: skip
+    sampler = WindowSampler(data, "train", mirror_prob=0.5)
+    gen = torch.Generator().manual_seed(seed)
+    # key-joint statistics from a few batches
+    with torch.no_grad():
+        ks = []
+        for _ in range(8):
+            b = sampler.sample(128, gen)
+            pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], b["offsets"][:, None])
+            ks.append(key_joint_features(pos, grot, ALL_KEY_JOINTS).flatten(-2).reshape(-1, 45))
+        k = torch.cat(ks)
+        model.key_mean.copy_(k.mean(0))
+        model.key_std.copy_(k.std(0).clamp_min(1e-2))
+    sched = cosine_schedule(cfg.diffusion_steps)
+    log(f"stage2 model: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters")
+
+    def loss_fn(step: int):
+        b = sampler.sample(batch, gen)
+        offsets = b["offsets"][:, None]
+        pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], offsets)
+        feats = augment(key_joint_features(pos, grot, ALL_KEY_JOINTS), gen)
+        mask = joint_masks(batch, gen)
+        x0 = model.normalize(motion_tensor(b["rot6d"], b["root"], b["contacts"]))
+        t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
+        noise = torch.randn(x0.shape, generator=gen)
+        x_t = sched.q_sample(x0, t, noise).float()
+        scale = (torch.rand(batch, generator=gen) >= P_NO_CONTROL).float()
+        pred = model(x_t, t, b["shape"], model.hint(feats, mask), scale)
+        mse = (pred - x0).square().mean()
+        rot6d, root, _ = split_motion(model.denormalize(pred))
+        p_hat, _ = fk(sixd_to_matrix(rot6d), root, offsets)
+        l_fk = (p_hat - pos).square().sum(-1).mean() / 0.01
+        return mse + LAMBDA_FK * l_fk, {"mse": float(mse.detach()), "fk": float(l_fk.detach())}
+
+    ema, history = train_loop(model, loss_fn, max_steps, max_minutes, lr=3e-4, log=log)
+    out = out or CHECKPOINT_DIR / "stage2.pt"
+    png = loss_png(history, out.with_suffix(".loss.png"), "Stage 2 training loss")
+    card = {
+        "data_key": data.key, "windows": len(sampler), "steps": history[-1]["step"],
+        "train_seconds": history[-1]["seconds"], "final_loss": history[-1]["loss"],
+        "batch": batch, "seed": seed, "loss_png": png.name, "lambda_fk": LAMBDA_FK,
+        "parameters": sum(p.numel() for p in model.parameters()),
+    }  # fmt: skip
+    save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
+    out.with_suffix(".history.json").write_text(json.dumps(history))
+    return card

@@ -1,0 +1,77 @@
+"""`goalmotion train stage1 | stage2`: train a model and write its checkpoint + JSON card."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import torch
+import typer
+
+from models.settings import get_settings
+
+app = typer.Typer(no_args_is_help=True, add_completion=False)
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+@app.command("stage1")
+def stage1(
+    task: Annotated[str, typer.Option(help="Key-joint set (DESIGN.md).")] = "reach",
+    minutes: Annotated[float, typer.Option(help="Wall-clock budget of the denoiser.")] = 70.0,
+    steps: Annotated[int, typer.Option(help="Step cap.")] = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+) -> None:
+    """Train the Stage 1 key-joint denoiser + box MLP on clutter episodes."""
+    from models.body import load_body
+    from models.data.build import build
+    from models.stage1.train import train_stage1
+
+    if task != "reach":
+        raise typer.BadParameter("only the reach task has training episodes so far", param_hint="--task")
+    torch.set_num_threads(threads)
+    s = get_settings()
+    data = build(s.mocap_dir, s.cache_dir)
+    card = train_stage1(data, load_body(s.body_dir), s.cache_dir, task, minutes, steps, batch,
+                        seed, out=out, log=_log)  # fmt: skip
+    print(json.dumps(card))
+
+
+@app.command("stage2")
+def stage2(
+    minutes: Annotated[float, typer.Option(help="Wall-clock budget.")] = 70.0,
+    steps: Annotated[int, typer.Option(help="Step cap.")] = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+) -> None:
+    """Train the Stage 2 full-body denoiser on captured windows."""
+    from models.data.build import build
+    from models.stage2.train import train_stage2
+
+    torch.set_num_threads(threads)
+    s = get_settings()
+    card = train_stage2(build(s.mocap_dir, s.cache_dir), minutes, steps, batch, seed, out=out,
+                        log=_log)
+    print(json.dumps(card))
+
+
+@app.command("start-pose")
+def start_pose() -> None:
+    """Pick the default standing start pose from the data (models/checkpoints/start_pose.json)."""
+    from models.data.build import build
+    from models.startpose import START_POSE_PATH, compute_start_pose
+
+    s = get_settings()
+    pose = compute_start_pose(build(s.mocap_dir, s.cache_dir))
+    START_POSE_PATH.parent.mkdir(parents=True, exist_ok=True)
+    START_POSE_PATH.write_text(json.dumps(pose) + "\n")
+    print(json.dumps(pose["source"]))
