@@ -48,8 +48,8 @@ _COMPONENT = {np.dtype(np.float32): _FLOAT, np.dtype(np.uint8): _UBYTE,
               np.dtype(np.uint16): _USHORT, np.dtype(np.uint32): _UINT}  # fmt: skip
 _TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 
-BODY_COLOR = (0.80, 0.60, 0.50, 1.0)
-SCENE_COLOR = (0.78, 0.77, 0.74, 1.0)
+BODY_COLOR = (0.30, 0.36, 0.46, 1.0)  # linear RGB: a slate-blue mannequin
+SCENE_COLOR = (0.60, 0.57, 0.52, 1.0)
 # Marker / path colours per key joint (the web client uses the same palette).
 JOINT_COLORS: dict[str, tuple[float, float, float, float]] = {
     "pelvis": (0.95, 0.75, 0.10, 1.0),

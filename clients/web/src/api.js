@@ -1,0 +1,90 @@
+// Thin client for the goalmotion HTTP API (v1). Errors are RFC 9457 problem+json: an
+// ApiError carries the problem's `detail` (for people), `code` and `field` (where to show it).
+
+export class ApiError extends Error {
+  constructor(status, problem) {
+    super(problem.detail || problem.title || `HTTP ${status}`);
+    this.status = status;
+    this.code = problem.code || "";
+    this.field = problem.field || "";
+    this.errors = problem.errors || [];
+    this.problem = problem;
+  }
+}
+
+async function request(method, url, { json, form, signal } = {}) {
+  const init = { method, headers: { Accept: "application/json" }, signal };
+  if (json !== undefined) {
+    init.headers["Content-Type"] = "application/json";
+    init.body = JSON.stringify(json);
+  } else if (form !== undefined) {
+    init.body = form;
+  }
+  let resp;
+  try {
+    resp = await fetch(url, init);
+  } catch (err) {
+    throw new ApiError(0, { detail: `The service is not reachable (${err.message}).`, code: "network" });
+  }
+  const text = await resp.text();
+  let body = null;
+  try {
+    body = text ? JSON.parse(text) : null;
+  } catch {
+    body = null;
+  }
+  if (!resp.ok) {
+    throw new ApiError(resp.status, body && typeof body === "object" ? body : { detail: text || resp.statusText });
+  }
+  return { status: resp.status, headers: resp.headers, body };
+}
+
+export const api = {
+  sampleScenes: async () => (await request("GET", "/v1/sample-scenes")).body,
+  useSampleScene: async (name) =>
+    (await request("POST", `/v1/sample-scenes/${encodeURIComponent(name)}`)).body,
+  uploadScene: async (file, upAxis = "y", scale = 1) => {
+    const form = new FormData();
+    form.append("file", file, file.name);
+    form.append("up_axis", upAxis);
+    form.append("scale", String(scale));
+    return (await request("POST", "/v1/scenes", { form })).body;
+  },
+  getScene: async (id) => (await request("GET", `/v1/scenes/${encodeURIComponent(id)}`)).body,
+  sceneMeshUrl: (scene) =>
+    (scene.links && (scene.links.mesh || scene.links["mesh.glb"])) ||
+    `/v1/scenes/${encodeURIComponent(scene.id)}/mesh.glb`,
+  submitJob: async (body) => (await request("POST", "/v1/jobs", { json: body })).body,
+  getJob: async (id) => (await request("GET", `/v1/jobs/${encodeURIComponent(id)}`)).body,
+  motionUrl: (id, ext, sample = 0) =>
+    `/v1/jobs/${encodeURIComponent(id)}/motion.${ext}` + (sample ? `?sample=${sample}` : ""),
+  motionJson: async (id, sample = 0) => (await request("GET", api.motionUrl(id, "json", sample))).body,
+  eventsUrl: (id) => `/v1/jobs/${encodeURIComponent(id)}/events`,
+};
+
+// Where in the form an API error belongs: problem `field` / `errors[].loc` -> a UI key
+// (`scene`, `task`, `start`, `goals.<i>`, `frames`, `samples`, `seed`, `body`, `general`).
+export function errorTargets(err) {
+  const paths = [];
+  if (err.field) paths.push(String(err.field));
+  for (const e of err.errors || []) {
+    const loc = [...(e.loc || [])];
+    if (loc.length > 1 && loc[0] === "body") loc.shift(); // FastAPI: ["body", "goals", 0, ...]
+    if (loc.length) paths.push(loc.join("."));
+  }
+  const out = [];
+  for (const p of paths) {
+    const m = /^goals(?:\[(\d+)\]|\.(\d+))?/.exec(p);
+    let key = "general";
+    if (m) key = (m[1] ?? m[2]) !== undefined ? `goals.${m[1] ?? m[2]}` : "goals";
+    else if (/^(scene_id|scene|file|up_axis|scale)/.test(p)) key = "scene";
+    else if (/^task/.test(p)) key = "task";
+    else if (/^start/.test(p)) key = "start";
+    else if (/^(frames|duration)/.test(p)) key = "frames";
+    else if (/^samples/.test(p)) key = "samples";
+    else if (/^seed/.test(p)) key = "seed";
+    else if (/^(body|height)/.test(p)) key = "body";
+    if (!out.includes(key)) out.push(key);
+  }
+  return out.length ? out : ["general"];
+}

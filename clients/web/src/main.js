@@ -1,0 +1,585 @@
+// goalmotion web client: pick / upload a scene, place start and goals, submit a job, follow
+// its progress (SSE), then play the motion (motion.glb) in the scene.
+import "./style.css";
+import { api, ApiError, errorTargets } from "./api.js";
+import { Viewer, jointColor } from "./viewer.js";
+
+const FPS = 30;
+const TASK_GOALS = {
+  reach: ["right_wrist"],
+  sit: ["pelvis", "left_wrist", "right_wrist"],
+  climb: ["left_wrist", "right_wrist", "left_foot", "right_foot"],
+  contact: ["left_wrist", "right_wrist", "left_foot", "right_foot"],
+};
+// A goal placed by clicking a surface sits this far off it (joint centre, not skin surface).
+const SURFACE_OFFSET = { pelvis: 0.1, left_wrist: 0.04, right_wrist: 0.04, left_foot: 0.05, right_foot: 0.05 };
+const STAGE_SPAN = { validate: [0, 0.05], stage1: [0.05, 0.5], stage2: [0.5, 0.9], metrics: [0.9, 1] };
+const TERMINAL = new Set(["succeeded", "failed", "canceled"]);
+
+const $ = (sel) => document.querySelector(sel);
+const pretty = (name) => name.replace("_", " ");
+const fmt = (v, d = 2) => (typeof v === "number" ? v.toFixed(d) : "–");
+
+const state = {
+  scene: null, // scene resource
+  task: "reach",
+  start: null, // {position: [x, y, z], facing_deg}
+  goals: [], // {joint, position, frame}
+  active: "start", // what a click places: "start" | joint name
+  job: null,
+  motion: null,
+  sample: 0,
+  submittedAt: 0,
+  firstFrameMs: null,
+  previewMs: null,
+  status: "idle",
+  events: null,
+};
+
+const viewer = new Viewer($("#canvas"));
+
+// ------------------------------------------------------------------ errors next to fields
+function clearErrors(prefix = "") {
+  for (const el of document.querySelectorAll("[data-error]")) {
+    if (!prefix || el.dataset.error.startsWith(prefix)) {
+      el.textContent = "";
+      el.closest(".field, li")?.classList.remove("invalid");
+    }
+  }
+}
+
+function showError(err, fallback = "general") {
+  const detail = err instanceof ApiError || err?.detail ? err.detail || err.message : String(err?.message ?? err);
+  const targets = err instanceof ApiError ? errorTargets(err) : [fallback];
+  for (let key of targets) {
+    if (key === "general" && fallback !== "general") key = fallback;
+    let el = document.querySelector(`[data-error="${key}"]`);
+    if (!el && key.startsWith("goals.")) el = document.querySelector('[data-error="goals"]');
+    el = el || document.querySelector('[data-error="general"]');
+    el.textContent = detail;
+    el.closest(".field, li")?.classList.add("invalid");
+  }
+}
+
+// ------------------------------------------------------------------ scenes
+async function loadSampleList() {
+  const select = $("#scene-select");
+  try {
+    const list = await api.sampleScenes();
+    const items = Array.isArray(list) ? list : list.scenes || list.items || [];
+    select.innerHTML = '<option value="">— choose a scene —</option>';
+    for (const s of items) {
+      const opt = document.createElement("option");
+      opt.value = s.name;
+      const tris = s.triangles ? ` · ${Math.round(s.triangles / 1000)}k tris` : "";
+      opt.textContent = `${s.title || s.name}${tris}`;
+      opt.dataset.title = s.title || s.name;
+      opt.title = s.good_for || "";
+      select.append(opt);
+    }
+  } catch (err) {
+    select.innerHTML = '<option value="">(no sample scenes)</option>';
+    showError(err, "scene");
+  }
+}
+
+function setSceneInfo(text) {
+  $("#scene-info").textContent = text;
+}
+
+function describeScene(scene, title) {
+  const b = scene.bounds;
+  const size = b ? b[1].map((v, i) => (v - b[0][i]).toFixed(1)).join(" × ") + " m" : "";
+  const tris = scene.triangles ? `${scene.triangles.toLocaleString()} triangles` : "";
+  const status = scene.status === "ready" ? "" : scene.status === "failed" ? "build failed" : "preparing…";
+  return [title, size, tris, status].filter(Boolean).join(" · ");
+}
+
+// A scene is built on a worker (SDF grid, floor): poll until it is ready or failed.
+async function waitSceneReady(scene, title) {
+  let s = scene;
+  while (s.status === "processing") {
+    await new Promise((r) => setTimeout(r, 400));
+    if (state.scene?.id !== scene.id) return s; // another scene was picked meanwhile
+    s = await api.getScene(scene.id);
+  }
+  if (state.scene?.id !== scene.id) return s;
+  state.scene = s;
+  setSceneInfo(describeScene(s, title));
+  if (s.status === "failed") {
+    throw new ApiError(422, { ...(s.error || {}), detail: s.error?.detail || "The scene could not be built.", field: "scene" });
+  }
+  if (typeof s.floor?.y === "number") viewer.setFloor(s.floor.y);
+  return s;
+}
+
+async function useScene(promise, title) {
+  clearErrors("scene");
+  setSceneInfo("Loading the scene…");
+  resetResult();
+  try {
+    const scene = await promise;
+    state.scene = scene;
+    state.start = null;
+    state.goals = [];
+    state.active = "start";
+    await viewer.setScene(api.sceneMeshUrl(scene), scene.floor?.y ?? null);
+    setSceneInfo(describeScene(scene, title));
+    renderPlacement();
+    state.sceneReady = waitSceneReady(scene, title);
+    await state.sceneReady;
+  } catch (err) {
+    if (!state.scene) setSceneInfo("");
+    showError(err, "scene");
+  }
+}
+
+$("#scene-select").addEventListener("change", (e) => {
+  const opt = e.target.selectedOptions[0];
+  if (e.target.value) useScene(api.useSampleScene(e.target.value), opt.dataset.title || e.target.value);
+});
+
+$("#scene-upload").addEventListener("click", () => {
+  const file = $("#scene-file").files[0];
+  if (!file) {
+    showError({ detail: "Choose a mesh file to upload first." }, "scene");
+    return;
+  }
+  $("#scene-select").value = "";
+  useScene(api.uploadScene(file, $("#scene-up").value, Number($("#scene-scale").value) || 1), file.name);
+});
+
+// ------------------------------------------------------------------ task, start, goals
+function setActive(what) {
+  state.active = what;
+  renderPlacement();
+}
+
+function renderPlacement() {
+  const tools = $("#place-tools");
+  tools.innerHTML = "";
+  const items = ["start", ...TASK_GOALS[state.task]];
+  for (const item of items) {
+    const b = document.createElement("button");
+    b.type = "button";
+    b.className = "chip" + (state.active === item ? " active" : "");
+    b.setAttribute("role", "radio");
+    b.setAttribute("aria-checked", String(state.active === item));
+    b.dataset.place = item;
+    const placed = item === "start" ? !!state.start : state.goals.some((g) => g.joint === item);
+    const dot = item === "start" ? "#2a7fff" : `#${jointColor(item).toString(16).padStart(6, "0")}`;
+    b.innerHTML = `<i style="background:${dot}"></i>${item === "start" ? "start" : pretty(item)}${placed ? " ✓" : ""}`;
+    b.addEventListener("click", () => setActive(item));
+    tools.append(b);
+  }
+  const hint = !state.scene
+    ? "Pick a scene first."
+    : state.active === "start"
+      ? "Click the floor to place the start; drag while holding to set the facing."
+      : `Click a surface to place the ${pretty(state.active)} goal. Drag a sphere to move it.`;
+  $("#place-hint").textContent = hint;
+
+  const list = $("#goal-list");
+  list.innerHTML = "";
+  if (state.start) {
+    const li = document.createElement("li");
+    const p = state.start.position;
+    li.innerHTML = `<i style="background:#2a7fff"></i><b>start</b> <code>${fmt(p[0])}, ${fmt(p[2])}</code> · ${Math.round(state.start.facing_deg)}°`;
+    list.append(li);
+  }
+  state.goals.forEach((g, i) => {
+    const li = document.createElement("li");
+    li.dataset.goal = String(i);
+    li.innerHTML =
+      `<i style="background:#${jointColor(g.joint).toString(16).padStart(6, "0")}"></i><b>${pretty(g.joint)}</b> ` +
+      `<code>${g.position.map((v) => fmt(v)).join(", ")}</code>` +
+      `<label class="frame">frame <input type="number" min="1" step="1" placeholder="last" value="${g.frame ?? ""}"></label>` +
+      `<button type="button" class="remove" aria-label="Remove goal">×</button>` +
+      `<small class="error" data-error="goals.${i}" role="alert"></small>`;
+    li.querySelector("input").addEventListener("change", (e) => {
+      g.frame = e.target.value === "" ? null : Math.round(Number(e.target.value));
+    });
+    li.querySelector(".remove").addEventListener("click", () => {
+      state.goals.splice(i, 1);
+      renderPlacement();
+    });
+    list.append(li);
+  });
+  $("#facing").value = state.start ? Math.round(state.start.facing_deg) : $("#facing").value;
+  viewer.setMarkers(state.goals, state.start);
+}
+
+$("#task").addEventListener("change", (e) => {
+  state.task = e.target.value;
+  const allowed = TASK_GOALS[state.task];
+  state.goals = state.goals.filter((g) => allowed.includes(g.joint));
+  if (state.active !== "start" && !allowed.includes(state.active)) state.active = allowed[0];
+  clearErrors("task");
+  renderPlacement();
+});
+
+$("#facing").addEventListener("change", (e) => {
+  if (state.start) {
+    state.start.facing_deg = Number(e.target.value) || 0;
+    renderPlacement();
+  }
+});
+
+function goalPosition(hit, joint) {
+  const off = SURFACE_OFFSET[joint] ?? 0.04;
+  const p = hit.point.clone().addScaledVector(hit.normal, off);
+  return [p.x, p.y, p.z].map((v) => Math.round(v * 1000) / 1000);
+}
+
+function placeGoal(joint, position) {
+  const existing = state.goals.find((g) => g.joint === joint);
+  if (existing) existing.position = position;
+  else state.goals.push({ joint, position, frame: null });
+  // next unplaced goal joint, if any
+  const next = TASK_GOALS[state.task].find((j) => !state.goals.some((g) => g.joint === j));
+  if (next) state.active = next;
+  clearErrors("goals");
+  renderPlacement();
+}
+
+// Pointer handling. Registered before OrbitControls so a drag on a marker (or a start drag)
+// can switch the controls off before they see the event.
+const canvas = $("#canvas");
+let drag = null; // {kind: "goal" | "start", index?, x0, y0}
+let down = null;
+canvas.addEventListener("pointerdown", (e) => {
+  if (e.button !== 0 || !state.scene) return;
+  down = { x: e.clientX, y: e.clientY };
+  const marker = viewer.pickMarker(e.clientX, e.clientY);
+  if (marker?.startsWith("goal:")) {
+    drag = { kind: "goal", index: Number(marker.slice(5)) };
+  } else if (state.active === "start" || marker === "start") {
+    const hit = viewer.pick(e.clientX, e.clientY, { floorOnly: true });
+    if (!hit) return;
+    const facing = state.start ? state.start.facing_deg : Number($("#facing").value) || 0;
+    state.start = { position: [hit.point.x, viewer.floorY, hit.point.z].map((v) => Math.round(v * 1000) / 1000), facing_deg: facing };
+    drag = { kind: "start" };
+    clearErrors("start");
+    renderPlacement();
+  }
+  if (drag) {
+    viewer.controls.enabled = false;
+    canvas.setPointerCapture(e.pointerId);
+  }
+});
+
+canvas.addEventListener("pointermove", (e) => {
+  if (!drag) return;
+  if (drag.kind === "goal") {
+    const g = state.goals[drag.index];
+    const hit = viewer.pick(e.clientX, e.clientY);
+    if (g && hit) {
+      g.position = goalPosition(hit, g.joint);
+      viewer.setMarkers(state.goals, state.start);
+    }
+  } else if (drag.kind === "start") {
+    const hit = viewer.pick(e.clientX, e.clientY, { floorOnly: true });
+    const p = state.start.position;
+    if (hit && Math.hypot(hit.point.x - p[0], hit.point.z - p[2]) > 0.15) {
+      state.start.facing_deg = Math.round((Math.atan2(hit.point.x - p[0], hit.point.z - p[2]) * 180) / Math.PI);
+      viewer.setMarkers(state.goals, state.start);
+      $("#facing").value = state.start.facing_deg;
+    }
+  }
+});
+
+canvas.addEventListener("pointerup", (e) => {
+  const wasDrag = drag;
+  drag = null;
+  viewer.controls.enabled = true;
+  if (wasDrag) {
+    if (wasDrag.kind === "start" && state.active === "start") state.active = TASK_GOALS[state.task][0];
+    renderPlacement();
+    return;
+  }
+  if (!down || Math.hypot(e.clientX - down.x, e.clientY - down.y) > 5) return; // an orbit
+  down = null;
+  if (state.active !== "start" && state.scene) {
+    const hit = viewer.pick(e.clientX, e.clientY);
+    if (hit) placeGoal(state.active, goalPosition(hit, state.active));
+  }
+});
+
+viewer.enableControls();
+
+// ------------------------------------------------------------------ submit and progress
+function request() {
+  return {
+    scene_id: state.scene?.id,
+    task: state.task,
+    start: state.start ? { position: state.start.position, facing_deg: state.start.facing_deg } : undefined,
+    goals: state.goals.map((g) => ({ joint: g.joint, position: g.position, frame: g.frame })),
+    body: { height_m: Number($("#height").value) || 1.7 },
+    frames: Math.round((Number($("#duration").value) || 4) * FPS),
+    samples: Math.round(Number($("#samples").value) || 1),
+    seed: Math.round(Number($("#seed").value) || 0),
+  };
+}
+
+function setProgress(frac, label) {
+  $("#progress").hidden = false;
+  $("#progress .fill").style.width = `${Math.round(Math.max(0, Math.min(1, frac)) * 100)}%`;
+  $("#progress .label").textContent = label;
+  $("#status-chip").hidden = false;
+  $("#status-chip").textContent = label;
+}
+
+function localChecks() {
+  clearErrors();
+  let ok = true;
+  if (!state.scene) {
+    showError({ detail: "Pick a sample scene or upload a mesh first." }, "scene");
+    ok = false;
+  }
+  if (!state.start) {
+    showError({ detail: "Click the floor to place the start." }, "start");
+    ok = false;
+  }
+  if (!state.goals.length) {
+    showError({ detail: `Click a surface to place the ${pretty(TASK_GOALS[state.task][0])} goal.` }, "goals");
+    ok = false;
+  }
+  return ok;
+}
+
+$("#submit").addEventListener("click", submit);
+
+async function submit() {
+  if (!localChecks()) return;
+  state.events?.close();
+  resetResult();
+  $("#submit").disabled = true;
+  setProgress(0, "Submitting…");
+  state.submittedAt = performance.now();
+  state.firstFrameMs = null;
+  state.previewMs = null;
+  state.status = "submitting";
+  try {
+    if (state.scene.status !== "ready") {
+      setProgress(0, "Waiting for the scene to be ready…");
+      await state.sceneReady;
+      if (state.scene.status !== "ready") throw new ApiError(409, { detail: "The scene is not ready.", field: "scene" });
+    }
+    const job = await api.submitJob(request());
+    state.job = job;
+    state.status = job.status || "queued";
+    setProgress(0.01, `Queued (job ${job.id.slice(0, 8)})`);
+    follow(job.id);
+  } catch (err) {
+    state.status = "idle";
+    $("#submit").disabled = false;
+    $("#progress").hidden = true;
+    $("#status-chip").hidden = true;
+    showError(err);
+  }
+}
+
+function handleEvent(type, data) {
+  if (!data || typeof data !== "object") return;
+  const status = data.status || (TERMINAL.has(type) ? type : null);
+  const preview = data.preview || data.key_joints;
+  if (preview && state.previewMs === null) {
+    viewer.setPreview(preview);
+    state.previewMs = performance.now() - state.submittedAt;
+  }
+  const stage = data.stage;
+  let frac = typeof data.fraction === "number" ? data.fraction : typeof data.progress === "number" ? data.progress : null;
+  if (frac === null && stage && STAGE_SPAN[stage] && data.total) {
+    const [a, b] = STAGE_SPAN[stage];
+    frac = a + ((b - a) * (data.step || 0)) / data.total;
+  }
+  if (frac !== null) {
+    const label = stage ? `${stage === "stage1" ? "Stage 1: key joints" : stage === "stage2" ? "Stage 2: full body" : stage} · ${Math.round(frac * 100)}%` : `${Math.round(frac * 100)}%`;
+    setProgress(frac, label);
+  } else if (status === "running") {
+    setProgress(0.02, "Running…");
+  } else if (status === "queued" && type === "requeued") {
+    setProgress(0.01, "Requeued (a worker stopped)…");
+  }
+  if (status && TERMINAL.has(status)) finish();
+}
+
+function follow(id) {
+  const es = new EventSource(api.eventsUrl(id));
+  state.events = es;
+  const onMessage = (ev) => {
+    let data = null;
+    try {
+      data = JSON.parse(ev.data);
+    } catch {
+      return;
+    }
+    handleEvent(ev.type, data);
+  };
+  for (const t of ["message", "queued", "started", "requeued", "progress", "preview", "succeeded", "failed", "canceled"]) {
+    es.addEventListener(t, onMessage);
+  }
+  es.onerror = () => {
+    if (es.readyState === EventSource.CLOSED) poll(id);
+  };
+  // Belt and braces: also poll the job now and then (an SSE stream can be cut by proxies).
+  state.poller = setInterval(() => poll(id), 2000);
+}
+
+async function poll(id) {
+  if (!state.job || state.job.id !== id || TERMINAL.has(state.status)) return;
+  try {
+    const job = await api.getJob(id);
+    if (TERMINAL.has(job.status)) finish(job);
+    else if (job.status === "running" && job.progress) handleEvent("progress", job.progress);
+  } catch {
+    /* transient; SSE or the next poll will tell */
+  }
+}
+
+let finishing = false;
+async function finish(jobIn) {
+  if (finishing || TERMINAL.has(state.status)) return;
+  finishing = true;
+  try {
+    clearInterval(state.poller);
+    state.events?.close();
+    const job = jobIn || (await api.getJob(state.job.id));
+    state.job = job;
+    state.status = job.status;
+    $("#submit").disabled = false;
+    if (job.status !== "succeeded") {
+      setProgress(1, job.status === "failed" ? "Failed" : "Canceled");
+      $("#progress").classList.add("failed");
+      const problem = job.error || job.problem || { detail: `The job ${job.status}.` };
+      showError(new ApiError(422, problem));
+      return;
+    }
+    setProgress(1, "Loading the motion…");
+    await showSample(0);
+    const samples = Array.isArray(job.samples) ? job.samples.length : Number(job.samples) || 1;
+    const sel = $("#sample-select");
+    sel.innerHTML = "";
+    for (let i = 0; i < samples; i++) sel.add(new Option(`#${i + 1}${i === 0 ? " (best)" : ""}`, String(i)));
+    $("#sample-field").hidden = samples <= 1;
+  } catch (err) {
+    showError(err);
+  } finally {
+    finishing = false;
+  }
+}
+
+$("#sample-select").addEventListener("change", (e) => showSample(Number(e.target.value)));
+
+async function showSample(k) {
+  const id = state.job.id;
+  state.sample = k;
+  const [motion] = await Promise.all([api.motionJson(id, k), viewer.setMotion(api.motionUrl(id, "glb", k))]);
+  state.motion = motion;
+  if (k === 0 && motion.positions) viewer.frameMotion(motion.positions);
+  if (motion.key_joints) viewer.setPreview(motion.key_joints);
+  viewer.previewGroup.visible = $("#show-paths").checked;
+  renderMetrics(motion);
+  $("#dl-glb").href = api.motionUrl(id, "glb", k);
+  $("#dl-bvh").href = api.motionUrl(id, "bvh", k);
+  $("#dl-json").href = api.motionUrl(id, "json", k);
+  $("#sec-result").hidden = false;
+  $("#timeline").hidden = false;
+  const frames = motion.frames || Math.round(viewer.duration() * FPS) + 1;
+  $("#scrub").max = String(frames - 1);
+  setPlaying(true);
+}
+
+function renderMetrics(motion) {
+  const m = motion.metrics || {};
+  const dist = Array.isArray(m.dist_to_goal_m) ? m.dist_to_goal_m : [m.dist_to_goal_m];
+  const goals = motion.goals || [];
+  const rows = [];
+  dist.forEach((d, i) => rows.push([`${pretty(goals[i]?.joint ?? "goal")} to goal`, `${fmt(d * 100, 1)} cm`]));
+  rows.push(["max penetration", `${fmt((m.max_penetration_m ?? NaN) * 100, 1)} cm`]);
+  rows.push(["frames in collision", `${fmt((m.collision_frame_ratio ?? NaN) * 100, 1)} %`]);
+  rows.push(["foot skating", `${fmt((m.foot_skating_ratio ?? NaN) * 100, 1)} %`]);
+  const secs = m.seconds && typeof m.seconds === "object" ? m.seconds.total : m.seconds;
+  if (typeof secs === "number") rows.push(["generation time", `${fmt(secs, 1)} s`]);
+  if (state.firstFrameMs !== null) rows.push(["submit → first frame", `${fmt(state.firstFrameMs / 1000, 1)} s`]);
+  $("#metrics").innerHTML = rows.map(([k, v]) => `<tr><th>${k}</th><td>${v}</td></tr>`).join("");
+}
+
+function resetResult() {
+  viewer.clearMotion();
+  viewer.setPreview({});
+  $("#sec-result").hidden = true;
+  $("#timeline").hidden = true;
+  $("#progress").hidden = true;
+  $("#progress").classList.remove("failed");
+  $("#status-chip").hidden = true;
+  state.motion = null;
+}
+
+viewer.onFirstCharacterFrame = () => {
+  if (state.firstFrameMs === null && state.submittedAt) {
+    state.firstFrameMs = performance.now() - state.submittedAt;
+    $("#progress .label").textContent = `Done in ${(state.firstFrameMs / 1000).toFixed(1)} s`;
+    $("#status-chip").hidden = true;
+    if (state.motion) renderMetrics(state.motion);
+  }
+};
+
+// ------------------------------------------------------------------ timeline
+function setPlaying(on) {
+  viewer.playing = on;
+  $("#play").textContent = on ? "❚❚" : "▶";
+  $("#play").setAttribute("aria-label", on ? "Pause" : "Play");
+}
+$("#play").addEventListener("click", () => setPlaying(!viewer.playing));
+$("#scrub").addEventListener("input", (e) => {
+  setPlaying(false);
+  viewer.setTime(Number(e.target.value) / FPS);
+});
+$("#show-paths").addEventListener("change", (e) => {
+  viewer.previewGroup.visible = e.target.checked;
+});
+viewer.onFrame = (t, duration) => {
+  const f = Math.round(t * FPS);
+  if (document.activeElement !== $("#scrub")) $("#scrub").value = String(f);
+  $("#time").textContent = `${t.toFixed(2)} / ${duration.toFixed(2)} s`;
+};
+
+// ------------------------------------------------------------------ legend + debug hook
+$("#legend").innerHTML = [["start", "#2a7fff"], ...["pelvis", "right_wrist", "left_wrist", "right_foot", "left_foot"].map((j) => [pretty(j), `#${jointColor(j).toString(16).padStart(6, "0")}`])]
+  .map(([n, c]) => `<span><i style="background:${c}"></i>${n}</span>`)
+  .join("");
+
+// A small hook for tests and the curious (window.__goalmotion).
+window.__goalmotion = {
+  state: () => ({
+    sceneId: state.scene?.id ?? null,
+    task: state.task,
+    start: state.start,
+    goals: state.goals,
+    jobId: state.job?.id ?? null,
+    status: state.status,
+    loaded: !!viewer.character,
+    frames: state.motion?.frames ?? null,
+    duration: viewer.duration(),
+    firstFrameMs: state.firstFrameMs,
+    previewMs: state.previewMs,
+    previewPaths: viewer.previewGroup.children.length,
+  }),
+  sceneBox: () => (viewer.sceneBox ? { min: viewer.sceneBox.min.toArray(), max: viewer.sceneBox.max.toArray(), floorY: viewer.floorY } : null),
+  worldToClient: (p) => viewer.worldToClient(p),
+  setTime: (t) => {
+    setPlaying(false);
+    viewer.setTime(t);
+  },
+  play: () => setPlaying(true),
+  time: () => (viewer.action ? viewer.action.time : null),
+  jointWorldPosition: (name) => viewer.jointWorldPosition(name),
+  frame: (center, radius) => {
+    const c = center.map(Number);
+    viewer.frame({ getCenter: (v) => v.set(...c), getSize: (v) => v.set(radius, radius, radius) });
+  },
+};
+
+loadSampleList();
+renderPlacement();

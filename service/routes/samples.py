@@ -1,0 +1,180 @@
+"""Sample scenes (the meshes shipped in `../shared/data/scenes/`) and scene meshes for viewers.
+
+- `GET /v1/sample-scenes`: the sample scenes a client can pick.
+- `POST /v1/sample-scenes/{name}`: make a sample a scene resource, exactly as if its file had
+  been uploaded to `POST /v1/scenes` (same content address, same build on a worker).
+- `GET /v1/scenes/{scene_id}/mesh.glb`: the scene's canonical geometry (meters, +Y up, after
+  ingest) as a small binary glTF, decimated if large: what the web client draws and picks on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import anyio
+from fastapi import APIRouter, Depends
+from fastapi.responses import JSONResponse, Response
+from pydantic import BaseModel, Field
+
+from models.scene.errors import SceneError
+from models.scene.ingest import ingest
+from service import problems
+from service.context import ServiceContext, get_ctx
+from service.problems import ProblemError
+from service.routes.scenes import SCENE_ID, load_scene_record, scene_resource
+from service.schemas import SceneResource
+from service.state import encode_fields, now
+from worker.jobs import load_staged_mesh, stage_mesh
+
+router = APIRouter(tags=["scenes"])
+GLB_MEDIA_TYPE = "model/gltf-binary"
+
+
+@dataclass(frozen=True)
+class Sample:
+    folder: str
+    file: str
+    title: str
+    good_for: str
+    up_axis: str = "y"
+
+
+SAMPLES: tuple[Sample, ...] = (
+    Sample("polyhaven_wooden_table_02", "wooden_table_02_1k.gltf", "Wooden table",
+           "reach onto / across a table"),
+    Sample("polyhaven_sofa_03", "sofa_03_1k.gltf", "Sofa", "sit; hands on armrests"),
+    Sample("habitat_chair", "chair.glb", "Chair", "sit (no armrests)"),
+    Sample("polyhaven_painted_wooden_stool", "painted_wooden_stool_1k.gltf", "Stool",
+           "sit without backrest, step up"),
+    Sample("polyhaven_wooden_bookshelf_worn", "wooden_bookshelf_worn_1k.gltf", "Bookshelf",
+           "hand to a point on a shelf"),
+    Sample("polyhaven_painted_wooden_cabinet", "painted_wooden_cabinet_1k.gltf", "Cabinet",
+           "reach top / handles"),
+    Sample("polyhaven_painted_wooden_cabinet_02", "painted_wooden_cabinet_02_1k.gltf",
+           "Tall cabinet", "overhead reach (top out of reach)"),
+    Sample("habitat_fridge", "fridge_assembled_closed_yup.glb", "Fridge", "reach handles / top"),
+    Sample("adept_kitchen", "adept_kitchen_assembled_visual_yup.glb", "Kitchen",
+           "reach in clutter: wall cabinets, microwave, counter"),
+    Sample("drake_furnished_living_room_composite", "furnished_living_room_geometry_yup.glb",
+           "Furnished living room", "reach in clutter, sit"),
+    Sample("drake_living_room_shell", "living_room.gltf", "Living room (walls)",
+           "walls, door, ceiling"),
+    Sample("habitat_simple_room", "simple_room.glb", "Simple room (Z-up source)", "smoke test",
+           up_axis="z"),
+    Sample("recast_nav_test", "nav_test.obj", "Navigation test level",
+           "stairs, ramps, ledges (large)"),
+    Sample("recast_dungeon", "dungeon.obj", "Dungeon", "many staircases (large)"),
+)  # fmt: skip
+BY_NAME = {s.folder: s for s in SAMPLES}
+
+
+class SampleScene(BaseModel):
+    name: str = Field(description="Folder name under the shared scenes directory; POST it.")
+    title: str = Field(description="A short human title.")
+    good_for: str = Field(description="What the scene is good for.")
+    file: str = Field(description="The mesh file that is ingested.")
+    up_axis: str = Field(description="Up axis the file is ingested with.")
+    available: bool = Field(description="The file exists on this server.")
+
+
+def _path(sample: Sample):
+    from models.settings import get_settings
+
+    return get_settings().scenes_dir / sample.folder / sample.file
+
+
+@router.get(
+    "/v1/sample-scenes", operation_id="list_sample_scenes", response_model=list[SampleScene],
+    summary="Sample scenes shipped with the server",
+)
+async def list_sample_scenes(ctx: ServiceContext = Depends(get_ctx)):
+    """The meshes in the shared scenes folder that `POST /v1/sample-scenes/{name}` turns into
+    scene resources. Only those whose file exists on this server are listed."""
+    out = []
+    for s in SAMPLES:
+        path = _path(s)
+        if path.exists():
+            out.append(SampleScene(name=s.folder, title=s.title, good_for=s.good_for, file=s.file,
+                                   up_axis=s.up_axis, available=True))  # fmt: skip
+    return out
+
+
+@router.post(
+    "/v1/sample-scenes/{name}", status_code=201, operation_id="use_sample_scene",
+    response_model=SceneResource, response_model_exclude_none=True,
+    summary="Make a sample scene a scene resource",
+    responses={200: {"description": "Already a scene: the existing resource.",
+                     "model": SceneResource},
+               **problems.responses(404, 422)},
+)  # fmt: skip
+async def use_sample_scene(name: str, ctx: ServiceContext = Depends(get_ctx)):
+    """Ingest a sample scene as if its file had been uploaded: 201 with a `processing` scene
+    (a worker builds it), or 200 with the existing resource."""
+    sample = BY_NAME.get(name)
+    path = _path(sample) if sample else None
+    if sample is None or not path.exists():
+        raise ProblemError(404, "sample_scene_not_found",
+                           f"no sample scene {name!r}; GET /v1/sample-scenes lists them",
+                           field="scene")  # fmt: skip
+    try:
+        mesh = await anyio.to_thread.run_sync(ingest, path, ctx.scenes.cache.config,
+                                              sample.up_axis, 1.0)  # fmt: skip
+    except SceneError as e:
+        raise ProblemError(e.status, e.code, e.detail, field="scene") from None
+    scene_id = mesh.key
+    key = ctx.keys.scene(scene_id)
+    headers = {"Location": f"/v1/scenes/{scene_id}"}
+    existing = await load_scene_record(ctx, scene_id)
+    if existing and existing.get("status") in ("processing", "ready"):
+        return JSONResponse(scene_resource(scene_id, existing), status_code=200, headers=headers)
+    if not await ctx.aredis.hsetnx(key, "status", "processing") and not existing:
+        rec = await load_scene_record(ctx, scene_id)  # a concurrent request won
+        return JSONResponse(scene_resource(scene_id, rec or {}), status_code=200, headers=headers)
+    source = {**mesh.source, "sample": name}
+    rec = {"status": "processing", "created_at": now(), "source": source,
+           "triangles": len(mesh.faces), "bounds": mesh.bounds.tolist()}  # fmt: skip
+    await ctx.aredis.hdel(key, "error")
+    await ctx.aredis.hset(key, mapping=encode_fields(rec))
+    await anyio.to_thread.run_sync(stage_mesh, ctx.store, mesh)
+    s = ctx.settings
+    await anyio.to_thread.run_sync(lambda: ctx.scenes_queue.enqueue_call(
+        "worker.jobs.build_scene", args=(scene_id,), job_id=f"scene-{scene_id}",
+        timeout=s.job_timeout_s, result_ttl=60, failure_ttl=24 * 3600))  # fmt: skip
+    return JSONResponse(scene_resource(scene_id, rec), status_code=201, headers=headers)
+
+
+@router.get(
+    "/v1/scenes/{scene_id}/mesh.glb", operation_id="get_scene_mesh",
+    summary="The scene's canonical mesh as binary glTF",
+    response_class=Response,
+    responses={200: {"content": {GLB_MEDIA_TYPE: {}}, "description": "Binary glTF 2.0."},
+               **problems.responses(404)},
+)  # fmt: skip
+async def get_scene_mesh(scene_id: str, ctx: ServiceContext = Depends(get_ctx)):
+    """Geometry after ingest (meters, +Y up; decimated to at most 60,000 triangles), for
+    display and picking. Available while the scene is still `processing`."""
+    rec = await load_scene_record(ctx, scene_id) if SCENE_ID.match(scene_id) else None
+    if rec is None:
+        raise ProblemError(404, "scene_not_found", f"no scene {scene_id}; upload it with "
+                           "POST /v1/scenes")  # fmt: skip
+
+    def build() -> bytes | None:
+        from models.gltf import scene_to_glb
+
+        # A ready scene is in the cache; a processing one is still staged (a build may finish
+        # in between, so try both, in the likelier order first).
+        loaders = [lambda: ctx.scenes.get(scene_id), lambda: load_staged_mesh(ctx.store, scene_id)]
+        if rec.get("status") != "ready":
+            loaders.reverse()
+        for load in loaders:
+            mesh = load()
+            if mesh is not None:
+                return scene_to_glb(mesh)
+        return None
+
+    data = await anyio.to_thread.run_sync(build)
+    if data is None:
+        raise ProblemError(404, "scene_not_found", f"the mesh of scene {scene_id} is gone "
+                           "(its build failed); upload it again")  # fmt: skip
+    return Response(data, media_type=GLB_MEDIA_TYPE,
+                    headers={"Cache-Control": "public, max-age=86400, immutable"})
