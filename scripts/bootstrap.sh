@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Create .venv (Python 3.11) and install the project with its pinned dependencies.
-# Re-running is cheap: pip only installs what changed in pyproject.toml.
+# Create .venv (Python 3.11) and install the project with its pinned dependencies, then build
+# the web client (scripts/build_web.sh). Re-running is cheap: both only redo what changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3.11}
@@ -13,3 +13,4 @@ if [ ! -f "$stamp" ]; then
   rm -f .venv/.installed-*
   touch "$stamp"
 fi
+scripts/build_web.sh

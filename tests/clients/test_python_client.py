@@ -1,0 +1,137 @@
+"""The Python client (clients/python) against a running service: sample scene, upload, submit,
+Server-Sent Events, wait, downloads (the glb validated and skinned by hand), errors, example."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tests.clients.conftest import ROOT, TABLE
+from tests.gltf_tools import Glb, assert_valid
+
+START = ([0.0, 0.0, 0.9], 180.0)  # in front of the table (+z side), facing it
+GOAL = [0.1, 0.84, 0.18]  # 4 cm above the table top
+RW = 21
+
+
+@pytest.fixture(scope="module")
+def finished(client_module, table_scene):
+    """One reach job, followed through its events."""
+    gm = client_module
+    job = gm.submit(table_scene.id, "reach", start=START, goals=[("right_wrist", GOAL)],
+                    seconds=3, seed=1)  # fmt: skip
+    assert job.status in ("queued", "running")
+    events = list(gm.events(job.id))
+    return gm, job.id, events
+
+
+@pytest.fixture(scope="module")
+def client_module(service_url):
+    from goalmotion_client import GoalMotionClient
+
+    with GoalMotionClient(service_url, timeout=120.0) as c:
+        yield c
+
+
+def test_sample_scenes_listed_and_ready(client, table_scene):
+    names = [s["name"] for s in client.sample_scenes()]
+    assert TABLE in names
+    assert table_scene.status == "ready" and table_scene.triangles > 100
+    assert abs(table_scene.floor["y"]) < 0.01
+    again = client.use_sample_scene(TABLE)  # the same content address, no second build
+    assert again.id == table_scene.id
+
+
+def test_events_stream_progress_preview_and_final(finished):
+    gm, job_id, events = finished
+    names = [e.event for e in events]
+    assert names[-1] == "succeeded", names
+    fractions = [e.data["fraction"] for e in events if e.event == "progress"]
+    assert fractions and fractions == sorted(fractions) and fractions[-1] <= 1.0
+    preview = [e for e in events if e.event == "preview"]
+    assert preview, names
+    paths = preview[0].data["key_joints"]
+    assert "right_wrist" in paths and len(paths["right_wrist"]) == 90
+    assert all(e.id for e in events)  # resumable: every event has an id
+    # Resuming after the preview replays only what came after it.
+    rest = list(gm.events(job_id, last_event_id=preview[0].id))
+    assert [e.event for e in rest] == names[names.index("preview") + 1 :]
+
+
+def test_wait_and_downloads(finished, tmp_path, service_url):
+    gm, job_id, _ = finished
+    job = gm.wait(job_id, timeout=60)
+    assert job.status == "succeeded" and job.metrics is not None
+    motion = gm.motion(job_id)
+    assert motion["frames"] == 90 and np.asarray(motion["positions"]).shape == (90, 22, 3)
+    glb_path = gm.download(job_id, "glb", tmp_path / "motion.glb")
+    import httpx
+
+    with_scene = httpx.get(f"{service_url}/v1/jobs/{job_id}/motion.glb",
+                           params={"include_scene": "true"}, timeout=60)  # fmt: skip
+    with_scene.raise_for_status()
+    (tmp_path / "motion_scene.glb").write_bytes(with_scene.content)
+    mesh = httpx.get(f"{service_url}/v1/scenes/{job.raw['scene_id']}/mesh.glb", timeout=60)
+    mesh.raise_for_status()
+    assert mesh.headers["content-type"] == "model/gltf-binary"
+    (tmp_path / "scene_mesh.glb").write_bytes(mesh.content)
+    reports = assert_valid(glb_path, tmp_path / "motion_scene.glb", tmp_path / "scene_mesh.glb")
+    sizes = {p.name: p.stat().st_size for p in tmp_path.glob("*.glb")}
+    print(f"\n[clients] glb sizes: {sizes}")
+    assert reports[1]["info"]["totalTriangleCount"] > reports[0]["info"]["totalTriangleCount"]
+    # The file's skinned wrist region follows the motion at its last frame.
+    g = Glb(glb_path.read_bytes())
+    verts = g.skinned_vertices("body", 89)
+    ibm = g.accessor(g.doc["skins"][0]["inverseBindMatrices"])
+    rest_v = g.accessor(g.doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"])
+    region = np.linalg.norm(rest_v + ibm[RW, :3, 3], axis=1) < 0.06
+    wrist = np.asarray(motion["positions"][-1][RW])
+    assert np.linalg.norm(verts[region].mean(axis=0) - wrist) < 0.05
+    bvh = gm.download(job_id, "bvh")
+    assert bvh.startswith(b"HIERARCHY")
+
+
+def test_upload_scene_and_api_errors(client, tmp_path):
+    from goalmotion_client import ApiError
+
+    obj = tmp_path / "room.obj"  # a 4 x 4 m floor and a 1 m box on it
+    v = [(-2, 0, -2), (2, 0, -2), (2, 0, 2), (-2, 0, 2)]
+    v += [(x, y, z) for x in (0.5, 1.5) for y in (0, 1) for z in (0.5, 1.5)]
+    f = [(1, 3, 2), (1, 4, 3)]
+    b = [(5, 6, 8, 7), (9, 11, 12, 10), (5, 9, 10, 6), (7, 8, 12, 11), (5, 7, 11, 9),
+         (6, 10, 12, 8)]  # fmt: skip
+    f += [t for q in b for t in ((q[0], q[1], q[2]), (q[0], q[2], q[3]))]
+    obj.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v)
+                   + "".join(f"f {a} {b} {c}\n" for a, b, c in f))  # fmt: skip
+    scene = client.upload_scene(obj)
+    assert scene.status == "ready" and scene.triangles == 14
+    with pytest.raises(ApiError) as e:  # a joint that reach has no goal for
+        client.submit(scene.id, "reach", start=([-1.0, 0.0, -1.0], 0.0),
+                      goals=[("left_foot", [0.0, 0.1, 0.0])])  # fmt: skip
+    assert e.value.status == 422 and e.value.field.startswith("goals[0]")
+    assert "left_foot" in e.value.detail
+    bad = tmp_path / "notes.txt"
+    bad.write_text("not a mesh")
+    with pytest.raises(ApiError) as e:
+        client.upload_scene(bad)
+    assert e.value.status == 415 and e.value.detail
+    with pytest.raises(ApiError) as e:
+        client.get_job("0" * 32)
+    assert e.value.status == 404
+
+
+def test_example_script(service_url, tmp_path):
+    out = tmp_path / "example"
+    proc = subprocess.run([sys.executable, str(ROOT / "clients" / "python" / "example.py"),
+                           "--url", service_url, "--out", str(out), "--seconds", "2"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    motion = json.loads((out / "motion.json").read_text())
+    assert motion["frames"] == 60
+    assert (out / "motion.glb").stat().st_size > 100_000
+    assert (out / "motion.bvh").read_text().startswith("HIERARCHY")
+    assert "dist_to_goal_m" in proc.stdout

@@ -1,0 +1,37 @@
+"""The web client in a real browser (Debian chromium driven by playwright-core) against a
+running service: pick a scene, place start and goal by clicking, see an API error next to its
+field, submit, follow progress, and check in the three.js scene graph that the character's
+wrist ends near the goal. Saves artifacts/web/web_client.png."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+
+import pytest
+
+from tests.clients.conftest import ROOT
+from tests.gltf_tools import WEB_DIR, require_node_tools
+
+CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
+
+
+def test_browser_end_to_end(service_url):
+    if not (shutil.which("chromium") or os.path.exists(CHROMIUM)):
+        pytest.skip("Debian chromium is not installed (apt-get install chromium)")
+    require_node_tools()
+    out = ROOT / "artifacts" / "web"
+    proc = subprocess.run(["node", "tests/e2e.mjs", "--url", service_url, "--out", str(out)],
+                          cwd=WEB_DIR, capture_output=True, text=True, timeout=240)  # fmt: skip
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert lines, f"no result from the browser test:\n{proc.stdout}\n{proc.stderr}"
+    result = json.loads(lines[-1])
+    print(f"\n[web e2e] submit -> first frame {result.get('firstFrameMs')} ms, preview "
+          f"{result.get('previewMs')} ms, wrist to goal {result.get('wristToGoal')} m, "
+          f"screenshot {result.get('screenshot')}")  # fmt: skip
+    assert not result["failures"], result["failures"]
+    assert proc.returncode == 0
+    assert result["status"] == "succeeded"
+    assert (out / "web_client.png").stat().st_size > 10_000
