@@ -104,5 +104,14 @@ def _openapi(app: FastAPI) -> dict:
     for name, sub in defs.pop("$defs", {}).items():
         comps.setdefault(name, sub)
     comps["Problem"] = defs
+    # FastAPI's own 422 (HTTPValidationError) is answered as a problem too: say so
+    problem = problems.responses(422)[422]
+    for ops in schema.get("paths", {}).values():
+        for op in ops.values():
+            for code, resp in op.get("responses", {}).items():
+                if "HTTPValidationError" in str(resp.get("content", {})):
+                    op["responses"][code] = dict(problem)
+    for name in ("HTTPValidationError", "ValidationError"):
+        comps.pop(name, None)
     app.openapi_schema = schema
     return schema

@@ -84,7 +84,7 @@ class EmbeddedBackend:
 
     def stop(self) -> None:
         for w in self.workers:
-            w._stop_requested = True
+            w.stop()
         for t in self.threads:
             t.join(timeout=0.1)
 

@@ -46,9 +46,10 @@ class ServiceContext:
         return await anyio.to_thread.run_sync(get_pipeline, self.settings)
 
     def live_workers(self) -> int:
-        """Workers of our queues whose last heartbeat is recent (cached for 1 s)."""
+        """Workers of our queues whose last heartbeat is recent (a positive count is cached
+        for 1 s, so scrapes and probes cost little)."""
         t, n = self._workers_seen
-        if time.monotonic() - t < 1.0:
+        if n > 0 and time.monotonic() - t < 1.0:
             return n
         limit = self.settings.worker_ttl_s + 5
         n = 0

@@ -123,7 +123,8 @@ async def _problem_error(request: Request, exc: ProblemError) -> JSONResponse:
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
     errors = []
     for e in exc.errors():
-        loc = [p for p in e.get("loc", ()) if p != "body"] or list(e.get("loc", ()))
+        full = list(e.get("loc", ()))
+        loc = full[1:] if full[:1] == ["body"] and len(full) > 1 else full
         errors.append({"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
                        "type": e.get("type", "value_error"), "_path": _loc_str(loc)})
     parts = [f"{e['_path']}: {e['msg']}" if e["_path"] else e["msg"] for e in errors[:5]]

@@ -77,3 +77,16 @@ class ThreadWorker(GoalmotionWorker):
 
     def procline(self, message: str) -> None:  # do not retitle the API process
         pass
+
+    def stop(self) -> None:
+        """Ask the thread to finish: after the running job, or within one dequeue timeout."""
+        self._stop_requested = True
+
+    def dequeue_job_and_maintain_ttl(self, timeout, max_idle_time=None):
+        # RQ's idle loop only ends on a signal; a thread has none, so come up for air after
+        # every dequeue timeout and look at the stop flag.
+        while not self._stop_requested:
+            result = super().dequeue_job_and_maintain_ttl(timeout, max_idle_time=timeout or 1)
+            if result is not None:
+                return result
+        return None

@@ -21,7 +21,7 @@ from models.pipeline import (
     ProgressEvent,
 )
 from models.scene.errors import InvalidStart, Unreachable
-from models.skeleton import JOINT_NAMES, PARENTS
+from models.skeleton import JOINT_NAMES, PARENTS, canonical_directions
 from models.stage1.keyjoints import TASK_KEY_JOINTS
 
 
@@ -83,6 +83,7 @@ def _motion(req: JobRequest, start: np.ndarray, sample: int) -> dict:
         "fps": 30, "joint_names": list(JOINT_NAMES), "parents": list(PARENTS), "frames": n,
         "positions": pos.round(4).tolist(), "rotations_6d": rot.tolist(),
         "root_translation": pos[:, 0].round(4).tolist(),
+        "offsets": (canonical_directions() * 0.1).round(4).tolist(),
         "goals": [g.model_dump() for g in req.goals],
         "key_joints": {goal.joint: pos[:, 21].round(4).tolist()},
         "metrics": {"dist_to_goal_m": [0.01 * (sample + 1)], "max_penetration_m": 0.0,
