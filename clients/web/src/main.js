@@ -109,7 +109,10 @@ async function waitSceneReady(scene, title) {
   if (s.status === "failed") {
     throw new ApiError(422, { ...(s.error || {}), detail: s.error?.detail || "The scene could not be built.", field: "scene" });
   }
-  if (typeof s.floor?.y === "number") viewer.setFloor(s.floor.y);
+  if (typeof s.floor?.y === "number") {
+    viewer.setFloor(s.floor.y);
+    applyCut();
+  }
   return s;
 }
 
@@ -123,7 +126,8 @@ async function useScene(promise, title) {
     state.start = null;
     state.goals = [];
     state.active = "start";
-    await viewer.setScene(api.sceneMeshUrl(scene), scene.floor?.y ?? null);
+    const box = await viewer.setScene(api.sceneMeshUrl(scene), scene.floor?.y ?? null);
+    setupCut(box);
     setSceneInfo(describeScene(scene, title));
     renderPlacement();
     state.sceneReady = waitSceneReady(scene, title);
@@ -148,6 +152,25 @@ $("#scene-upload").addEventListener("click", () => {
   $("#scene-select").value = "";
   useScene(api.uploadScene(file, $("#scene-up").value, Number($("#scene-scale").value) || 1), file.name);
 });
+
+// Rooms with a ceiling: cut the scene away above a height (default 2 m over the floor).
+function setupCut(box) {
+  const height = box.max.y - viewer.floorY;
+  const tall = height > 2.4;
+  $("#cut-box").hidden = !tall;
+  const input = $("#cut");
+  input.max = String(Math.ceil(height * 20) / 20);
+  input.value = tall ? "2.0" : input.max;
+  applyCut();
+  if (tall) viewer.frame(box, [0.55, 1.25, 0.75]); // look in over the cut walls
+}
+function applyCut() {
+  const v = Number($("#cut").value);
+  const off = $("#cut-box").hidden || v >= Number($("#cut").max);
+  viewer.setCut(off ? Infinity : viewer.floorY + v);
+  $("#cut-value").textContent = off ? "off" : `${v.toFixed(2)} m`;
+}
+$("#cut").addEventListener("input", applyCut);
 
 // ------------------------------------------------------------------ task, start, goals
 function setActive(what) {

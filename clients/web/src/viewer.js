@@ -22,7 +22,8 @@ export class Viewer {
     this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
     this.renderer.shadowMap.enabled = true;
-    this.renderer.shadowMap.type = THREE.PCFSoftShadowMap;
+    this.renderer.shadowMap.type = THREE.PCFShadowMap;
+    this.renderer.localClippingEnabled = true;
     this.renderer.outputColorSpace = THREE.SRGBColorSpace;
     this.renderer.toneMapping = THREE.ACESFilmicToneMapping;
     this.renderer.toneMappingExposure = 1.05;
@@ -52,7 +53,8 @@ export class Viewer {
     this.floorY = 0;
     this.floorPlane = new THREE.Plane(new THREE.Vector3(0, 1, 0), 0);
     this.raycaster = new THREE.Raycaster();
-    this.clock = new THREE.Clock();
+    this.timer = new THREE.Timer();
+    this.cutPlane = new THREE.Plane(new THREE.Vector3(0, -1, 0), Infinity); // keeps y <= cut
     this.mixer = null;
     this.action = null;
     this.character = null;
@@ -87,7 +89,8 @@ export class Viewer {
   }
 
   _tick() {
-    const dt = Math.min(this.clock.getDelta(), 0.1);
+    this.timer.update();
+    const dt = Math.min(this.timer.getDelta(), 0.1);
     if (this.mixer && this.playing) this.mixer.update(dt);
     this.controls?.update();
     this.renderer.render(this.scene, this.camera);
@@ -131,6 +134,8 @@ export class Viewer {
           metalness: 0.0,
           side: THREE.DoubleSide,
           flatShading: !o.geometry.attributes.normal,
+          clippingPlanes: [this.cutPlane],
+          clipShadows: true,
         });
         o.castShadow = true;
         o.receiveShadow = true;
@@ -143,6 +148,11 @@ export class Viewer {
     this._fitShadow(box);
     this.frame(box);
     return box;
+  }
+
+  /** Cut the scene away above height y (Infinity: no cut), to look into rooms. */
+  setCut(y) {
+    this.cutPlane.constant = y;
   }
 
   /** Move the floor (grid, shadow catcher, pick plane) to height y. */
@@ -173,7 +183,7 @@ export class Viewer {
     const c = box.getCenter(new THREE.Vector3());
     const size = box.getSize(new THREE.Vector3());
     const radius = Math.max(1.2, Math.min(30, 0.5 * size.length()));
-    const dir = (direction ? direction.clone() : new THREE.Vector3(0.75, 0.6, 1.0)).normalize();
+    const dir = (direction?.isVector3 ? direction.clone() : new THREE.Vector3(...(direction || [0.75, 0.6, 1.0]))).normalize();
     this.camera.position.copy(c).add(dir.multiplyScalar(radius * 2.2));
     this.controls?.target.copy(c);
     this.camera.near = Math.max(0.01, radius / 200);
@@ -210,7 +220,7 @@ export class Viewer {
     const floorHit = this.raycaster.ray.intersectPlane(this.floorPlane, new THREE.Vector3());
     if (floorOnly) return floorHit ? { point: floorHit, normal: new THREE.Vector3(0, 1, 0), floor: true } : null;
     const hits = this.raycaster.intersectObject(this.sceneGroup, true);
-    const hit = hits[0];
+    const hit = hits.find((h) => h.point.y <= this.cutPlane.constant + 1e-4); // not cut away
     const floorDist = floorHit ? floorHit.distanceTo(this.raycaster.ray.origin) : Infinity;
     if (hit && hit.distance <= floorDist) {
       const normal = hit.face
