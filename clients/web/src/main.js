@@ -116,18 +116,20 @@ async function waitSceneReady(scene, title) {
   return s;
 }
 
-async function useScene(promise, title) {
+async function useScene(promise, title, sceneKey = title) {
   clearErrors("scene");
   setSceneInfo("Loading the scene…");
   resetResult();
   try {
     const scene = await promise;
     state.scene = scene;
+    state.sceneName = null;
     state.start = null;
     state.goals = [];
     state.active = "start";
     const box = await viewer.setScene(api.sceneMeshUrl(scene), scene.floor?.y ?? null);
     setupCut(box);
+    state.sceneName = sceneKey; // drawn
     setSceneInfo(describeScene(scene, title));
     renderPlacement();
     state.sceneReady = waitSceneReady(scene, title);
@@ -140,7 +142,7 @@ async function useScene(promise, title) {
 
 $("#scene-select").addEventListener("change", (e) => {
   const opt = e.target.selectedOptions[0];
-  if (e.target.value) useScene(api.useSampleScene(e.target.value), opt.dataset.title || e.target.value);
+  if (e.target.value) useScene(api.useSampleScene(e.target.value), opt.dataset.title || e.target.value, e.target.value);
 });
 
 $("#scene-upload").addEventListener("click", () => {
@@ -577,6 +579,7 @@ $("#legend").innerHTML = [["start", "#2a7fff"], ...["pelvis", "right_wrist", "le
 window.__goalmotion = {
   state: () => ({
     sceneId: state.scene?.id ?? null,
+    sceneName: state.sceneName ?? null,
     task: state.task,
     start: state.start,
     goals: state.goals,

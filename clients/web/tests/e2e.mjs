@@ -2,7 +2,7 @@
 // by playwright-core; no browser download). Usage:
 //   node tests/e2e.mjs --url http://127.0.0.1:8000 --out ../../artifacts/web [--scene NAME]
 // Prints one JSON object (the measurements) on stdout; exits 1 when a check fails.
-import { mkdir } from "node:fs/promises";
+import { mkdir, writeFile } from "node:fs/promises";
 import path from "node:path";
 import { chromium } from "playwright-core";
 
@@ -32,8 +32,11 @@ const browser = await chromium.launch({
     "--disable-sync",
   ],
 });
-const result = { url, scene: sceneName };
+const result = { url, scene: sceneName, phases: {} };
+const tStart = Date.now();
+const mark = (name) => (result.phases[name] = (Date.now() - tStart) / 1000);
 try {
+  mark("launched");
   const page = await browser.newPage({ viewport: { width: 1440, height: 880 }, deviceScaleFactor: 1 });
   const consoleErrors = [];
   // (the deliberate 422 below logs "Failed to load resource": not an error of the page)
@@ -44,9 +47,29 @@ try {
   await page.goto(url, { waitUntil: "load" });
   await page.waitForSelector(`#scene-select option[value="${sceneName}"]`, { state: "attached", timeout: 20000 });
 
+  mark("loaded");
+  // 0. upload: a refused file shows its error next to the scene field; a small OBJ loads
+  await writeFile(path.join(out, "notes.txt"), "not a mesh");
+  await page.click("#upload-box summary");
+  await page.setInputFiles("#scene-file", path.join(out, "notes.txt"));
+  await page.click("#scene-upload");
+  await page.waitForFunction(() => document.querySelector('[data-error="scene"]').textContent.length > 0, null, { timeout: 20000 });
+  result.uploadError = await page.textContent('[data-error="scene"]');
+  const quads = [[1, 2, 3, 4], [5, 6, 8, 7], [9, 11, 12, 10], [5, 9, 10, 6], [7, 8, 12, 11], [5, 7, 11, 9], [6, 10, 12, 8]];
+  const verts = [[-2, 0, -2], [-2, 0, 2], [2, 0, 2], [2, 0, -2]];
+  for (const x of [0.5, 1.5]) for (const y of [0, 1]) for (const z of [0.5, 1.5]) verts.push([x, y, z]);
+  const obj = verts.map((v) => `v ${v.join(" ")}`).concat(quads.map((q) => `f ${q.join(" ")}`)).join("\n");
+  await writeFile(path.join(out, "box_room.obj"), obj + "\n");
+  await page.setInputFiles("#scene-file", path.join(out, "box_room.obj"));
+  await page.click("#scene-upload");
+  await page.waitForFunction(() => /box_room\.obj.*14 triangles/.test(document.querySelector("#scene-info").textContent), null, { timeout: 30000 });
+  check((await page.textContent('[data-error="scene"]')) === "", "the upload error stayed after a good upload");
+
+  mark("uploaded");
   // 1. pick the scene; wait until its mesh is drawn and the service has built it
   await page.selectOption("#scene-select", sceneName);
-  await page.waitForFunction(() => window.__goalmotion.sceneBox() !== null, null, { timeout: 30000 });
+  await page.waitForFunction((n) => window.__goalmotion.sceneBox() !== null && window.__goalmotion.state().sceneName === n, sceneName, { timeout: 30000 });
+  mark("scene");
   const box = await gm(() => window.__goalmotion.sceneBox());
   result.sceneBox = box;
   const floorY = box.floorY;
@@ -74,6 +97,19 @@ try {
   await page.mouse.click(g.x, g.y);
   st = await gm(() => window.__goalmotion.state());
   check(st.goals.length === 1 && st.goals[0].joint === "right_wrist", "clicking the table placed no right_wrist goal");
+  // a goal sphere is draggable: drag it across the table top, then back
+  const moved = [goalW[0] - 0.25, top, goalW[2]];
+  const m = await gm((p) => window.__goalmotion.worldToClient(p), moved);
+  const gp = await gm((p) => window.__goalmotion.worldToClient(p), st.goals[0].position);
+  await page.mouse.move(gp.x, gp.y);
+  await page.mouse.down();
+  for (let k = 1; k <= 5; k++) await page.mouse.move(gp.x + ((m.x - gp.x) * k) / 5, gp.y + ((m.y - gp.y) * k) / 5);
+  await page.mouse.up();
+  const dragged = (await gm(() => window.__goalmotion.state())).goals[0].position;
+  check(Math.abs(dragged[0] - moved[0]) < 0.05 && Math.abs(dragged[1] - top) < 0.1, `dragging the goal moved it to ${dragged}, not near ${moved}`);
+  await page.mouse.click(g.x, g.y); // clicking again re-places the same joint's goal
+  st = await gm(() => window.__goalmotion.state());
+  check(st.goals.length === 1, "re-placing the goal added a second one");
   const goal = st.goals[0]?.position;
   check(goal && Math.abs(goal[1] - top) < 0.1, `the goal is not on the table top (${goal})`);
   result.start = st.start;
@@ -88,6 +124,7 @@ try {
   check(/height|2\.2|less/i.test(result.heightError), `height error not in words: ${result.heightError}`);
   await page.fill("#height", "1.70");
 
+  mark("placed");
   // 5. submit and wait for the motion to be drawn
   const t0 = Date.now();
   await page.click("#submit");
@@ -96,6 +133,7 @@ try {
     return s.status === "failed" || (s.status === "succeeded" && s.firstFrameMs !== null);
   }, null, { timeout: timeoutMs, polling: 100 });
   result.wallSeconds = (Date.now() - t0) / 1000;
+  mark("done");
   st = await gm(() => window.__goalmotion.state());
   result.status = st.status;
   result.firstFrameMs = st.firstFrameMs;
@@ -139,6 +177,7 @@ try {
     result.screenshot = path.join(out, "web_client.png");
     await page.screenshot({ path: result.screenshot });
   }
+  mark("checked");
   result.consoleErrors = consoleErrors;
   check(consoleErrors.length === 0, `console errors: ${consoleErrors.join(" | ")}`);
 } catch (err) {
