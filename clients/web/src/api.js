@@ -55,6 +55,7 @@ export const api = {
     (scene.links && (scene.links.mesh || scene.links["mesh.glb"])) ||
     `/v1/scenes/${encodeURIComponent(scene.id)}/mesh.glb`,
   submitJob: async (body) => (await request("POST", "/v1/jobs", { json: body })).body,
+  cancelJob: async (id) => (await request("POST", `/v1/jobs/${encodeURIComponent(id)}/cancel`)).body,
   getJob: async (id) => (await request("GET", `/v1/jobs/${encodeURIComponent(id)}`)).body,
   motionUrl: (id, ext, sample = 0) =>
     `/v1/jobs/${encodeURIComponent(id)}/motion.${ext}` + (sample ? `?sample=${sample}` : ""),

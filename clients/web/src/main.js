@@ -129,6 +129,7 @@ async function useScene(promise, title, sceneKey = title) {
     state.active = "start";
     const box = await viewer.setScene(api.sceneMeshUrl(scene), scene.floor?.y ?? null);
     setupCut(box);
+    $("#empty-hint").hidden = true;
     state.sceneName = sceneKey; // drawn
     setSceneInfo(describeScene(scene, title));
     renderPlacement();
@@ -394,6 +395,7 @@ async function submit() {
     state.job = job;
     state.status = job.status || "queued";
     setProgress(0.01, `Queued (job ${job.id.slice(0, 8)})`);
+    $("#cancel").hidden = false;
     follow(job.id);
   } catch (err) {
     state.status = "idle";
@@ -469,15 +471,21 @@ async function finish(jobIn) {
   try {
     clearInterval(state.poller);
     state.events?.close();
+    $("#cancel").hidden = true;
     const job = jobIn || (await api.getJob(state.job.id));
     state.job = job;
     state.status = job.status;
     $("#submit").disabled = false;
+    if (job.status === "canceled") {
+      setProgress(0, "Canceled");
+      $("#status-chip").hidden = true;
+      return;
+    }
     if (job.status !== "succeeded") {
-      setProgress(1, job.status === "failed" ? "Failed" : "Canceled");
+      setProgress(1, "Failed");
+      $("#status-chip").hidden = true;
       $("#progress").classList.add("failed");
-      const problem = job.error || job.problem || { detail: `The job ${job.status}.` };
-      showError(new ApiError(422, problem));
+      showError(new ApiError(job.error?.status || 500, job.error || { detail: "The job failed." }));
       return;
     }
     setProgress(1, "Loading the motion…");
@@ -493,6 +501,16 @@ async function finish(jobIn) {
     finishing = false;
   }
 }
+
+$("#cancel").addEventListener("click", async () => {
+  if (!state.job || TERMINAL.has(state.status)) return;
+  try {
+    await api.cancelJob(state.job.id);
+    setProgress(0, "Canceling…");
+  } catch (err) {
+    showError(err);
+  }
+});
 
 $("#sample-select").addEventListener("change", (e) => showSample(Number(e.target.value)));
 
@@ -557,6 +575,12 @@ function setPlaying(on) {
   $("#play").setAttribute("aria-label", on ? "Pause" : "Play");
 }
 $("#play").addEventListener("click", () => setPlaying(!viewer.playing));
+window.addEventListener("keydown", (e) => {
+  if (e.code === "Space" && viewer.action && !["INPUT", "SELECT", "TEXTAREA", "BUTTON"].includes(e.target.tagName)) {
+    e.preventDefault();
+    setPlaying(!viewer.playing);
+  }
+});
 $("#scrub").addEventListener("input", (e) => {
   setPlaying(false);
   viewer.setTime(Number(e.target.value) / FPS);
