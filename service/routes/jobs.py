@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 import uuid
 from collections.abc import AsyncIterable
+from datetime import UTC, datetime
 
 import anyio
 from fastapi import APIRouter, Depends, Header
@@ -25,7 +26,7 @@ from service import problems
 from service.context import ServiceContext, get_ctx
 from service.problems import ProblemError
 from service.routes.scenes import load_scene_record
-from service.schemas import JobResource, iso
+from service.schemas import JobResource
 from service.state import (
     TERMINAL,
     decode_record,
@@ -47,7 +48,15 @@ JOB_LINK = {"GetJob": {"operationId": "get_job", "parameters": {"job_id": "$resp
                           "description": "Follow the job as Server-Sent Events."}}
 
 
+def _iso(ts: float | None) -> str | None:
+    if ts is None:
+        return None
+    return datetime.fromtimestamp(ts, UTC).isoformat().replace("+00:00", "Z")
+
+
 def job_resource(rec: dict) -> dict:
+    """The `JobResource` JSON of a record, built directly: a status poll is the hot path, so
+    no model validation round-trip (tests check it against the model)."""
     job_id = rec["id"]
     base = f"/v1/jobs/{job_id}"
     status = rec.get("status", "queued")
@@ -61,21 +70,21 @@ def job_resource(rec: dict) -> dict:
         stage, frac = "queued", 0.0
     elif status == "succeeded":
         stage, frac = "done", 1.0
+    elif stage in ("stage1", "stage2", "metrics"):
+        frac = fraction(stage, step, total)
     else:
-        frac = fraction(stage, step, total) if stage in ("stage1", "stage2", "metrics") else 0.0
-        if stage not in ("stage1", "stage2", "metrics", "done", "queued"):
-            stage = "queued"
+        stage, frac = ("done" if stage == "done" else "queued"), 0.0
     out = {
         "id": job_id, "status": status, "scene_id": rec.get("scene_id", ""),
-        "task": rec.get("task", ""), "created_at": iso(rec.get("created_at", 0.0)),
-        "started_at": iso(rec.get("started_at")), "finished_at": iso(rec.get("finished_at")),
+        "task": rec.get("task", ""), "created_at": _iso(rec.get("created_at", 0.0)),
+        "started_at": _iso(rec.get("started_at")), "finished_at": _iso(rec.get("finished_at")),
         "attempts": int(rec.get("attempts", 0)),
         "cancel_requested": rec.get("cancel_requested") == "1",
         "progress": {"stage": stage, "step": step, "total": total, "fraction": frac},
         "metrics": rec.get("metrics"), "samples": rec.get("samples_metrics"),
         "seconds": rec.get("seconds"), "error": rec.get("error"), "links": links,
     }
-    return JobResource.model_validate(out).model_dump(mode="json", exclude_none=True)
+    return {k: v for k, v in out.items() if v is not None}
 
 
 async def load_job(ctx: ServiceContext, job_id: str) -> dict:
@@ -197,7 +206,7 @@ async def _idempotent(ctx: ServiceContext, seen: str, digest: str) -> JSONRespon
     responses=problems.responses(404, 410),
 )
 async def get_job(rec: dict = Depends(existing_job)):
-    return job_resource(rec)
+    return JSONResponse(job_resource(rec))
 
 
 @router.post(
@@ -215,7 +224,7 @@ async def cancel_job(job_id: str, ctx: ServiceContext = Depends(get_ctx),
     if before in ("succeeded", "failed"):
         raise ProblemError(409, "job_finished", f"job {job_id} already {before}; nothing to "
                            "cancel")
-    return job_resource(rec)
+    return JSONResponse(job_resource(rec))
 
 
 async def _cursor(

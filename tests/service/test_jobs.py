@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from service.schemas import JobResource
 from tests.service.conftest import (
     GOAL,
     INSIDE_OBSTACLE,
@@ -37,6 +38,7 @@ def test_job_runs_and_streams_its_events(room, monkeypatch):
     r = client.post("/v1/jobs", json=job_body(scene_id, samples=2))
     assert r.status_code == 202, r.text
     job = r.json()
+    assert JobResource.model_validate(job).model_dump(mode="json", exclude_none=True) == job
     assert r.headers["location"] == f"/v1/jobs/{job['id']}" == job["links"]["self"]
     assert job["status"] == "queued" and job["progress"]["stage"] == "queued"
 
@@ -66,6 +68,7 @@ def test_job_runs_and_streams_its_events(room, monkeypatch):
     _problem(client.get(job["links"]["events"], headers={"Last-Event-ID": "nope"}), 422)
 
     done = client.get(job["links"]["self"]).json()
+    assert JobResource.model_validate(done).model_dump(mode="json", exclude_none=True) == done
     assert done["status"] == "succeeded" and done["attempts"] == 1
     assert done["progress"] == {"stage": "done", "step": done["progress"]["step"],
                                 "total": done["progress"]["total"], "fraction": 1.0}
