@@ -7,6 +7,7 @@ worker: an RQ worker process on REDIS_URL that loads the pipeline once and runs 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
@@ -68,6 +69,11 @@ def worker(
               "`goalmotion serve` runs its own worker thread", file=sys.stderr)
         raise typer.Exit(2)
     logging.basicConfig(level=log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    import torch
+
+    torch.set_num_threads(settings.torch_threads)
+    with contextlib.suppress(RuntimeError):  # only settable before torch's first parallel op
+        torch.set_num_interop_threads(settings.torch_threads)
     jobs.configure(settings)
     if settings.preload_pipeline:
         get_pipeline(settings)

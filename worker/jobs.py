@@ -250,8 +250,8 @@ def run_job(job_id: str) -> str:
         rec_w.fail(rec, 422, e.code, e.detail, e.field)
         return "failed"
     except JobTimeoutException:
-        rec_w.fail(rec, 500, "timeout",
-                   f"the job ran past the job timeout of {ctx.settings.job_timeout_s} s")
+        limit = getattr(rq_job, "timeout", None) or ctx.settings.job_timeout_s
+        rec_w.fail(rec, 500, "timeout", f"the job ran past the job timeout of {limit} s")
         return "failed"
     except Exception as e:  # a sampler bug: recorded, not retried (it would fail again)
         log.error("job %s failed:\n%s", job_id, traceback.format_exc())

@@ -261,3 +261,21 @@ def test_metrics_count_finished_jobs(room):
     assert 'goalmotion_sampler_seconds_count{stage="stage1"} 2.0' in text
     assert "goalmotion_queue_wait_seconds_count 2.0" in text
     assert "goalmotion_workers 1.0" in text
+
+
+def test_a_job_past_its_timeout_fails(room, monkeypatch):
+    client, scene_id = room
+    client.app.state.svc.settings.job_timeout_s = 1  # enqueued with RQ's job timeout
+    try:
+        monkeypatch.setenv("GOALMOTION_STUB_STEP_S", "0.05")
+        body = job_body(scene_id, options={"stage1_steps": 100, "stage2_steps": 10})
+        job = client.post("/v1/jobs", json=body).json()
+        done = wait_job(client, job["id"], timeout=30)
+    finally:
+        client.app.state.svc.settings.job_timeout_s = 600
+    assert done["status"] == "failed", done
+    assert done["error"]["code"] == "timeout" and "1 s" in done["error"]["detail"]
+    _problem(client.get(done["links"]["self"] + "/motion.json"), 409, "job_not_succeeded")
+    with client.stream("GET", job["links"]["events"]) as st:
+        last = [e for e in read_sse(st) if "event" in e][-1]
+    assert last["event"] == "failed" and last["data"]["error"]["code"] == "timeout"

@@ -76,6 +76,19 @@ def test_killed_workers_job_is_retried_on_another(make_client, room_file, tmp_pa
         assert names_seen.count("started") == 2 and names_seen[-1] == "succeeded"
         assert names_seen.index("requeued") < len(names_seen) - 1 - \
             names_seen[::-1].index("started")
+
+        # with no retries left, a killed worker's job fails with a reason (a third worker,
+        # started now, is the one whose maintenance notices)
+        client.app.state.svc.settings.job_retries = 0
+        job = client.post("/v1/jobs", json=body).json()
+        wait_job(client, job["id"], ("running",), timeout=30)
+        procs[survivor].send_signal(signal.SIGKILL)
+        procs[survivor].wait(timeout=10)
+        procs["c"] = _worker(s, f"{s.queue_name}-c", log)
+        failed = wait_job(client, job["id"], timeout=60)
+        assert failed["status"] == "failed" and failed["attempts"] == 1, failed
+        assert failed["error"]["code"] == "worker_lost"
+        assert "stopped responding" in failed["error"]["detail"]
     finally:
         for p in procs.values():
             if p.poll() is None:
