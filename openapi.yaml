@@ -814,7 +814,7 @@ components:
           type: integer
           title: Refine Steps
           description: Gradient steps on the final x_0 (no network), with smoothness.
-          default: 20
+          default: 10
         refine_lr:
           type: number
           title: Refine Lr
@@ -830,6 +830,17 @@ components:
           title: Impute
           description: Overwrite the given start / goal entries of x_0.
           default: true
+        condition_on_goals:
+          type: boolean
+          title: Condition On Goals
+          description: Also give the goals to the denoiser's inpainting condition.
+          default: true
+        collision_frame_stride:
+          type: integer
+          minimum: 1.0
+          title: Collision Frame Stride
+          description: Guide the collision term on every k-th frame.
+          default: 2
         rank_w_penetration:
           type: number
           title: Rank W Penetration
