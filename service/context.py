@@ -43,7 +43,15 @@ class ServiceContext:
         return self.scenes.cache.store
 
     async def pipeline(self):
-        return await anyio.to_thread.run_sync(get_pipeline, self.settings)
+        """The loaded pipeline (job validation needs its models); 503 if it cannot load."""
+        from service.problems import ProblemError
+
+        try:
+            return await anyio.to_thread.run_sync(get_pipeline, self.settings)
+        except Exception as e:
+            raise ProblemError(503, "pipeline_unavailable", "the motion models failed to load "
+                               f"({type(e).__name__}: {e}); see the server log",
+                               headers={"Retry-After": "30"}) from None
 
     def live_workers(self) -> int:
         """Workers of our queues whose last heartbeat is recent (a positive count is cached

@@ -15,6 +15,8 @@ from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
+from redis.exceptions import ConnectionError as RedisConnectionError
+from redis.exceptions import TimeoutError as RedisTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 log = logging.getLogger(__name__)
@@ -149,6 +151,14 @@ async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResp
     return problem_response(status, code, detail, request.url.path, headers=exc.headers)
 
 
+async def _redis_down(request: Request, exc: Exception) -> JSONResponse:
+    log.warning("Redis error on %s %s: %s", request.method, request.url.path, exc)
+    return problem_response(
+        503, "redis_unavailable", f"the job store (Redis) does not answer: {exc}",
+        request.url.path, headers={"Retry-After": "5"},
+    )
+
+
 async def _unhandled(request: Request, exc: Exception) -> JSONResponse:
     log.exception("unhandled error on %s %s", request.method, request.url.path)
     return problem_response(
@@ -161,6 +171,8 @@ def install(app) -> None:
     app.add_exception_handler(ProblemError, _problem_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
+    app.add_exception_handler(RedisConnectionError, _redis_down)
+    app.add_exception_handler(RedisTimeoutError, _redis_down)
     app.add_exception_handler(Exception, _unhandled)
 
 

@@ -108,9 +108,6 @@ class ServiceSettings(BaseSettings):
     sse_heartbeat_s: float = Field(
         15.0, description="An idle event stream sends a comment line this often."
     )
-    public_url: str | None = Field(
-        None, description="Base URL used in absolute links; unset, links are relative."
-    )
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig(max_file_bytes=self.max_upload_bytes)

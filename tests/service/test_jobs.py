@@ -279,3 +279,26 @@ def test_a_job_past_its_timeout_fails(room, monkeypatch):
     with client.stream("GET", job["links"]["events"]) as st:
         last = [e for e in read_sse(st) if "event" in e][-1]
     assert last["event"] == "failed" and last["data"]["error"]["code"] == "timeout"
+
+
+def test_redis_down_and_models_missing_are_503(make_client, room, svc_settings):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.backend import RedisBackend
+
+    down = svc_settings.model_copy(update={"redis_url": "redis://127.0.0.1:1/0"})
+    with TestClient(create_app(down, RedisBackend(down.redis_url))) as c:
+        _problem(c.get("/readyz"), 503, "redis_unavailable")
+        r = c.get("/v1/jobs/" + "a" * 32)
+        _problem(r, 503, "redis_unavailable")
+        assert r.headers["retry-after"] == "5"
+
+    client, scene_id = room
+    client.app.state.svc.settings.pipeline_loader = "tests.service.no_such_module:load"
+    try:
+        body = _problem(client.post("/v1/jobs", json=job_body(scene_id)), 503,
+                        "pipeline_unavailable")
+        assert "ModuleNotFoundError" in body["detail"]
+    finally:
+        client.app.state.svc.settings.pipeline_loader = "tests.service.stub_pipeline:load"
