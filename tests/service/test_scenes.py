@@ -92,3 +92,31 @@ def test_unknown_scene_ids_are_404(make_client):
     client = make_client(workers=0)
     _problem(client.get("/v1/scenes/" + "ab" * 32), 404, "scene_not_found")
     _problem(client.get("/v1/scenes/not-a-hash"), 404, "scene_not_found")
+
+
+def test_a_failed_build_shows_on_the_scene_and_refuses_jobs(make_client, tmp_path):
+    from tests.service.conftest import job_body
+    from worker.jobs import mesh_blob_key
+
+    client = make_client(workers=0)
+    cube = tmp_path / "crate.obj"
+    s = 0.5  # a geometry no other test uploads (the scene cache is per session)
+    v = [(x, y, z) for x in (0, s) for y in (0, s) for z in (0, s)]
+    faces = [(1, 3, 4, 2), (5, 6, 8, 7), (1, 2, 6, 5), (3, 7, 8, 4), (1, 5, 7, 3), (2, 4, 8, 6)]
+    cube.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v)
+                    + "".join(f"f {' '.join(map(str, f))}\n" for f in faces))
+    r = upload(client, cube)
+    assert r.status_code == 201 and r.json()["status"] == "processing", r.text
+    scene_id = r.json()["id"]
+    assert r.json()["triangles"] == 12
+    client.app.state.svc.store.delete(mesh_blob_key(scene_id))  # lost before any worker ran
+    worker = make_client(workers=1, key_prefix=client.settings.key_prefix,
+                         queue_name=client.settings.queue_name)
+    failed = wait_ready(worker, scene_id)
+    assert failed["status"] == "failed" and "upload again" in failed["error"]["detail"]
+    body = _problem(client.post("/v1/jobs", json=job_body(scene_id)), 422, "scene_failed")
+    assert body["field"] == "scene_id"
+    # uploading it again builds it
+    r = upload(client, cube)
+    assert r.status_code == 201 and r.json()["status"] == "processing"
+    assert wait_ready(worker, scene_id)["status"] == "ready"
