@@ -16,6 +16,8 @@ x-service: &service
     GOALMOTION_CACHE_DIR: /cache
     GOALMOTION_SCENE_CACHE_DIR: /cache/scenes
     GOALMOTION_TORCH_THREADS: "1"
+    OMP_NUM_THREADS: "1"
+    OPENBLAS_NUM_THREADS: "1"
   volumes:
     - scene-cache:/cache
     - ${GOALMOTION_DATA_HOST_DIR:-../shared/data}:/data:ro

@@ -97,6 +97,8 @@ class Deployment:
                     "GOALMOTION_QUEUE_NAME": tag, "GOALMOTION_TORCH_THREADS": str(torch_threads),
                     "GOALMOTION_SCENE_CACHE_DIR": str(self.tmp / "scenes"),
                     "PYTHONPATH": str(PROJECT_ROOT)}
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            self.env[var] = str(torch_threads)  # no native pool wider than the torch one
         if pipeline_loader:
             self.env["GOALMOTION_PIPELINE_LOADER"] = pipeline_loader
         self.port = _free_port()
