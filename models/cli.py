@@ -2,7 +2,9 @@
 
 import typer
 
+from models.bench_cli import app as bench_app
 from models.data.cli import app as data_app
+from models.generate_cli import generate
 from models.scene.cli import app as scene_app
 from models.train_cli import app as train_app
 from service.cli import serve, worker
@@ -11,6 +13,8 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, help="Goal-driven 
 app.add_typer(data_app, name="data", help="Build and describe the motion dataset.")
 app.add_typer(scene_app, name="scene", help="Ingest scenes: SDF grids, walkable maps, paths, BPS.")
 app.add_typer(train_app, name="train", help="Train the Stage 1 / Stage 2 models.")
+app.add_typer(bench_app, name="bench", help="Benchmarks (stage1, pipeline, service).")
+app.command("generate")(generate)
 app.command("serve")(serve)
 app.command("worker")(worker)
 

@@ -122,14 +122,14 @@ def box_sdf_torch(points: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
 
 
 class BoxEnvironment(Environment):
-    """Oriented boxes on the floor plane y = 0 (procedural clutter), in world coordinates."""
+    """Oriented boxes on the floor plane y = floor_y (procedural clutter: 0), world frame."""
 
     def __init__(self, boxes: np.ndarray, config: SceneConfig | None = None,
                  bounds: tuple[np.ndarray, np.ndarray] | None = None,
-                 voxel: float = 0.04) -> None:  # fmt: skip
+                 voxel: float = 0.04, floor_y: float = 0.0) -> None:  # fmt: skip
         self.boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
         self.config = config or SceneConfig()
-        self.floor_y = 0.0
+        self.floor_y = float(floor_y)
         self.voxel = voxel
         if bounds is None:
             lo, hi = np.array([-3.0, 0.0, -3.0]), np.array([3.0, 2.6, 3.0])

@@ -164,7 +164,7 @@ class Pipeline:
         self.basis = scene_basis(scene_config)
         self.samples = body.sample_surface_points(1024, seed=3)
         self.threads = threads
-        self.versions = {"stage1": {}, "stage2": stage2_path().name}
+        self.versions: dict = {}
 
     @classmethod
     def load(cls, settings: ModelSettings | None = None, threads: int | None = None,
@@ -172,18 +172,19 @@ class Pipeline:
         s = settings or get_settings()
         if threads:
             torch.set_num_threads(threads)
-        stage1 = {}
+        folder = checkpoint_dir or s.checkpoint_dir
+        stage1, versions = {}, {}
         for task in TASK_KEY_JOINTS:
-            p = stage1_path(task) if checkpoint_dir is None else checkpoint_dir / f"stage1_{task}.pt"
+            p = stage1_path(task, folder)
             if p.exists():
                 model, box = load_stage1(p)
                 stage1[task] = Stage1Sampler(model, box)
-        p2 = stage2_path() if checkpoint_dir is None else checkpoint_dir / "stage2.pt"
+                versions[task] = _card_version(p)
+        p2 = stage2_path(folder)
         stage2 = Stage2Sampler(load_stage2(p2))
-        pose = load_start_pose(START_POSE_PATH if checkpoint_dir is None
-                               else checkpoint_dir / "start_pose.json")  # fmt: skip
+        pose = load_start_pose(folder / START_POSE_PATH.name)
         pipe = cls(stage1, stage2, load_body(s.body_dir), pose, SceneConfig(), threads)
-        pipe.versions["stage1"] = {t: stage1_path(t).name for t in stage1}
+        pipe.versions = {"stage1": versions, "stage2": _card_version(p2)}
         return pipe
 
     @property
@@ -247,13 +248,14 @@ class Pipeline:
                 env.end_effector_path(frame.to_world(jf.astype(np.float64)), last[-1][2], 120,
                                       height)  # fmt: skip
             except (Unreachable, InvalidStart) as e:
-                i = [k for k, g in enumerate(goals) if g is last[-1]][0]
+                i = next(k for k, g in enumerate(goals) if g is last[-1])
                 raise PipelineError(e.reason or "unreachable", f"goals[{i}]: {e.detail}",
                                     f"goals[{i}].position") from e  # fmt: skip
         del seconds
         return Prepared(frame, offsets, rot6d, root, goals, start)
 
-    def _start_pose(self, req: JobRequest, offsets: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    def _start_pose(self, req: JobRequest, offsets: np.ndarray
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
         if req.start.pose_6d is not None:
             r = torch.tensor(req.start.pose_6d, dtype=torch.float32)
             if r.shape != (22, 6) or not torch.isfinite(r).all():
@@ -391,8 +393,10 @@ class Pipeline:
             "offsets": offsets.numpy().round(6).tolist(),
             "body": req.body.model_dump(),
             "goals": [{"joint": j, "position": p.tolist(), "frame": f} for j, f, p in prep.goals],
-            "key_joints": {j: frame.to_world(kf[:, i, :3].numpy().astype(np.float64)).round(5)
-                           .tolist() for i, j in enumerate(joints)},  # fmt: skip
+            "key_joints": {
+                j: frame.to_world(kf[:, i, :3].numpy().astype(np.float64)).round(5).tolist()
+                for i, j in enumerate(joints)
+            },
             "metrics": {
                 "dist_to_goal_m": [round(d, 4) for d in dists],
                 "max_penetration_m": round(float(pen.max()), 4),
@@ -406,8 +410,19 @@ class Pipeline:
         }
 
 
+def _card_version(path: Path) -> str:
+    """`name@commit[:8]` from a checkpoint's JSON card (the file name alone without one)."""
+    card = path.with_suffix(".json")
+    if card.exists():
+        import json
+
+        commit = json.loads(card.read_text()).get("commit", "")
+        return f"{path.name}@{commit[:8]}"
+    return path.name
+
+
 def _to_stage1_frame(f: int, frames: int, n1: int) -> int:
-    return int(round(f * (n1 - 1) / (frames - 1)))
+    return round(f * (n1 - 1) / (frames - 1))
 
 
 def _resample_features(kf: torch.Tensor, frames: int) -> torch.Tensor:
@@ -424,7 +439,8 @@ def _resample_features(kf: torch.Tensor, frames: int) -> torch.Tensor:
 
 
 def polish(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, kf: torch.Tensor,
-           joints: tuple[str, ...], steps: int = 30, lr: float = 0.01) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+           joints: tuple[str, ...], steps: int = 30, lr: float = 0.01
+           ) -> tuple[torch.Tensor, torch.Tensor]:
     """IK polish: Adam steps on the 6D rotations and root so that FK puts the key joints on
     Stage 1's trajectory, with a penalty on departing from the sampled motion."""
     ids = [JOINT_INDEX[j] for j in joints]

@@ -24,6 +24,10 @@ class ModelSettings(BaseSettings):
         default=PROJECT_ROOT / ".cache",
         description="Derived, git-ignored caches (dataset build, scene cache).",
     )
+    checkpoint_dir: Path = Field(
+        default=PROJECT_ROOT / "models" / "checkpoints",
+        description="Trained checkpoints the pipeline loads (committed in the repository).",
+    )
     artifacts_dir: Path = Field(
         default=PROJECT_ROOT / "artifacts",
         description="Human-facing outputs (data card PNG, scene slices), git-ignored.",

@@ -35,7 +35,8 @@ def stage1(
     from models.stage1.train import train_stage1
 
     if task != "reach":
-        raise typer.BadParameter("only the reach task has training episodes so far", param_hint="--task")
+        raise typer.BadParameter("only the reach task has training episodes so far",
+                                 param_hint="--task")
     torch.set_num_threads(threads)
     s = get_settings()
     data = build(s.mocap_dir, s.cache_dir)
@@ -52,6 +53,7 @@ def stage2(
     seed: int = 0,
     threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
     out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+    resume: Annotated[Path | None, typer.Option(help="Continue from this checkpoint.")] = None,
 ) -> None:
     """Train the Stage 2 full-body denoiser on captured windows."""
     from models.data.build import build
@@ -60,7 +62,7 @@ def stage2(
     torch.set_num_threads(threads)
     s = get_settings()
     card = train_stage2(build(s.mocap_dir, s.cache_dir), minutes, steps, batch, seed, out=out,
-                        log=_log)
+                        resume=resume, log=_log)
     print(json.dumps(card))
 
 

@@ -47,7 +47,7 @@ class EMA:
 
 def train_loop(model: nn.Module, loss_fn: Callable[[int], tuple[torch.Tensor, dict]],
                max_steps: int, max_minutes: float, lr: float = 2e-4, warmup: int = 200,
-               ema_decay: float = 0.999, log_every: int = 50, log=print) -> tuple[EMA, list]:  # fmt: skip
+               ema_decay: float = 0.999, log_every: int = 50, log=print) -> tuple[EMA, list]:
     """Train until `max_steps` or `max_minutes`, whichever comes first; returns the EMA and
     the history [{step, seconds, loss, ...}] averaged over each logging interval."""
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=0.0)

@@ -43,7 +43,7 @@ class ControlBranch(nn.Module):
                                   [zero_conv(widths[-1], widths[-1])])  # fmt: skip
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor | None,
-                hint: torch.Tensor, scale: torch.Tensor | None = None) -> list[torch.Tensor]:  # fmt: skip
+                hint: torch.Tensor, scale: torch.Tensor | None = None) -> list[torch.Tensor]:
         emb = self.encoder.embed(t, cond)
         h, skips = self.encoder.encode(x, emb, added=self.hint(hint))
         out = [z(s) for z, s in zip(self.zero, [*skips, h], strict=True)]

@@ -97,8 +97,9 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
     slow = next((r for r in rows if r["config"] == "DDPM-100"), None)
     return {
         "task": task, "episodes_per_set": episodes, "threads": threads, "rows": rows,
-        "ddpm100_over_ddim20_time": (round(slow["seconds_per_sample"] / fast["seconds_per_sample"], 2)
-                                     if slow else None),
+        "ddpm100_over_ddim20_time": (
+            round(slow["seconds_per_sample"] / fast["seconds_per_sample"], 2) if slow else None
+        ),
     }  # fmt: skip
 
 

@@ -37,7 +37,7 @@ class BoxMLP(nn.Module):
 
     @staticmethod
     def heading(feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per-frame heading frame of key-joint features (..., K, 9): origin (..., 3), R (..., 3, 3)."""
+        """Per-frame heading frame of features (..., K, 9): origin (..., 3), R (..., 3, 3)."""
         origin = feats[..., :, :3].mean(dim=-2) * feats.new_tensor([1.0, 0.0, 1.0])
         r = yaw_matrix(facing_yaw(sixd_to_matrix(feats[..., 0, 3:9])))
         return origin, r
@@ -106,7 +106,8 @@ def box_iou(a: BodyBoxes, b: BodyBoxes, n: int = 2048, seed: int = 0) -> torch.T
                         bx.rotation[..., :, None, :, :])  # fmt: skip
         loc = (p[..., None, :] - one.center[..., None, :])
         loc = (one.rotation[..., None, :, :, :].transpose(-1, -2) @ loc[..., None])[..., 0]
-        return (loc.abs() <= one.half_extents[..., None, :, :] + 1e-9).all(-1).float().mean(-2)[..., 0]
+        hit = (loc.abs() <= one.half_extents[..., None, :, :] + 1e-9).all(-1)
+        return hit.float().mean(-2)[..., 0]
 
     va = (2 * a.half_extents).prod(-1)
     vb = (2 * b.half_extents).prod(-1)

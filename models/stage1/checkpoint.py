@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from models.settings import get_settings
 from models.stage1.boxmlp import BoxMLP
 from models.stage1.model import KeyJointDenoiser, Stage1Config
-from models.training import CHECKPOINT_DIR, load_checkpoint
+from models.training import load_checkpoint
 
 
-def stage1_path(task: str) -> Path:
-    return CHECKPOINT_DIR / f"stage1_{task}.pt"
+def stage1_path(task: str, folder: Path | None = None) -> Path:
+    return (folder or get_settings().checkpoint_dir) / f"stage1_{task}.pt"
 
 
 def load_stage1(path: Path) -> tuple[KeyJointDenoiser, BoxMLP]:

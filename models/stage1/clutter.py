@@ -90,7 +90,7 @@ def place(obj: np.ndarray, xz: np.ndarray, yaw: float) -> np.ndarray:
 def generate_clutter(body_points: np.ndarray, anchors: np.ndarray, goal: np.ndarray,
                      types: tuple[str, ...], rng: np.random.Generator,
                      config: ClutterConfig = ClutterConfig()) -> list[np.ndarray]:  # fmt: skip
-    """Objects (each boxes (M_i, 7)) around a motion. body_points (P, 3): posed surface samples over time;
+    """Objects (each boxes (M_i, 7)) around a motion. body_points (P, 3): posed surface samples;
     anchors (A, 3): points the objects crowd (pelvis positions along the motion); goal (3,)."""
     cfg = config
     pts = np.asarray(body_points, dtype=np.float64)

@@ -3,7 +3,7 @@ estimate's key-joint features (B, N, K, 9) in the canonical frame.
 
   L_start = sum_k || x_0[0, k] - s_k ||^2                        (eq. 1: the start state)
   L_goal  = sum_g || p_{j_g}(f_g) - g ||^2                        (eq. 2: any joint, any frame)
-  L_coll  = mean_{f, b, p} relu(m - SDF(T(box_{f,b}(p))))^2       (eq. 3, smoothed)
+  L_coll  = mean_f sum_{b, p} relu(m - SDF(T(box_{f,b}(p))))^2    (eq. 3, smoothed)
 
 The paper's collision term counts points inside obstacles with an indicator, which has no
 gradient; here each point sampled in the two body boxes (predicted by the box MLP from the key
@@ -40,11 +40,17 @@ class GuidanceConfig(BaseModel):
         0.0, description="Fraction of the denoising steps run before guidance starts."
     )
     refine_steps: int = Field(
-        20, description="Gradient steps on the final x_0 (no network), with smoothness."
+        10, description="Gradient steps on the final x_0 (no network), with smoothness."
     )
     refine_lr: float = Field(0.02, description="Step size (m) of the final refinement.")
     w_smooth: float = Field(50.0, description="Acceleration penalty of the refinement.")
     impute: bool = Field(True, description="Overwrite the given start / goal entries of x_0.")
+    condition_on_goals: bool = Field(
+        True, description="Also give the goals to the denoiser's inpainting condition."
+    )
+    collision_frame_stride: int = Field(
+        2, ge=1, description="Guide the collision term on every k-th frame."
+    )
     rank_w_penetration: float = Field(
         2.0, description="Best-of-N score: goal error (m) + this x max penetration (m)."
     )
@@ -76,9 +82,9 @@ class Objective:
     def boxes(self, feats: torch.Tensor) -> BodyBoxes:
         return self.box_mlp(feats, self.shape)
 
-    def box_sdf(self, feats: torch.Tensor) -> torch.Tensor:
-        """(B, N, 2, P) scene SDF at points sampled in the predicted boxes."""
-        pts = box_points(self.boxes(feats), self.unit)  # (B, N, 2, P, 3)
+    def box_sdf(self, feats: torch.Tensor, stride: int = 1) -> torch.Tensor:
+        """(B, N / stride, 2, P) scene SDF at points sampled in the predicted boxes."""
+        pts = box_points(self.boxes(feats[:, ::stride]), self.unit)  # (B, N', 2, P, 3)
         return self.env.sdf(self.frame.to_world_torch(pts))
 
     def losses(self, feats: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -93,8 +99,9 @@ class Objective:
                    for g in self.goals]  # fmt: skip
             out["goal"] = torch.stack(err, -1).sum(-1)
         if self.config.collision and self.env is not None and self.box_mlp is not None:
-            d = self.box_sdf(feats)
-            out["collision"] = (self.config.margin_m - d).clamp_min(0).square().mean((1, 2, 3))
+            d = self.box_sdf(feats, self.config.collision_frame_stride)
+            pen = (self.config.margin_m - d).clamp_min(0).square()
+            out["collision"] = pen.sum((2, 3)).mean(1)  # summed over box points, per frame
         return out
 
     def total(self, feats: torch.Tensor) -> torch.Tensor:

@@ -62,7 +62,7 @@ class Stage1Sampler:
         mask = torch.zeros(1, n, k, 9)
         if objective.start is not None:
             vals[0, 0], mask[0, 0] = objective.start, 1.0
-        for g in objective.goals:
+        for g in objective.goals if objective.config.condition_on_goals else []:
             vals[0, g.frame, g.joint, :3] = torch.as_tensor(g.position, dtype=torch.float32)
             mask[0, g.frame, g.joint, :3] = 1.0
         m = self.model

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from models.settings import get_settings
 from models.stage2.model import MotionDenoiser, Stage2Config
-from models.training import CHECKPOINT_DIR, load_checkpoint
+from models.training import load_checkpoint
 
 
-def stage2_path() -> Path:
-    return CHECKPOINT_DIR / "stage2.pt"
+def stage2_path(folder: Path | None = None) -> Path:
+    return (folder or get_settings().checkpoint_dir) / "stage2.pt"
 
 
 def load_stage2(path: Path) -> MotionDenoiser:

@@ -24,7 +24,13 @@ from models.kinematics import fk
 from models.rotations import sixd_to_matrix
 from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, key_joint_features
 from models.stage2.model import MotionDenoiser, Stage2Config, motion_tensor, split_motion
-from models.training import CHECKPOINT_DIR, loss_png, save_checkpoint, train_loop
+from models.training import (
+    CHECKPOINT_DIR,
+    load_checkpoint,
+    loss_png,
+    save_checkpoint,
+    train_loop,
+)
 
 LAMBDA_FK = 0.1
 P_NO_CONTROL = 0.15
@@ -59,7 +65,8 @@ def augment(feats: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
 
 
 def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 30000,
-                 batch: int = 32, seed: int = 0, out: Path | None = None, log=print) -> dict:  # fmt: skip
+                 batch: int = 32, seed: int = 0, out: Path | None = None,
+                 resume: Path | None = None, log=print) -> dict:
     torch.manual_seed(seed)
     cfg = Stage2Config()
     model = MotionDenoiser(cfg)
@@ -80,6 +87,18 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         k = torch.cat(ks)
         model.key_mean.copy_(k.mean(0))
         model.key_std.copy_(k.std(0).clamp_min(1e-2))
+    previous: list[dict] = []
+    if resume is not None:  # continue from a checkpoint's (EMA) weights; a new optimizer
+        ck = load_checkpoint(resume)
+        model.load_state_dict(ck["state_dict"])
+        card_path = resume.with_suffix(".json")
+        if card_path.exists():
+            previous = json.loads(card_path.read_text()).get("runs", [])
+            if not previous:
+                old = json.loads(card_path.read_text())
+                previous = [{k: old[k] for k in ("steps", "train_seconds", "command", "commit")
+                             if k in old}]
+        log(f"resumed from {resume} ({sum(r.get('steps', 0) for r in previous)} steps)")
     sched = cosine_schedule(cfg.diffusion_steps)
     log(f"stage2 model: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters")
 
@@ -101,7 +120,8 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         l_fk = (p_hat - pos).square().sum(-1).mean() / 0.01
         return mse + LAMBDA_FK * l_fk, {"mse": float(mse.detach()), "fk": float(l_fk.detach())}
 
-    ema, history = train_loop(model, loss_fn, max_steps, max_minutes, lr=3e-4, log=log)
+    lr = 3e-4 if resume is None else 1.5e-4
+    ema, history = train_loop(model, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or CHECKPOINT_DIR / "stage2.pt"
     png = loss_png(history, out.with_suffix(".loss.png"), "Stage 2 training loss")
     card = {
@@ -109,7 +129,18 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         "train_seconds": history[-1]["seconds"], "final_loss": history[-1]["loss"],
         "batch": batch, "seed": seed, "loss_png": png.name, "lambda_fk": LAMBDA_FK,
         "parameters": sum(p.numel() for p in model.parameters()),
+        "runs": [*previous, {"steps": history[-1]["step"], "train_seconds": history[-1]["seconds"],
+                             "resumed": resume is not None}],
+        "total_steps": sum(r.get("steps", 0) for r in previous) + history[-1]["step"],
     }  # fmt: skip
+    if resume is not None:
+        old_hist = out.with_suffix(".history.json")
+        if old_hist.exists():
+            prev = json.loads(old_hist.read_text())
+            base_step, base_s = prev[-1]["step"], prev[-1]["seconds"]
+            history = prev + [{**h, "step": h["step"] + base_step,
+                               "seconds": h["seconds"] + base_s} for h in history]
+            png = loss_png(history, out.with_suffix(".loss.png"), "Stage 2 training loss")
     save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
     out.with_suffix(".history.json").write_text(json.dumps(history))
     return card

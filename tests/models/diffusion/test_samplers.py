@@ -70,3 +70,23 @@ def test_ddpm_with_an_oracle_x0_converges_to_x0():
 def test_ddim_rejects_bad_step_counts():
     with pytest.raises(ValueError):
         DDIMScheduler(cosine_schedule(10), num_inference_steps=11)
+
+
+def test_respaced_ddpm_uses_the_respaced_betas_and_lands_on_x0():
+    s = cosine_schedule(1000)
+    sched = DDPMScheduler(s, num_inference_steps=100)
+    assert len(sched.timesteps) == 100 and sched.timesteps[0] == 999 and sched.timesteps[-1] == 0
+    t, t_prev = sched.timesteps[10], sched.timesteps[11]
+    x0 = torch.ones(2, 3, dtype=torch.float64)
+    xt = torch.zeros(2, 3, dtype=torch.float64)
+    mean, var = sched.posterior(xt, x0, t)
+    abar, abar_prev = s.alphas_cumprod[t], s.alphas_cumprod[t_prev]
+    beta = 1 - abar / abar_prev  # the respaced beta of Nichol & Dhariwal, sec. 4
+    assert torch.allclose(mean, (abar_prev.sqrt() * beta / (1 - abar)).expand(2, 3))
+    assert torch.allclose(var, (1 - abar_prev) / (1 - abar) * beta)
+    target = torch.randn(3, 5, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    g = torch.Generator().manual_seed(4)
+    x = torch.randn(target.shape, generator=g, dtype=torch.float64)
+    for t in sched.timesteps:
+        x = sched.step(target, t, x, g).prev_sample
+    assert torch.allclose(x, target, atol=1e-9)  # the last step (to t = -1) is noise-free

@@ -1,0 +1,78 @@
+"""`goalmotion bench stage1 | pipeline | service`: measured figures, `--json` for one object."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Annotated
+
+import typer
+
+from models.settings import get_settings
+
+app = typer.Typer(no_args_is_help=True, add_completion=False)
+
+
+def _log(msg) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _print(result: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(result))
+        return
+    for row in result.get("rows", []):
+        print("  ".join(f"{k}={v}" for k, v in row.items()))
+
+
+@app.command("stage1")
+def stage1(
+    episodes: Annotated[int, typer.Option(help="Episodes per clutter set.")] = 100,
+    threads: int = 2,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Key-joint evaluation on held-out takes with procedural clutter."""
+    from models.body import load_body
+    from models.data.build import build
+    from models.stage1.bench import run_bench
+
+    s = get_settings()
+    res = run_bench(build(s.mocap_dir, s.cache_dir), load_body(s.body_dir), s.cache_dir,
+                    episodes=episodes, threads=threads, log=_log)  # fmt: skip
+    _print(res, as_json)
+
+
+@app.command("pipeline")
+def pipeline(
+    episodes: Annotated[int, typer.Option(help="Episodes (seen clutter).")] = 50,
+    threads: int = 2,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Two-stage pipeline vs the captured motion and the single-stage baseline."""
+    from models.body import load_body
+    from models.data.build import build
+    from models.pipeline_bench import run_bench
+
+    s = get_settings()
+    res = run_bench(build(s.mocap_dir, s.cache_dir), load_body(s.body_dir), s.cache_dir,
+                    episodes=episodes, threads=threads, log=_log)  # fmt: skip
+    _print(res, as_json)
+
+
+@app.command("service")
+def service(
+    jobs: Annotated[int, typer.Option(help="Jobs for the 1-worker run (2x for 2 workers).")] = 6,
+    pollers: Annotated[int, typer.Option(help="Concurrent status pollers.")] = 100,
+    poll_seconds: Annotated[float, typer.Option(help="Seconds of polling.")] = 15.0,
+    torch_threads: Annotated[int, typer.Option(help="torch threads per worker.")] = 1,
+    pipeline_loader: Annotated[str | None, typer.Option(help="Pipeline import path.")] = None,
+    redis_url: Annotated[str | None, typer.Option(help="Use this Redis (default: own).")] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Service: submit-to-start latency, status polls under load, jobs/min with 1 and 2 workers."""
+    from service.bench import run_service_bench
+
+    res = run_service_bench(jobs=jobs, pollers=pollers, poll_seconds=poll_seconds,
+                            torch_threads=torch_threads, pipeline_loader=pipeline_loader,
+                            redis_url=redis_url, log=_log)  # fmt: skip
+    _print(res, as_json)

@@ -1,0 +1,95 @@
+"""`goalmotion generate`: one two-stage motion from the command line."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from models.settings import get_settings
+
+
+def _floats(text: str, n: tuple[int, ...], what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError as e:
+        raise typer.BadParameter(f"{what}: expected comma-separated numbers, got {text!r}") from e
+    if len(vals) not in n:
+        raise typer.BadParameter(f"{what}: expected {' or '.join(map(str, n))} numbers")
+    return vals
+
+
+def generate(
+    scene: Annotated[Path, typer.Option(help="Scene mesh (glb, gltf, obj, ply, zip...).")],
+    goal: Annotated[list[str], typer.Option(help="JOINT=X,Y,Z[@FRAME] (repeatable).")],
+    start: Annotated[str, typer.Option(help="X,Z,YAW_DEG on the floor.")],
+    out: Annotated[Path, typer.Option(help="Motion JSON to write.")],
+    task: str = "reach",
+    frames: int = 120,
+    samples: int = 1,
+    seed: int = 0,
+    height: Annotated[float, typer.Option(help="Body height (m).")] = 1.70,
+    up_axis: Annotated[str, typer.Option(help="y or z (the mesh's up axis).")] = "y",
+    steps: Annotated[int | None, typer.Option(help="Stage 1 denoising steps.")] = None,
+    bvh: Annotated[Path | None, typer.Option(help="Also write a BVH.")] = None,
+    threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 2,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Synthesize a motion in a scene; prints its metrics and per-stage seconds."""
+    from models.export import motion_to_bvh
+    from models.pipeline import JobRequest, Pipeline, PipelineError
+    from models.scene.cache import SceneCache
+    from models.scene.config import SceneConfig
+    from models.scene.errors import SceneError
+
+    t0 = time.perf_counter()
+    s = get_settings()
+    x, z, yaw = _floats(start, (3,), "--start")
+    goals = []
+    for g in goal:
+        if "=" not in g:
+            raise typer.BadParameter(f"--goal {g!r}: expected JOINT=X,Y,Z[@FRAME]")
+        joint, rest = g.split("=", 1)
+        frame = None
+        if "@" in rest:
+            rest, f = rest.split("@", 1)
+            frame = int(f)
+        goals.append({"joint": joint.strip(), "position": _floats(rest, (3,), "--goal"),
+                      "frame": frame})  # fmt: skip
+    options = {} if steps is None else {"stage1_steps": steps}
+    try:
+        req = JobRequest(task=task, start={"position": [x, z], "facing_deg": yaw}, goals=goals,
+                         frames=frames, samples=samples, seed=seed, body={"height_m": height},
+                         options=options)  # fmt: skip
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise typer.Exit(2) from e
+    try:
+        cache = SceneCache.local(s.cache_dir / "scenes", SceneConfig())
+        sc, hit = cache.get_or_build(scene, up_axis=up_axis)
+        t_scene = time.perf_counter() - t0
+        pipe = Pipeline.load(s, threads=threads)
+        t_load = time.perf_counter() - t0 - t_scene
+        result = pipe.generate(sc, req)
+    except (SceneError, PipelineError) as e:
+        print(f"error: {e.detail}", file=sys.stderr)
+        raise typer.Exit(2) from e
+    motion = result.motions[0]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result.motions[0] if samples == 1 else result.motions))
+    if bvh is not None:
+        bvh.write_text(motion_to_bvh(motion))
+    summary = {"metrics": motion["metrics"], "seconds": {**result.seconds,
+               "scene": round(t_scene, 3), "load_models": round(t_load, 3)},
+               "scene_cache_hit": hit, "out": str(out)}  # fmt: skip
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        m = motion["metrics"]
+        print(f"wrote {out}: goal distance {m['dist_to_goal_m']} m, max penetration "
+              f"{m['max_penetration_m']} m, collision frames {m['collision_frame_ratio']}, "
+              f"foot skating {m['foot_skating_ratio']}; seconds {summary['seconds']}")  # fmt: skip

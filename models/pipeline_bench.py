@@ -1,0 +1,133 @@
+"""`goalmotion bench pipeline`: the two-stage pipeline against the captured motion.
+
+Episodes: test-split windows with clutter of the training types (the Stage 1 bench's "seen"
+set, same seeds). For each, the start pose (frame 0) and the right-wrist goal (last frame)
+are taken from the captured motion, on the captured subject's skeleton, and the motion is
+synthesized in the episode's clutter. Figures: MJPE and root-translation error against the
+captured motion (mean over frames and joints), right-hand JPE, distance to goal, success
+(wrist <= 10 cm from the goal and max body penetration <= 4 cm, the paper's definition),
+collision-frame ratio (> 5 cm), foot-skating ratio, seconds per sample by stage. Rows: the
+two-stage pipeline (default options), with IK polish, and the single-stage baseline (the
+Stage 2 base model alone, guided through FK by the Stage 1 objective), plus the captured
+motion itself scored by the same metrics.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from models.body import BodyModel
+from models.data.build import MotionData
+from models.data.windows import WindowSampler
+from models.environment import Frame
+from models.kinematics import fk
+from models.metrics import COLLISION_DEPTH_M, foot_skating_ratio, penetration_per_frame
+from models.pipeline import JobRequest, Pipeline, Prepared
+from models.rotations import sixd_to_matrix
+from models.skeleton import JOINT_INDEX, shape_vector
+from models.stage1.bench import test_episodes
+from models.stage1.guidance import Goal, GuidanceConfig, Objective
+from models.stage1.keyjoints import TASK_KEY_JOINTS, key_joint_features
+
+WRIST = JOINT_INDEX["right_wrist"]
+
+
+def _prepared(ep, i: int, gt: dict) -> Prepared:
+    goal = gt["positions"][-1, WRIST].numpy().astype(np.float64)
+    n = gt["positions"].shape[0]
+    return Prepared(Frame((0.0, 0.0, 0.0), 0.0), gt["offsets"].numpy(), gt["rot6d"][0].float(),
+                    gt["root"][0].float(), [("right_wrist", n - 1, goal)], np.zeros(3))  # fmt: skip
+
+
+def _score(env, pipe: Pipeline, rot6d, root, offsets, gt, goal) -> dict:
+    pos, _ = fk(sixd_to_matrix(rot6d), root, offsets)
+    pos = pos.numpy()
+    pen = penetration_per_frame(env, Frame((0.0, 0.0, 0.0), 0.0), pipe.body, pipe.samples,
+                                rot6d, root, offsets)  # fmt: skip
+    gpos = gt["positions"].numpy()
+    wrist_goal = float(np.linalg.norm(pos[-1, WRIST] - goal))
+    return {
+        "mjpe_m": float(np.linalg.norm(pos - gpos, axis=-1).mean()),
+        "root_err_m": float(np.linalg.norm(root.numpy() - gt["root"].numpy(), axis=-1).mean()),
+        "hand_jpe_m": float(np.linalg.norm(pos[:, WRIST] - gpos[:, WRIST], axis=-1).mean()),
+        "goal_m": wrist_goal,
+        "max_pen_m": float(pen.max()),
+        "collision_frames": float((pen > COLLISION_DEPTH_M).mean()),
+        "skating": foot_skating_ratio(pos, 0.0),
+    }
+
+
+def single_stage(pipe: Pipeline, env, prep: Prepared, n_frames: int, steps: int, seed: int
+                 ) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    """The base full-body model guided directly (no Stage 1, no key-joint condition)."""
+    joints = TASK_KEY_JOINTS["reach"]
+    off = torch.as_tensor(prep.offsets, dtype=torch.float32)
+    shape = torch.from_numpy(shape_vector(prep.offsets)).float()
+    p0, g0 = fk(sixd_to_matrix(prep.start_rot6d)[None], prep.start_root[None], off)
+    start = key_joint_features(p0, g0, joints)[0]
+    j, f, p = prep.goals[0]
+    s1 = pipe.stage1["reach"]
+    obj = Objective(GuidanceConfig(), env, prep.frame, s1.box_mlp, shape, start,
+                    [Goal(joints.index(j), f, p)])  # fmt: skip
+    res = pipe.stage2.sample(shape, off, n_frames, None, None, 1, steps, "ddim", seed,
+                             objective=obj, task_joints=joints)  # fmt: skip
+    return res.rot6d[0], res.root[0]
+
+
+def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
+              threads: int = 2, log=print) -> dict:  # fmt: skip
+    torch.set_num_threads(threads)
+    pipe = Pipeline.load(threads=threads)
+    ep = test_episodes(data, body, cache_dir)["seen"]
+    sampler = WindowSampler(data, "test", mirror_prob=0.0)
+    idx = list(range(min(episodes, len(ep))))
+    rows: dict[str, list[dict]] = {"captured motion": [], "two-stage": [],
+                                   "two-stage + IK polish": [], "single-stage": []}  # fmt: skip
+    secs: dict[str, list[dict]] = {k: [] for k in rows}
+    row_of = {tuple(r): k for k, r in enumerate(sampler.index)}
+    for i in idx:
+        k = row_of[tuple(ep.rows[i])]
+        b = sampler.batch(np.array([k]))
+        gt = {key: v[0] for key, v in b.items()}
+        gt["rot6d"], gt["root"] = gt["rot6d"].float(), gt["root"].float()
+        env = ep.environment(i)
+        prep = _prepared(ep, i, gt)
+        goal = prep.goals[0][2]
+        n = gt["root"].shape[0]
+        off = gt["offsets"].float()
+        rows["captured motion"].append(_score(env, pipe, gt["rot6d"], gt["root"], off, gt, goal))
+        secs["captured motion"].append({})
+        for name, polish in (("two-stage", False), ("two-stage + IK polish", True)):
+            req = JobRequest(task="reach", start={"position": [0.0, 0.0]},
+                             goals=[{"joint": "right_wrist", "position": goal.tolist()}],
+                             frames=n, seed=i, options={"polish": polish})  # fmt: skip
+            res = pipe.generate(env, req, prepared=prep)
+            m = res.motions[0]
+            # the episode's frame is the world frame, so the JSON's rotations are canonical
+            rows[name].append(_score(env, pipe, torch.tensor(m["rotations_6d"]),
+                                     torch.tensor(m["root_translation"]), off, gt, goal))
+            secs[name].append(res.seconds)
+        t0 = time.perf_counter()
+        r6, rt = single_stage(pipe, env, prep, n, 20, i)
+        secs["single-stage"].append({"total": time.perf_counter() - t0})
+        rows["single-stage"].append(_score(env, pipe, r6, rt, off, gt, goal))
+        if (i + 1) % 10 == 0:
+            log(f"{i + 1}/{len(idx)} episodes")
+    table = []
+    for name, rs in rows.items():
+        agg = {key: float(np.mean([r[key] for r in rs])) for key in rs[0]}
+        goal_m = np.array([r["goal_m"] for r in rs])
+        pen = np.array([r["max_pen_m"] for r in rs])
+        row = {"method": name, "episodes": len(rs),
+               **{k: round(v, 4) for k, v in agg.items()},
+               "goal_m_median": round(float(np.median(goal_m)), 4),
+               "success": round(float(((goal_m <= 0.10) & (pen <= 0.04)).mean()), 3)}  # fmt: skip
+        if secs[name] and secs[name][0]:
+            for key in secs[name][0]:
+                row[f"seconds_{key}"] = round(float(np.mean([s[key] for s in secs[name]])), 3)
+        table.append(row)
+        log(row)
+    return {"episodes": len(idx), "threads": threads, "rows": table}

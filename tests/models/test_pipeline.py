@@ -1,0 +1,170 @@
+"""The two-stage pipeline with the committed checkpoints, in a small box scene."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from models.bvh import read_bvh
+from models.environment import BoxEnvironment
+from models.export import motion_to_bvh
+from models.kinematics import fk
+from models.pipeline import JobCanceled, JobRequest, Pipeline, PipelineError
+from models.rotations import sixd_to_matrix
+from models.skeleton import JOINT_INDEX, PARENTS
+
+# a table in front of the start (top at 0.75 m), a wall to the left
+TABLE = [[0.1, 0.375, 1.05, 0.45, 0.375, 0.3, 0.0]]
+WALL = [[-0.9, 1.2, 0.6, 0.05, 1.2, 1.5, 0.0]]
+GOAL = [0.25, 0.85, 0.8]  # 10 cm above the table, near its front edge
+
+
+@pytest.fixture(scope="module")
+def pipe():
+    return Pipeline.load(threads=2)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return BoxEnvironment(np.array(TABLE + WALL))
+
+
+def request(**kw) -> JobRequest:
+    body = {"task": "reach", "start": {"position": [0.0, 0.0], "facing_deg": 0.0},
+            "goals": [{"joint": "right_wrist", "position": GOAL}], "seed": 0}
+    body.update(kw)
+    return JobRequest(**body)
+
+
+@pytest.fixture(scope="module")
+def result(pipe, env):
+    events = []
+    res = pipe.generate(env, request(), progress=events.append)
+    return res, events
+
+
+def test_the_motion_json_has_the_design_shape(result):
+    res, _ = result
+    m = res.motions[0]
+    json.dumps(m)  # serializable
+    f = m["frames"]
+    assert f == 120 and m["fps"] == 30 and len(m["joint_names"]) == 22
+    assert np.asarray(m["positions"]).shape == (f, 22, 3)
+    assert np.asarray(m["rotations_6d"]).shape == (f, 22, 6)
+    assert np.asarray(m["root_translation"]).shape == (f, 3)
+    assert set(m["key_joints"]) == {"pelvis", "right_wrist"}
+    assert set(m["metrics"]) >= {"dist_to_goal_m", "max_penetration_m", "collision_frame_ratio",
+                                 "foot_skating_ratio", "seconds"}
+    assert set(res.seconds) == {"stage1", "stage2", "metrics", "total"}
+    assert m["model_versions"]["stage1"]["reach"].startswith("stage1_reach.pt")
+
+
+def test_the_goal_is_reached_without_collision(result):
+    m = result[0].motions[0]
+    assert m["metrics"]["dist_to_goal_m"][0] <= 0.10
+    assert m["metrics"]["max_penetration_m"] <= 0.04
+    wrist = np.asarray(m["positions"])[-1, JOINT_INDEX["right_wrist"]]
+    assert np.linalg.norm(wrist - GOAL) == pytest.approx(m["metrics"]["dist_to_goal_m"][0],
+                                                         abs=1e-3)
+
+
+def test_fk_of_the_output_follows_the_stage1_key_joints(result):
+    m = result[0].motions[0]
+    pos = np.asarray(m["positions"])
+    pelvis = np.abs(pos[:, 0] - np.asarray(m["key_joints"]["pelvis"])).max()
+    assert pelvis < 1e-3  # the root is imputed from the pelvis key joint
+    wrist = np.linalg.norm(pos[:, JOINT_INDEX["right_wrist"]]
+                           - np.asarray(m["key_joints"]["right_wrist"]), axis=-1)
+    assert wrist.mean() < 0.06 and wrist[-1] < 0.08  # the stated tolerance
+
+
+def test_bone_lengths_are_the_bodys_and_constant(pipe, env):
+    res = pipe.generate(env, request(body={"height_m": 1.85}, options={"stage1_steps": 10}))
+    m = res.motions[0]
+    pos = np.asarray(m["positions"])
+    expected = np.linalg.norm(pipe.body.offsets_for_height(1.85), axis=-1)
+    for j, p in enumerate(PARENTS):
+        if p >= 0:
+            length = np.linalg.norm(pos[:, j] - pos[:, p], axis=-1)
+            assert np.allclose(length, expected[j], atol=2e-4), j
+
+
+def test_same_seed_same_motion_other_seed_other_motion(pipe, env):
+    req = request(options={"stage1_steps": 8, "stage2_steps": 6})
+    a = pipe.generate(env, req).motions[0]["positions"]
+    b = pipe.generate(env, req).motions[0]["positions"]
+    c = pipe.generate(env, request(seed=7, options={"stage1_steps": 8, "stage2_steps": 6}))
+    assert a == b
+    assert not np.allclose(a, c.motions[0]["positions"])
+
+
+def test_progress_reports_every_step_and_the_stage1_preview(result):
+    _, events = result
+    s1 = [e for e in events if e.stage == "stage1" and e.preview is None]
+    s2 = [e for e in events if e.stage == "stage2"]
+    assert [e.step for e in s1] == list(range(1, 21))
+    assert [e.step for e in s2] == list(range(1, 11))
+    previews = [e for e in events if e.preview is not None]
+    assert len(previews) == 1 and len(previews[0].preview["right_wrist"]) == 120
+
+
+def test_cancel_stops_within_a_step(pipe, env):
+    calls = []
+
+    def cancel():
+        calls.append(1)
+        return len(calls) > 3
+
+    with pytest.raises(JobCanceled):
+        pipe.generate(env, request(), cancel=cancel)
+    assert len(calls) == 4
+
+
+def test_samples_are_ranked_and_longer_durations_work(pipe, env):
+    res = pipe.generate(env, request(samples=2, frames=200, options={"stage1_steps": 10}))
+    assert len(res.motions) == 2
+    for m in res.motions:
+        assert m["frames"] == 200 and np.asarray(m["positions"]).shape == (200, 22, 3)
+    assert res.motions[0]["metrics"]["dist_to_goal_m"][0] <= 0.12
+
+
+def test_the_path_feature_can_be_switched_off(pipe, env):
+    res = pipe.generate(env, request(options={"path_feature": False, "stage1_steps": 10}))
+    assert res.motions[0]["suggestive_path"] is None
+    assert res.motions[0]["metrics"]["dist_to_goal_m"][0] <= 0.15
+
+
+@pytest.mark.parametrize(("change", "code", "field"), [
+    ({"goals": [{"joint": "right_wrist", "position": [0.1, 0.3, 1.05]}]}, "inside_obstacle",
+     "goals[0].position"),
+    ({"goals": [{"joint": "right_wrist", "position": [0.0, 1.0, 2.9]}], "frames": 30},
+     "too_far", "goals[0].position"),
+    ({"goals": [{"joint": "left_foot", "position": GOAL}]}, "invalid_goal", "goals[0].joint"),
+    ({"goals": [{"joint": "right_wrist", "position": GOAL, "frame": 500}]}, "invalid_goal",
+     "goals[0].frame"),
+    ({"start": {"position": [0.1, 1.05]}}, "inside_obstacle", "start.position"),
+    ({"task": "climb"}, "task_unavailable", "task"),
+    ({"body": {"height_m": 1.7, "segment_scales": {"tail": 1.1}}}, "invalid_body",
+     "body.segment_scales"),
+])
+def test_bad_requests_are_refused_with_a_reason(pipe, env, change, code, field):
+    with pytest.raises(PipelineError) as e:
+        pipe.validate(env, request(**change))
+    assert e.value.code == code and e.value.field == field
+    assert e.value.detail
+
+
+def test_bvh_export_reproduces_the_positions(result, tmp_path):
+    m = result[0].motions[0]
+    path = tmp_path / "m.bvh"
+    path.write_text(motion_to_bvh(m))
+    clip = read_bvh(path)
+    assert clip.frames == m["frames"]
+    rot = sixd_to_matrix(torch.tensor(m["rotations_6d"], dtype=torch.float64))
+    pos, _ = fk(rot, torch.tensor(m["root_translation"], dtype=torch.float64),
+                torch.tensor(m["offsets"], dtype=torch.float64))
+    assert np.abs(pos.numpy() - np.asarray(m["positions"])).max() < 1e-3
+    _, p = clip.global_transforms()  # file units: meters, as written; depth-first joint order
+    p = p[:, [clip.index(n) for n in m["joint_names"]]]
+    assert np.abs(p - np.asarray(m["positions"])).max() < 2e-3
