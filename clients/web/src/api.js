@@ -85,6 +85,7 @@ export function errorTargets(err) {
     else if (/^samples/.test(p)) key = "samples";
     else if (/^seed/.test(p)) key = "seed";
     else if (/^(body|height)/.test(p)) key = "body";
+    else if (/^options/.test(p)) key = "options";
     if (!out.includes(key)) out.push(key);
   }
   return out.length ? out : ["general"];

@@ -64,6 +64,7 @@ try {
   await page.click("#scene-upload");
   await page.waitForFunction(() => /box_room\.obj.*14 triangles/.test(document.querySelector("#scene-info").textContent), null, { timeout: 30000 });
   check((await page.textContent('[data-error="scene"]')) === "", "the upload error stayed after a good upload");
+  await page.click("#upload-box summary"); // fold the upload box again
 
   mark("uploaded");
   // 1. pick the scene; wait until its mesh is drawn and the service has built it
@@ -166,7 +167,9 @@ try {
     check(dist(end.w0, end.w1) > 0.1, "the wrist did not move");
     const reported = Array.isArray(motion.metrics?.dist_to_goal_m) ? motion.metrics.dist_to_goal_m[0] : motion.metrics?.dist_to_goal_m;
     result.reportedDistToGoal = reported;
-    check(result.wristToGoal < Math.max(0.15, (reported ?? 0) + 0.03), `the wrist ends ${result.wristToGoal.toFixed(3)} m from the goal`);
+    check(Math.abs(result.wristToGoal - reported) < 0.03, `the wrist ends ${result.wristToGoal.toFixed(3)} m from the goal, the service says ${reported}`);
+    check(result.wristToGoal < dist(end.w0, goal), "the wrist did not get closer to the goal");
+    check(result.wristToGoal < 0.15, `the wrist ends ${result.wristToGoal.toFixed(3)} m from the goal (over 0.15 m)`);
     check(await page.isVisible("#timeline"), "no timeline");
     check((await page.textContent("#metrics")).includes("to goal"), "no metrics shown");
     const hrefs = await page.$$eval(".downloads a", (as) => as.map((x) => x.getAttribute("href")));
