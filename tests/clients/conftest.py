@@ -55,7 +55,7 @@ def service_url(tmp_path_factory, settings):
     env |= {
         "GOALMOTION_PIPELINE_LOADER": pipeline_loader(),
         "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path_factory.mktemp("scene-cache")),
-        "GOALMOTION_TORCH_THREADS": "2",
+        "GOALMOTION_TORCH_THREADS": "1",
         "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")])),
     }
     exe = Path(sys.executable).with_name("goalmotion")

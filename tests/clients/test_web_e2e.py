@@ -30,7 +30,7 @@ def test_browser_end_to_end(service_url):
     result = json.loads(lines[-1])
     print(f"\n[web e2e] submit -> first frame {result.get('firstFrameMs')} ms, preview "
           f"{result.get('previewMs')} ms, wrist to goal {result.get('wristToGoal')} m, "
-          f"screenshot {result.get('screenshot')}")  # fmt: skip
+          f"screenshot {result.get('screenshot')}; phases (s) {result.get('phases')}")  # fmt: skip
     assert not result["failures"], result["failures"]
     assert proc.returncode == 0
     assert result["status"] == "succeeded"

@@ -523,6 +523,7 @@ async function showSample(k) {
   if (k === 0 && motion.positions) viewer.frameMotion(motion.positions);
   if (motion.key_joints) viewer.setPreview(motion.key_joints);
   viewer.previewGroup.visible = $("#show-paths").checked;
+  viewer.invalidate();
   renderMetrics(motion);
   $("#dl-glb").href = api.motionUrl(id, "glb", k);
   $("#dl-bvh").href = api.motionUrl(id, "bvh", k);
@@ -572,6 +573,7 @@ viewer.onFirstCharacterFrame = () => {
 // ------------------------------------------------------------------ timeline
 function setPlaying(on) {
   viewer.playing = on;
+  viewer.invalidate();
   $("#play").textContent = on ? "❚❚" : "▶";
   $("#play").setAttribute("aria-label", on ? "Pause" : "Play");
 }
@@ -588,6 +590,7 @@ $("#scrub").addEventListener("input", (e) => {
 });
 $("#show-paths").addEventListener("change", (e) => {
   viewer.previewGroup.visible = e.target.checked;
+  viewer.invalidate();
 });
 viewer.onFrame = (t, duration) => {
   const f = Math.round(t * FPS);

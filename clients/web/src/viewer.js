@@ -75,7 +75,9 @@ export class Viewer {
     this.controls.enableDamping = true;
     this.controls.dampingFactor = 0.12;
     this.controls.target.set(0, 0.9, 0);
+    this.controls.addEventListener("change", () => this.invalidate());
     this.controls.update();
+    this._dirty = true;
     this.renderer.setAnimationLoop(() => this._tick());
   }
 
@@ -86,13 +88,25 @@ export class Viewer {
     this.renderer.setSize(w, h, false);
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
+    this.invalidate();
+  }
+
+  /** Ask for a redraw (the view renders on demand: while playing, moving, or after a change). */
+  invalidate() {
+    this._dirty = true;
   }
 
   _tick() {
     this.timer.update();
     const dt = Math.min(this.timer.getDelta(), 0.1);
-    if (this.mixer && this.playing) this.mixer.update(dt);
-    this.controls?.update();
+    let dirty = this._dirty;
+    if (this.mixer && this.playing) {
+      this.mixer.update(dt);
+      dirty = true;
+    }
+    if (this.controls?.update()) dirty = true; // moved (or still damping)
+    if (!dirty) return;
+    this._dirty = false;
     this.renderer.render(this.scene, this.camera);
     if (this.action) {
       this.onFrame?.(this.action.time, this.duration());
@@ -153,6 +167,7 @@ export class Viewer {
   /** Cut the scene away above height y (Infinity: no cut), to look into rooms. */
   setCut(y) {
     this.cutPlane.constant = y;
+    this.invalidate();
   }
 
   /** Move the floor (grid, shadow catcher, pick plane) to height y. */
@@ -161,6 +176,7 @@ export class Viewer {
     this.floorPlane.constant = -y;
     const size = this.sceneBox ? this.sceneBox.getSize(new THREE.Vector3()) : new THREE.Vector3(8, 0, 8);
     this._buildFloor(Math.max(4, Math.ceil(Math.max(size.x, size.z) + 2)), y);
+    this.invalidate();
   }
 
   _fitShadow(box) {
@@ -190,6 +206,7 @@ export class Viewer {
     this.camera.far = radius * 60;
     this.camera.updateProjectionMatrix();
     this.controls?.update();
+    this.invalidate();
   }
 
   /** Frame a motion (joint positions [F][22][3]) and the scene around it, seen from the
@@ -253,6 +270,7 @@ export class Viewer {
 
   // ---- markers
   setMarkers(goals, start) {
+    this.invalidate();
     this.markerGroup.clear();
     goals.forEach((g, i) => {
       const mesh = new THREE.Mesh(
@@ -305,6 +323,7 @@ export class Viewer {
 
   // ---- Stage-1 key-joint paths
   setPreview(keyJoints) {
+    this.invalidate();
     this.previewGroup.clear();
     for (const [joint, pts] of Object.entries(keyJoints || {})) {
       if (!pts || pts.length < 2) continue;
@@ -345,10 +364,12 @@ export class Viewer {
     this.mixer.update(0);
     this.playing = true;
     this._firstFramePending = true;
+    this.invalidate();
     return gltf;
   }
 
   clearMotion() {
+    this.invalidate();
     this.characterGroup.clear();
     this.character = null;
     this.mixer = null;
@@ -365,6 +386,7 @@ export class Viewer {
     this.action.time = Math.max(0, Math.min(t, this.duration()));
     this.mixer.update(0);
     this.character.updateMatrixWorld(true);
+    this.invalidate();
   }
 
   jointWorldPosition(name) {
