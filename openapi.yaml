@@ -828,7 +828,7 @@ components:
         impute:
           type: boolean
           title: Impute
-          description: Overwrite the given start / goal entries of x_0.
+          description: Overwrite the start frame of x_0 with the start.
           default: true
         condition_on_goals:
           type: boolean

@@ -57,6 +57,11 @@ def room_file(settings) -> tuple[Path, str]:
 
 @pytest.fixture
 def svc_settings(redis_url, scene_cache_dir) -> ServiceSettings:
+    return make_settings(redis_url, scene_cache_dir)
+
+
+def make_settings(redis_url: str, scene_cache_dir: Path) -> ServiceSettings:
+    """Settings with a fresh key prefix and queue (tests never see each other's jobs)."""
     tag = uuid.uuid4().hex[:10]
     return ServiceSettings(
         redis_url=redis_url, key_prefix=f"gmtest-{tag}", queue_name=f"gmtest-{tag}",
@@ -95,21 +100,25 @@ class ThreadedRedisBackend(RedisBackend):
         super().stop()
 
 
-@pytest.fixture
-def make_client(svc_settings):
-    """make_client(workers=1, **settings overrides) -> a started TestClient."""
+def start_client(settings: ServiceSettings, workers: int = 1):
+    """A started TestClient on real Redis with `workers` worker threads (call __exit__)."""
     from fastapi.testclient import TestClient
 
     from service.app import create_app
 
+    client = TestClient(create_app(settings, ThreadedRedisBackend(settings.redis_url, workers)))
+    client.__enter__()
+    client.settings = settings
+    return client
+
+
+@pytest.fixture
+def make_client(svc_settings):
+    """make_client(workers=1, **settings overrides) -> a started TestClient."""
     clients = []
 
     def make(workers: int = 1, **overrides):
-        s = svc_settings.model_copy(update=overrides)
-        backend = ThreadedRedisBackend(s.redis_url, workers)
-        client = TestClient(create_app(s, backend))
-        client.__enter__()
-        client.settings = s
+        client = start_client(svc_settings.model_copy(update=overrides), workers)
         clients.append(client)
         return client
 
@@ -176,13 +185,27 @@ def job_body(scene_id: str, **kw) -> dict:
     return body
 
 
-@pytest.fixture
-def room(make_client, room_file):
-    """(client, scene_id) with the room uploaded and built."""
-    client = make_client()
+def _room(client, room_file) -> str:
     path, up = room_file
     r = upload(client, path, up)
     assert r.status_code in (200, 201), r.text
     scene = wait_ready(client, r.json()["id"])
     assert scene["status"] == "ready", scene
-    return client, scene["id"]
+    return scene["id"]
+
+
+@pytest.fixture
+def room(make_client, room_file):
+    """(client, scene_id) with the room uploaded and built."""
+    client = make_client()
+    return client, _room(client, room_file)
+
+
+@pytest.fixture(scope="module")
+def shared_room(redis_url, scene_cache_dir, room_file):
+    """Like `room`, one per module: for tests that only read (e.g. refused requests)."""
+    client = start_client(make_settings(redis_url, scene_cache_dir))
+    try:
+        yield client, _room(client, room_file)
+    finally:
+        client.__exit__(None, None, None)

@@ -204,8 +204,8 @@ def test_results_expire_after_the_ttl(room):
     ({"scene_id": None}, 422, "validation_error", "scene_id", "required"),
     ({"extra": 1}, 422, "validation_error", "extra", "not permitted"),
 ])
-def test_validation_errors(room, change, status, code, field, words):
-    client, scene_id = room
+def test_validation_errors(shared_room, change, status, code, field, words):
+    client, scene_id = shared_room
     request = job_body(scene_id)
     request.update(change)
     body = _problem(client.post("/v1/jobs", json=request), status, code)
