@@ -29,6 +29,7 @@ def _print(result: dict, as_json: bool) -> None:
 def stage1(
     episodes: Annotated[int, typer.Option(help="Episodes per clutter set.")] = 100,
     threads: int = 2,
+    figure: Annotated[bool, typer.Option(help="Also draw artifacts/stage1_episodes.png.")] = False,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Key-joint evaluation on held-out takes with procedural clutter."""
@@ -37,8 +38,13 @@ def stage1(
     from models.stage1.bench import run_bench
 
     s = get_settings()
-    res = run_bench(build(s.mocap_dir, s.cache_dir), load_body(s.body_dir), s.cache_dir,
-                    episodes=episodes, threads=threads, log=_log)  # fmt: skip
+    data, body = build(s.mocap_dir, s.cache_dir), load_body(s.body_dir)
+    if figure:
+        from models.stage1.bench import episode_figure
+
+        png = s.artifacts_dir / "stage1_episodes.png"
+        _log(f"figure: {episode_figure(data, body, s.cache_dir, png)}")
+    res = run_bench(data, body, s.cache_dir, episodes=episodes, threads=threads, log=_log)
     _print(res, as_json)
 
 

@@ -114,3 +114,30 @@ def _row(set_name: str, config: str, res: dict, secs: list[float]) -> dict:
         "max_penetration_m_mean": round(float(pen.mean()), 4),
         "seconds_per_sample": round(float(np.mean(secs)), 3),
     }  # fmt: skip
+
+
+def episode_figure(data: MotionData, body: BodyModel, cache_dir, path, task: str = "reach",
+                   picks: tuple[tuple[str, int], ...] = (("seen", 0), ("seen", 3), ("novel", 1))):
+    """Top and side views of a few test episodes with a guided Stage 1 sample each."""
+    from models.stage1.figure import plot_episodes
+
+    model, box = load_stage1(stage1_path(task))
+    sampler = Stage1Sampler(model, box)
+    sets = test_episodes(data, body, cache_dir, task)
+    panels = []
+    names = model.config.joints
+    for set_name, i in picks:
+        ep = sets[set_name]
+        obj, feats, hint = objective_for(ep, i, sampler, GuidanceConfig())
+        out = sampler.sample(obj, model.config.frames, 4, 20, "ddim", hint, seed=i)
+        best = out.features[out.best].numpy()
+        rep = {k: float(v[out.best]) for k, v in out.report.items()}
+        panels.append({
+            "title": f"{set_name} clutter, episode {i}: goal {rep['goal_error_m'] * 100:.1f} cm,"
+                     f" box pen. {rep['max_penetration_m'] * 100:.1f} cm",
+            "boxes": ep.boxes[i, : ep.n_boxes[i]],
+            "captured": {n: feats[:, k, :3].numpy() for k, n in enumerate(names)},
+            "sample": {n: best[:, k, :3] for k, n in enumerate(names)},
+            "path": ep.path[i], "goal": obj.goals[0].position,
+        })  # fmt: skip
+    return plot_episodes(panels, path)

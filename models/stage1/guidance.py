@@ -44,7 +44,7 @@ class GuidanceConfig(BaseModel):
     )
     refine_lr: float = Field(0.02, description="Step size (m) of the final refinement.")
     w_smooth: float = Field(50.0, description="Acceleration penalty of the refinement.")
-    impute: bool = Field(True, description="Overwrite the given start / goal entries of x_0.")
+    impute: bool = Field(True, description="Overwrite the start frame of x_0 with the start.")
     condition_on_goals: bool = Field(
         True, description="Also give the goals to the denoiser's inpainting condition."
     )

@@ -6,7 +6,7 @@ Per step t (paper Alg. 1 with x_0 parameterization):
   x_0 = D(x_t, t, c)                       (one forward pass, graph kept when guiding)
   g   = d L(x_0) / d x_t                   (L = `Objective.total`, backprop through D)
   x_0 <- x_0 - scale * clip(g / ||g||_rms) (normalized step, clipped per entry)
-  x_0[given] <- given                      (imputation of the start and goal entries)
+  x_0[:, :, 0] <- start                    (imputation of the start frame)
   x_{t-1} = scheduler.step(x_0, t, x_t)    (DDPM posterior or DDIM eq. 12)
 After the last step, `refine_steps` gradient steps on x_0 itself (no network) with an
 acceleration penalty keep the goal and clear the boxes. The N samples of a request are one
@@ -99,8 +99,9 @@ class Stage1Sampler:
             else:
                 with torch.no_grad():
                     x0 = m(x, tt, known, mask, shape, h)
-            if cfg.impute:
-                x0 = torch.where(mask > 0, known, x0)
+            if cfg.impute:  # the start frame only: goals must be reached, not pasted in
+                x0 = torch.cat([known[..., :1], x0[..., 1:]], dim=-1) if objective.start \
+                    is not None else x0  # fmt: skip
             x = sched.step(x0, t, x, generator=gen).prev_sample.detach()
             if progress is not None:
                 progress(i + 1, len(timesteps))
@@ -113,11 +114,12 @@ class Stage1Sampler:
     def refine(self, objective: Objective, feats: torch.Tensor, mask: torch.Tensor
                ) -> torch.Tensor:  # fmt: skip
         """A few Adam steps on the positions of x_0 (rotations kept) against the guidance
-        losses plus an acceleration penalty; the given entries stay fixed."""
+        losses plus an acceleration penalty; the start frame stays fixed."""
         cfg = objective.config
         if cfg.refine_steps <= 0:
             return feats
-        fixed = mask.transpose(1, 2).unflatten(-1, (-1, 9))[..., :3] > 0  # (B, N, K, 3)
+        fixed = torch.zeros_like(feats[..., :3], dtype=torch.bool)
+        fixed[:, 0] = objective.start is not None  # the start frame stays; goals are pulled
         base = feats.detach()
         delta = torch.zeros_like(base[..., :3], requires_grad=True)
         opt = torch.optim.Adam([delta], lr=cfg.refine_lr)

@@ -1,0 +1,75 @@
+"""The trained Stage 1 model with its sampler: determinism and goal guidance in a scene."""
+
+import numpy as np
+import pytest
+import torch
+
+from models.environment import BoxEnvironment, Frame
+from models.settings import get_settings
+from models.stage1.checkpoint import load_stage1, stage1_path
+from models.stage1.guidance import Goal, GuidanceConfig, Objective
+from models.stage1.sampler import Stage1Sampler
+
+
+@pytest.fixture(scope="module")
+def sampler():
+    torch.set_num_threads(2)
+    model, box = load_stage1(stage1_path("reach", get_settings().checkpoint_dir))
+    return Stage1Sampler(model, box)
+
+
+def _start(sampler) -> torch.Tensor:
+    from models.pipeline import Pipeline  # the default standing pose on a 1.70 m body
+
+    pipe = Pipeline.load(threads=2)
+    off = pipe.body.offsets_for_height(1.70)
+    from models.pipeline import BodySpec, GoalSpec, JobRequest, StartSpec
+
+    req = JobRequest(start=StartSpec(position=[0, 0]), goals=[GoalSpec(joint="right_wrist",
+                     position=[0.3, 1.0, 0.6])], body=BodySpec())  # fmt: skip
+    rot6d, root = pipe._start_pose(req, off)
+    return pipe._start_key_features(rot6d, root, off, sampler.model.config.joints)[0], off
+
+
+def _objective(sampler, goal, **cfg) -> Objective:
+    from models.skeleton import shape_vector
+
+    start, off = _start(sampler)
+    env = BoxEnvironment(np.array([[0.6, 0.4, 0.9, 0.3, 0.4, 0.3, 0.0]]))  # a crate ahead-right
+    return Objective(GuidanceConfig(**cfg), env, Frame((0.0, 0.0, 0.0), 0.0), sampler.box_mlp,
+                     torch.from_numpy(shape_vector(off)).float(), start,
+                     [Goal(1, 119, np.asarray(goal, dtype=np.float64))])  # fmt: skip
+
+
+def test_sampling_is_deterministic_for_a_seed(sampler):
+    obj = _objective(sampler, [0.3, 1.1, 0.7])
+    a = sampler.sample(obj, 120, 2, steps=6, seed=3)
+    b = sampler.sample(obj, 120, 2, steps=6, seed=3)
+    c = sampler.sample(obj, 120, 2, steps=6, seed=4)
+    assert torch.equal(a.features, b.features)
+    assert not torch.allclose(a.features, c.features)
+
+
+@pytest.mark.parametrize("goal", [[-0.45, 1.35, 0.55], [0.2, 0.6, 1.1]])
+def test_guidance_alone_moves_the_wrist_onto_an_arbitrary_goal(sampler, goal):
+    """Goals only in the guidance (not the model's condition, no imputation or refinement):
+    the guided samples end on the goal, the unguided ones do not."""
+    common = {"condition_on_goals": False, "impute": False, "refine_steps": 0}
+    guided = sampler.sample(_objective(sampler, goal, **common), 120, 3, steps=20, seed=0)
+    free = sampler.sample(_objective(sampler, goal, w_goal=0.0, **common), 120, 3, steps=20,
+                          seed=0)  # fmt: skip
+    err_g = guided.report["goal_error_m"]
+    err_f = free.report["goal_error_m"]
+    assert err_g.median() < 0.10
+    assert err_g.median() < 0.5 * err_f.median()
+
+
+def test_collision_guidance_clears_the_boxes(sampler):
+    """A goal right behind the crate: with the collision term the boxes penetrate less."""
+    goal = [0.45, 0.95, 1.35]
+    on = sampler.sample(_objective(sampler, goal), 120, 4, steps=20, seed=1)
+    off = sampler.sample(_objective(sampler, goal, collision=False), 120, 4, steps=20, seed=1)
+    assert on.report["max_penetration_m"].mean() <= off.report["max_penetration_m"].mean() + 1e-4
+    # best-of-N picks the lowest score
+    score = on.report["goal_error_m"] + 2.0 * on.report["max_penetration_m"]
+    assert on.best == int(torch.argmin(score))
