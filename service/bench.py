@@ -193,15 +193,20 @@ def _submit(http: httpx.Client, body: dict) -> tuple[str, float, float]:
 
 
 def _throughput(dep: Deployment, http: httpx.Client, body: dict, n: int) -> dict:
+    pids = [p.pid for p in dep.workers]
+    cpu0 = sum(_cpu_seconds(p) for p in pids)
     t0 = time.time()
     ids = [_submit(http, body)[0] for _ in range(n)]
     done = _wait_done(dep, ids, timeout=60 * n)
     end = max(float(r["finished_at"]) for r in done.values())
+    cpu = sum(_cpu_seconds(p) for p in pids) - cpu0
     secs = [json.loads(r["seconds"])["total"] for r in done.values()]
     workers = sorted({r["worker"] for r in done.values()})
     return {"jobs": n, "seconds": round(end - t0, 2),
             "jobs_per_min": round(n / (end - t0) * 60, 2),
-            "job_seconds_p50": round(_pct(secs, 50), 3), "workers_used": len(workers)}
+            "job_seconds_p50": round(_pct(secs, 50), 3), "workers_used": len(workers),
+            "worker_cpu_s_per_job": round(cpu / n, 3),
+            "worker_cores_busy": round(cpu / (end - t0), 2)}
 
 
 async def _get(reader, writer, request: bytes) -> int:
