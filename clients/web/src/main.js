@@ -520,7 +520,7 @@ async function showSample(k) {
   state.sample = k;
   const [motion] = await Promise.all([api.motionJson(id, k), viewer.setMotion(api.motionUrl(id, "glb", k))]);
   state.motion = motion;
-  if (k === 0 && motion.positions) viewer.frameMotion(motion.positions);
+  if (k === 0 && motion.positions) viewer.frameMotion(motion.positions, motion.goals?.[0]?.position);
   if (motion.key_joints) viewer.setPreview(motion.key_joints);
   viewer.previewGroup.visible = $("#show-paths").checked;
   viewer.invalidate();

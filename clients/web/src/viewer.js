@@ -195,12 +195,12 @@ export class Viewer {
   }
 
   /** Point the camera at a box (by default from the front-right, slightly above). */
-  frame(box, direction = null) {
+  frame(box, direction = null, distance = 2.2) {
     const c = box.getCenter(new THREE.Vector3());
     const size = box.getSize(new THREE.Vector3());
     const radius = Math.max(1.2, Math.min(30, 0.5 * size.length()));
     const dir = (direction?.isVector3 ? direction.clone() : new THREE.Vector3(...(direction || [0.75, 0.6, 1.0]))).normalize();
-    this.camera.position.copy(c).add(dir.multiplyScalar(radius * 2.2));
+    this.camera.position.copy(c).add(dir.multiplyScalar(radius * distance));
     this.controls?.target.copy(c);
     this.camera.near = Math.max(0.01, radius / 200);
     this.camera.far = radius * 60;
@@ -209,21 +209,27 @@ export class Viewer {
     this.invalidate();
   }
 
-  /** Frame a motion (joint positions [F][22][3]) and the scene around it, seen from the
-   * character's side (three-quarter front) at its last frame. */
-  frameMotion(positions) {
+  /** Frame a motion (joint positions [F][22][3]) and the scene around it, seen from the right
+   * of the way from the start to the goal (or of the body's last facing), a little behind. */
+  frameMotion(positions, goal = null) {
     const box = new THREE.Box3();
     for (const frame of positions) for (const p of frame) box.expandByPoint(new THREE.Vector3(...p));
-    const pad = new THREE.Vector3(0.5, 0.1, 0.5);
+    const pad = new THREE.Vector3(0.4, 0.1, 0.4);
     box.min.sub(pad);
     box.max.add(pad);
     if (this.sceneBox && this.sceneBox.getSize(new THREE.Vector3()).length() < 6) box.union(this.sceneBox);
-    const last = positions[positions.length - 1];
-    const left = new THREE.Vector3(...last[1]).sub(new THREE.Vector3(...last[2])); // left_hip - right_hip
-    const facing = new THREE.Vector3().crossVectors(left, new THREE.Vector3(0, 1, 0)).setY(0).normalize();
-    const side = new THREE.Vector3().crossVectors(new THREE.Vector3(0, 1, 0), facing); // the body's left
-    const dir = side.multiplyScalar(-0.9).addScaledVector(facing, 0.55).add(new THREE.Vector3(0, 0.32, 0));
-    this.frame(box, dir);
+    const up = new THREE.Vector3(0, 1, 0);
+    const first = new THREE.Vector3(...positions[0][0]);
+    let way = goal ? new THREE.Vector3(...goal).sub(first).setY(0) : new THREE.Vector3();
+    if (way.length() < 0.2) {
+      const last = positions[positions.length - 1];
+      const left = new THREE.Vector3(...last[1]).sub(new THREE.Vector3(...last[2])); // left_hip - right_hip
+      way = new THREE.Vector3().crossVectors(left, up).setY(0);
+    }
+    way.normalize();
+    const right = new THREE.Vector3().crossVectors(way, up);
+    const dir = right.multiplyScalar(0.9).addScaledVector(way, -0.35).addScaledVector(up, 0.4);
+    this.frame(box, dir, 1.75);
   }
 
   _ndc(clientX, clientY) {

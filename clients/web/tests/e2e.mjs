@@ -11,7 +11,7 @@ const args = Object.fromEntries(
 );
 const url = args.url || "http://127.0.0.1:8000";
 const out = path.resolve(args.out || "artifacts/web");
-const sceneName = args.scene || "polyhaven_wooden_table_02";
+const sceneName = args.scene || "polyhaven_painted_wooden_cabinet";
 const timeoutMs = Number(args.timeout || 120000);
 const executablePath = process.env.CHROMIUM || "/usr/bin/chromium";
 
@@ -79,7 +79,7 @@ try {
   const cz = (box.min[2] + box.max[2]) / 2;
   const depth = box.max[2] - box.min[2];
 
-  // 2. start on the floor in front of the table (+Z side), dragged to face it (-Z)
+  // 2. start on the floor in front of the furniture (+Z side), dragged to face it (-Z)
   const startW = [cx, floorY, box.max[2] + 0.55];
   const aimW = [cx, floorY, cz];
   const s = await gm((p) => window.__goalmotion.worldToClient(p), startW);
@@ -90,15 +90,15 @@ try {
   await page.mouse.up();
   let st = await gm(() => window.__goalmotion.state());
   check(st.start !== null, "clicking the floor placed no start");
-  check(st.start && Math.abs(Math.abs(st.start.facing_deg) - 180) < 30, `dragging did not face the table (facing ${st.start?.facing_deg})`);
+  check(st.start && Math.abs(Math.abs(st.start.facing_deg) - 180) < 30, `dragging did not face the furniture (facing ${st.start?.facing_deg})`);
 
-  // 3. the goal: click the table top a little in front of its centre
+  // 3. the goal: click the top a little in front of its centre
   const goalW = [cx + 0.1, top, cz + depth * 0.25];
   const g = await gm((p) => window.__goalmotion.worldToClient(p), goalW);
   await page.mouse.click(g.x, g.y);
   st = await gm(() => window.__goalmotion.state());
-  check(st.goals.length === 1 && st.goals[0].joint === "right_wrist", "clicking the table placed no right_wrist goal");
-  // a goal sphere is draggable: drag it across the table top, then back
+  check(st.goals.length === 1 && st.goals[0].joint === "right_wrist", "clicking the top placed no right_wrist goal");
+  // a goal sphere is draggable: drag it across the top, then click it back
   const moved = [goalW[0] - 0.25, top, goalW[2]];
   const m = await gm((p) => window.__goalmotion.worldToClient(p), moved);
   const gp = await gm((p) => window.__goalmotion.worldToClient(p), st.goals[0].position);
@@ -112,12 +112,13 @@ try {
   st = await gm(() => window.__goalmotion.state());
   check(st.goals.length === 1, "re-placing the goal added a second one");
   const goal = st.goals[0]?.position;
-  check(goal && Math.abs(goal[1] - top) < 0.1, `the goal is not on the table top (${goal})`);
+  check(goal && Math.abs(goal[1] - top) < 0.1, `the goal is not on the top (${goal})`);
   result.start = st.start;
   result.goal = goal;
 
   // 4. an API error is shown next to its field: a height the API refuses
   await page.fill("#duration", "3");
+  await page.fill("#seed", String(args.seed || 0));
   await page.fill("#height", "3.5");
   await page.click("#submit");
   await page.waitForFunction(() => document.querySelector('[data-error="body"]').textContent.length > 0, null, { timeout: 20000 });
