@@ -2,8 +2,8 @@
 running service: upload a mesh (a refused one first), pick the cabinet sample scene, place the
 start (drag to aim) and the goal by clicking, drag the goal, see an API error next to its field,
 submit, follow progress and the Stage-1 preview, and check in the three.js scene graph that the
-animation plays and the character's wrist ends near the goal (on top of the cabinet). Saves artifacts/web/web_client.png (the README
-picture, docs/img/web_client.png, is one of these)."""
+animation plays and the character's wrist ends near the goal (on top of the cabinet). Saves
+artifacts/web/web_client.png (the README picture, docs/img/web_client.png, is one of these)."""
 
 from __future__ import annotations
 
