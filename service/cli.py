@@ -81,3 +81,16 @@ def worker(
     w = GoalmotionWorker.for_settings(
         settings, conn, name=name or f"{os.uname().nodename}.{os.getpid()}")
     w.work(burst=burst, max_jobs=max_jobs, logging_level=log_level.upper())
+
+
+def main() -> None:
+    """`python -m service.cli serve|worker`: the same commands without the rest of the CLI's
+    imports (what tests and process managers that start many workers use)."""
+    app = typer.Typer(no_args_is_help=True, add_completion=False)
+    app.command("serve")(serve)
+    app.command("worker")(worker)
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,6 +1,6 @@
 """A job whose worker process is killed (SIGKILL, mid-sampling) is retried on another worker.
 
-Two `goalmotion worker` processes on the real Redis; the one that takes the job is killed; its
+Three `goalmotion worker` processes on the real Redis; the one that takes the job is killed; its
 lease (heartbeat 1 s + grace 2 s here) runs out, the other worker's maintenance pass finds the
 job abandoned and RQ's Retry puts it back; the record says `requeued`, then the survivor runs it
 to the end (attempts 2). Uses the stub pipeline so that the job is long enough to be killed.
@@ -28,7 +28,7 @@ def _worker(settings, name: str, log) -> subprocess.Popen:
         "GOALMOTION_HEARTBEAT_S": "1", "GOALMOTION_HEARTBEAT_GRACE_S": "2",
         "GOALMOTION_MAINTENANCE_INTERVAL_S": "1", "GOALMOTION_WORKER_TTL_S": "16",
     }
-    cmd = [sys.executable, "-m", "models.cli", "worker", "--name", name, "--log-level",
+    cmd = [sys.executable, "-m", "service.cli", "worker", "--name", name, "--log-level",
            "WARNING"]
     return subprocess.Popen(cmd, env=env, cwd=PROJECT_ROOT, stdout=log, stderr=log)
 
@@ -36,13 +36,13 @@ def _worker(settings, name: str, log) -> subprocess.Popen:
 def test_killed_workers_job_is_retried_on_another(make_client, room_file, tmp_path):
     client = make_client(workers=0)
     s = client.settings
-    names = (f"{s.queue_name}-a", f"{s.queue_name}-b")
+    names = (f"{s.queue_name}-a", f"{s.queue_name}-b", f"{s.queue_name}-c")
     log = (tmp_path / "workers.log").open("w")
     procs = {n: _worker(s, n, log) for n in names}
     try:
         t0 = time.monotonic()
         while client.get("/readyz").status_code != 200 or \
-                client.get("/readyz").json()["workers"] < 2:
+                client.get("/readyz").json()["workers"] < 3:
             assert time.monotonic() - t0 < 60, (tmp_path / "workers.log").read_text()
             assert all(p.poll() is None for p in procs.values()), \
                 (tmp_path / "workers.log").read_text()
@@ -77,14 +77,16 @@ def test_killed_workers_job_is_retried_on_another(make_client, room_file, tmp_pa
         assert names_seen.index("requeued") < len(names_seen) - 1 - \
             names_seen[::-1].index("started")
 
-        # with no retries left, a killed worker's job fails with a reason (a third worker,
-        # started now, is the one whose maintenance notices)
+        # with no retries left, a killed worker's job fails with a reason (noticed by the
+        # maintenance of the worker still alive)
         client.app.state.svc.settings.job_retries = 0
         job = client.post("/v1/jobs", json=body).json()
         wait_job(client, job["id"], ("running",), timeout=30)
-        procs[survivor].send_signal(signal.SIGKILL)
-        procs[survivor].wait(timeout=10)
-        procs["c"] = _worker(s, f"{s.queue_name}-c", log)
+        second = client.app.state.svc.backend.sync.hget(
+            s.key_prefix + ":job:" + job["id"], "worker").decode()
+        assert second != owner
+        procs[second].send_signal(signal.SIGKILL)
+        procs[second].wait(timeout=10)
         failed = wait_job(client, job["id"], timeout=60)
         assert failed["status"] == "failed" and failed["attempts"] == 1, failed
         assert failed["error"]["code"] == "worker_lost"
