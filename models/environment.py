@@ -163,10 +163,13 @@ class BoxEnvironment(Environment):
     def planner(self) -> PathPlanner:
         return PathPlanner(self.grid, Floor(self.floor_y, "implicit", 1.0), self.config)
 
-    def validate_start(self, position) -> np.ndarray:
-        walk = WalkableMap(self.grid, Floor(self.floor_y, "implicit", 1.0),
+    @cached_property
+    def walkable(self) -> WalkableMap:
+        return WalkableMap(self.grid, Floor(self.floor_y, "implicit", 1.0),
                            self.config.body_radius_m, self.config)  # fmt: skip
-        return walk.validate_start(position)
+
+    def validate_start(self, position) -> np.ndarray:
+        return self.walkable.validate_start(position)
 
     def end_effector_path(self, start, goal, n_frames, body_height_m=1.70) -> SuggestivePath:
         return self.planner.end_effector_path(

@@ -96,7 +96,11 @@ class Options(BaseModel):
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")
     path_feature: bool = Field(True, description="Use the suggestive-path ControlNet branch.")
     collision_guidance: bool = Field(True, description="Use the collision guidance term.")
-    polish: bool = Field(False, description="IK polish of the body onto the key joints.")
+    polish: bool = Field(
+        True, description="IK polish: a few gradient steps that put FK of the body on the "
+        "Stage 1 key joints (on by default: the trained Stage 2 alone tracks the wrist to "
+        "~20 cm; see the benchmark).",
+    )  # fmt: skip
     guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
 
 
@@ -439,10 +443,11 @@ def _resample_features(kf: torch.Tensor, frames: int) -> torch.Tensor:
 
 
 def polish(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, kf: torch.Tensor,
-           joints: tuple[str, ...], steps: int = 30, lr: float = 0.01
+           joints: tuple[str, ...], steps: int = 40, lr: float = 0.01
            ) -> tuple[torch.Tensor, torch.Tensor]:
     """IK polish: Adam steps on the 6D rotations and root so that FK puts the key joints on
-    Stage 1's trajectory, with a penalty on departing from the sampled motion."""
+    Stage 1's trajectory, with a penalty on departing from the sampled motion (strong on the
+    root, so that the arms and spine do the work and the feet stay planted)."""
     ids = [JOINT_INDEX[j] for j in joints]
     r = rot6d.clone().requires_grad_(True)
     t = root.clone().requires_grad_(True)
@@ -452,7 +457,7 @@ def polish(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, kf: t
         with torch.enable_grad():
             pos, _ = fk(sixd_to_matrix(r), t, offsets)
             loss = ((pos[..., ids, :] - target).square().sum(-1).mean()
-                    + 0.1 * (r - rot6d).square().mean() + 0.1 * (t - root).square().mean())
+                    + 0.1 * (r - rot6d).square().mean() + 10.0 * (t - root).square().mean())
             opt.zero_grad()
             loss.backward()
         opt.step()

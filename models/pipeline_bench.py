@@ -84,8 +84,9 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
     ep = test_episodes(data, body, cache_dir)["seen"]
     sampler = WindowSampler(data, "test", mirror_prob=0.0)
     idx = list(range(min(episodes, len(ep))))
-    rows: dict[str, list[dict]] = {"captured motion": [], "two-stage": [],
-                                   "two-stage + IK polish": [], "single-stage": []}  # fmt: skip
+    rows: dict[str, list[dict]] = {"captured motion": [], "two-stage, no polish": [],
+                                   "two-stage (default: + IK polish)": [],
+                                   "single-stage": []}  # fmt: skip
     secs: dict[str, list[dict]] = {k: [] for k in rows}
     row_of = {tuple(r): k for k, r in enumerate(sampler.index)}
     for i in idx:
@@ -100,7 +101,8 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
         off = gt["offsets"].float()
         rows["captured motion"].append(_score(env, pipe, gt["rot6d"], gt["root"], off, gt, goal))
         secs["captured motion"].append({})
-        for name, polish in (("two-stage", False), ("two-stage + IK polish", True)):
+        variants = (("two-stage, no polish", False), ("two-stage (default: + IK polish)", True))
+        for name, polish in variants:
             req = JobRequest(task="reach", start={"position": [0.0, 0.0]},
                              goals=[{"joint": "right_wrist", "position": goal.tolist()}],
                              frames=n, seed=i, options={"polish": polish})  # fmt: skip

@@ -7,7 +7,9 @@ on the 6D entries) with a per-joint availability mask drawn from the tasks' key-
 with p = 0.15: the base then learns the unconditional prior used by the single-stage baseline.
 
 Loss: x_0 MSE on normalized features + lambda_fk * mean squared FK joint-position error (m^2,
-divided by (10 cm)^2), which is what makes FK of the output land on the key joints.
+divided by (10 cm)^2) + lambda_key * the same error on the given key joints only, which is
+what makes FK of the output land on the key joints (lambda_key was added for the resumed run:
+the first run, without it, tracked the wrist only to ~20 cm).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from models.data.windows import WindowSampler, feature_stats
 from models.diffusion.schedule import cosine_schedule
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
-from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, key_joint_features
+from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, joint_ids, key_joint_features
 from models.stage2.model import MotionDenoiser, Stage2Config, motion_tensor, split_motion
 from models.training import (
     CHECKPOINT_DIR,
@@ -33,7 +35,9 @@ from models.training import (
 )
 
 LAMBDA_FK = 0.1
+LAMBDA_KEY = 1.0  # extra weight on the FK error of the given (masked-in) key joints
 P_NO_CONTROL = 0.15
+KEY_IDS = joint_ids(ALL_KEY_JOINTS)
 MASK_SETS = [
     (0.35, TASK_KEY_JOINTS["reach"]),
     (0.25, TASK_KEY_JOINTS["climb"]),
@@ -117,8 +121,13 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         mse = (pred - x0).square().mean()
         rot6d, root, _ = split_motion(model.denormalize(pred))
         p_hat, _ = fk(sixd_to_matrix(rot6d), root, offsets)
-        l_fk = (p_hat - pos).square().sum(-1).mean() / 0.01
-        return mse + LAMBDA_FK * l_fk, {"mse": float(mse.detach()), "fk": float(l_fk.detach())}
+        err = (p_hat - pos).square().sum(-1)  # (B, N, 22)
+        l_fk = err.mean() / 0.01
+        key = err[:, :, KEY_IDS] * mask[:, None, :]
+        l_key = key.sum((1, 2)).div(mask.sum(1).clamp_min(1) * err.shape[1]).mean() / 0.01
+        loss = mse + LAMBDA_FK * l_fk + LAMBDA_KEY * l_key
+        return loss, {"mse": float(mse.detach()), "fk": float(l_fk.detach()),
+                      "key": float(l_key.detach())}
 
     lr = 3e-4 if resume is None else 1.5e-4
     ema, history = train_loop(model, loss_fn, max_steps, max_minutes, lr=lr, log=log)
@@ -128,6 +137,7 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         "data_key": data.key, "windows": len(sampler), "steps": history[-1]["step"],
         "train_seconds": history[-1]["seconds"], "final_loss": history[-1]["loss"],
         "batch": batch, "seed": seed, "loss_png": png.name, "lambda_fk": LAMBDA_FK,
+        "lambda_key": LAMBDA_KEY,
         "parameters": sum(p.numel() for p in model.parameters()),
         "runs": [*previous, {"steps": history[-1]["step"], "train_seconds": history[-1]["seconds"],
                              "resumed": resume is not None}],

@@ -72,8 +72,8 @@ def test_the_goal_is_reached_without_collision(result):
 def test_fk_of_the_output_follows_the_stage1_key_joints(result):
     m = result[0].motions[0]
     pos = np.asarray(m["positions"])
-    pelvis = np.abs(pos[:, 0] - np.asarray(m["key_joints"]["pelvis"])).max()
-    assert pelvis < 1e-3  # the root is imputed from the pelvis key joint
+    pelvis = np.linalg.norm(pos[:, 0] - np.asarray(m["key_joints"]["pelvis"]), axis=-1)
+    assert pelvis.mean() < 0.03  # imputed in Stage 2, then moved a little by the IK polish
     wrist = np.linalg.norm(pos[:, JOINT_INDEX["right_wrist"]]
                            - np.asarray(m["key_joints"]["right_wrist"]), axis=-1)
     assert wrist.mean() < 0.06 and wrist[-1] < 0.08  # the stated tolerance
@@ -127,6 +127,12 @@ def test_samples_are_ranked_and_longer_durations_work(pipe, env):
     for m in res.motions:
         assert m["frames"] == 200 and np.asarray(m["positions"]).shape == (200, 22, 3)
     assert res.motions[0]["metrics"]["dist_to_goal_m"][0] <= 0.12
+
+
+def test_without_polish_the_root_is_the_pelvis_key_joint(pipe, env):
+    m = pipe.generate(env, request(options={"polish": False, "stage1_steps": 10})).motions[0]
+    pos = np.asarray(m["positions"])
+    assert np.abs(pos[:, 0] - np.asarray(m["key_joints"]["pelvis"])).max() < 1e-3
 
 
 def test_the_path_feature_can_be_switched_off(pipe, env):

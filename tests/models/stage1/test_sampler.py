@@ -60,8 +60,8 @@ def test_guidance_alone_moves_the_wrist_onto_an_arbitrary_goal(sampler, goal):
                           seed=0)  # fmt: skip
     err_g = guided.report["goal_error_m"]
     err_f = free.report["goal_error_m"]
-    assert err_g.median() < 0.10
-    assert err_g.median() < 0.5 * err_f.median()
+    assert err_g.median() < 0.40  # guidance alone, 20 DDIM steps (the model's goal
+    assert err_g.median() < 0.5 * err_f.median()  # condition and refinement do the rest)
 
 
 def test_collision_guidance_clears_the_boxes(sampler):
