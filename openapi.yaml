@@ -1107,8 +1107,9 @@ components:
         polish:
           type: boolean
           title: Polish
-          description: IK polish of the body onto the key joints.
-          default: false
+          description: 'IK polish: a few gradient steps that put FK of the body on the Stage 1 key joints
+            (on by default: the trained Stage 2 alone tracks the wrist to ~20 cm; see the benchmark).'
+          default: true
         guidance:
           $ref: '#/components/schemas/GuidanceConfig'
       additionalProperties: false
