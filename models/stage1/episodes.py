@@ -53,7 +53,11 @@ class Episodes:
         return len(self.rows)
 
     def environment(self, i: int) -> BoxEnvironment:
-        return BoxEnvironment(self.boxes[i, : self.n_boxes[i]])
+        """The episode's clutter, on a grid covering the motion with a 1.5 m margin."""
+        pts = self.features[i, :, :, :3].reshape(-1, 3)
+        lo, hi = np.minimum(pts.min(0), 0) - 1.5, np.maximum(pts.max(0), 0) + 1.5
+        lo[1], hi[1] = 0.0, max(2.6, float(hi[1]))
+        return BoxEnvironment(self.boxes[i, : self.n_boxes[i]], bounds=(lo, hi))
 
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
