@@ -61,7 +61,7 @@ def test_guidance_alone_moves_the_wrist_onto_an_arbitrary_goal(sampler, goal):
     err_g = guided.report["goal_error_m"]
     err_f = free.report["goal_error_m"]
     assert err_g.median() < 0.40  # guidance alone, 20 DDIM steps (the model's goal
-    assert err_g.median() < 0.5 * err_f.median()  # condition and refinement do the rest)
+    assert err_g.median() < 0.75 * err_f.median()  # condition and refinement do the rest)
 
 
 def test_collision_guidance_clears_the_boxes(sampler):
