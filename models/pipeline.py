@@ -219,7 +219,6 @@ class Pipeline:
         frame = Frame((float(start[0]), float(start[1]), float(start[2])),
                       math.radians(req.start.facing_deg))  # fmt: skip
         rot6d, root = self._start_pose(req, offsets)
-        seconds = req.frames / FPS
         goals = []
         height = req.body.height_m
         for i, g in enumerate(req.goals):
@@ -255,7 +254,6 @@ class Pipeline:
                 i = next(k for k, g in enumerate(goals) if g is last[-1])
                 raise PipelineError(e.reason or "unreachable", f"goals[{i}]: {e.detail}",
                                     f"goals[{i}].position") from e  # fmt: skip
-        del seconds
         return Prepared(frame, offsets, rot6d, root, goals, start)
 
     def _start_pose(self, req: JobRequest, offsets: np.ndarray
@@ -278,7 +276,7 @@ class Pipeline:
 
     def _start_key_features(self, rot6d, root, offsets, joints) -> torch.Tensor:
         pos, grot = fk(sixd_to_matrix(rot6d)[None], root[None], torch.as_tensor(offsets).float())
-        return key_joint_features(pos, grot, joints)  # (1, 1?, K, 9) -> squeeze by caller
+        return key_joint_features(pos, grot, joints)  # (1, K, 9)
 
     # ------------------------------------------------------------------ generation
     def generate(self, scene: Scene | Environment, req: JobRequest,

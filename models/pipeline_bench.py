@@ -35,7 +35,7 @@ from models.stage1.keyjoints import TASK_KEY_JOINTS, key_joint_features
 WRIST = JOINT_INDEX["right_wrist"]
 
 
-def _prepared(ep, i: int, gt: dict) -> Prepared:
+def _prepared(gt: dict) -> Prepared:
     goal = gt["positions"][-1, WRIST].numpy().astype(np.float64)
     n = gt["positions"].shape[0]
     return Prepared(Frame((0.0, 0.0, 0.0), 0.0), gt["offsets"].numpy(), gt["rot6d"][0].float(),
@@ -95,7 +95,7 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
         gt = {key: v[0] for key, v in b.items()}
         gt["rot6d"], gt["root"] = gt["rot6d"].float(), gt["root"].float()
         env = ep.environment(i)
-        prep = _prepared(ep, i, gt)
+        prep = _prepared(gt)
         goal = prep.goals[0][2]
         n = gt["root"].shape[0]
         off = gt["offsets"].float()

@@ -15,7 +15,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from models.body import BodyModel
@@ -103,7 +102,3 @@ def train_stage1(data: MotionData, body: BodyModel, cache_dir: Path, task: str =
     (out.with_suffix(".history.json")).write_text(json.dumps(history))
     return card
 
-
-def _seed_everything(seed: int) -> None:
-    np.random.seed(seed)
-    torch.manual_seed(seed)
