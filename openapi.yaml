@@ -1104,12 +1104,23 @@ components:
           title: Collision Guidance
           description: Use the collision guidance term.
           default: true
+        projection:
+          type: boolean
+          title: Projection
+          description: 'Stage 2 key-joint projection: IK on every x_0 estimate puts the key joints on
+            Stage 1''s and holds planted feet (models/stage2/projection.py).'
+          default: true
+        body_collision:
+          type: boolean
+          title: Body Collision
+          description: Stage 2 body-scene collision guidance on the last steps (models/stage2/collision.py).
+          default: true
         polish:
           type: boolean
           title: Polish
-          description: 'IK polish: a few gradient steps that put FK of the body on the Stage 1 key joints
-            (on by default: the trained Stage 2 alone tracks the wrist to ~20 cm; see the benchmark).'
-          default: true
+          description: 'IK polish after sampling: gradient steps that put FK of the body on the Stage
+            1 key joints.'
+          default: false
         guidance:
           $ref: '#/components/schemas/GuidanceConfig'
       additionalProperties: false

@@ -1,14 +1,15 @@
-"""`goalmotion bench stage1 | pipeline | service`: measured figures, `--json` for one object."""
+"""`goalmotion bench stage1 | stage2 | pipeline | service`: measured figures (`--json`)."""
 
 from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from models.settings import get_settings
+from models.settings import PROJECT_ROOT, get_settings
 
 app = typer.Typer(no_args_is_help=True, add_completion=False)
 
@@ -45,6 +46,39 @@ def stage1(
         png = s.artifacts_dir / "stage1_episodes.png"
         _log(f"figure: {episode_figure(data, body, s.cache_dir, png)}")
     res = run_bench(data, body, s.cache_dir, episodes=episodes, threads=threads, log=_log)
+    _print(res, as_json)
+
+
+@app.command("stage2")
+def stage2(
+    windows: Annotated[int, typer.Option(help="Test windows.")] = 50,
+    threads: int = 2,
+    ablation: Annotated[Path | None, typer.Option(
+        help="Contact-channel ablation: a checkpoint trained without contacts (`train stage2 "
+             "--no-contacts --lambda-key 0 --steps 5894`), compared with the run-1 model "
+             "(`--baseline`); draws docs/img/stage2_contact_ablation.png.")] = None,
+    baseline: Annotated[Path | None, typer.Option(
+        help="The with-contacts checkpoint of the same recipe and steps (run 1: "
+             "`git show eac80a3:models/checkpoints/stage2.pt`).")] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Stage 2 alone on captured key joints: tracking, MJPE, foot skating, with/without the
+    key-joint projection."""
+    from models.data.build import build
+    from models.stage2.bench import ablation_figure, run_bench
+    from models.stage2.checkpoint import stage2_path
+
+    s = get_settings()
+    if ablation is not None:
+        if baseline is None:
+            raise typer.BadParameter("--ablation needs --baseline (the with-contacts model)")
+        ckpts = {"with contacts (run 1)": baseline, "without contacts": ablation}
+    else:
+        ckpts = {"stage2.pt": stage2_path()}
+    res = run_bench(build(s.mocap_dir, s.cache_dir), ckpts, windows, threads=threads, log=_log)
+    if ablation is not None:
+        png = ablation_figure(res, PROJECT_ROOT / "docs" / "img" / "stage2_contact_ablation.png")
+        _log(f"figure: {png}")
     _print(res, as_json)
 
 

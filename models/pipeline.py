@@ -6,7 +6,8 @@
 
 generate(): start + goals (world) -> canonical frame (start on the origin facing +Z) ->
 suggestive path (A*) + BPS -> Stage 1 (guided, best-of-N) -> key joints resampled to the
-requested length -> Stage 2 (ControlNet on the key joints) -> optional IK polish -> FK ->
+requested length -> Stage 2 (ControlNet on the key joints, key-joint projection on each x_0)
+-> optional IK polish -> FK ->
 world -> metrics with the body model against the scene SDF -> motion JSON (DESIGN.md).
 
 Length: Stage 1 runs at its trained N = 120 frames and its key-joint trajectory is resampled
@@ -45,6 +46,8 @@ from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, key_joint_f
 from models.stage1.pathfeatures import path_condition, scene_basis
 from models.stage1.sampler import Stage1Sampler
 from models.stage2.checkpoint import load_stage2, stage2_path
+from models.stage2.collision import BodyCollision
+from models.stage2.projection import ProjectionConfig
 from models.stage2.sampler import Stage2Sampler
 from models.startpose import START_POSE_PATH, leg_length, load_start_pose
 
@@ -96,10 +99,17 @@ class Options(BaseModel):
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")
     path_feature: bool = Field(True, description="Use the suggestive-path ControlNet branch.")
     collision_guidance: bool = Field(True, description="Use the collision guidance term.")
+    projection: bool = Field(
+        True, description="Stage 2 key-joint projection: IK on every x_0 estimate puts the "
+        "key joints on Stage 1's and holds planted feet (models/stage2/projection.py).",
+    )  # fmt: skip
+    body_collision: bool = Field(
+        True, description="Stage 2 body-scene collision guidance on the last steps "
+        "(models/stage2/collision.py).",
+    )  # fmt: skip
     polish: bool = Field(
-        True, description="IK polish: a few gradient steps that put FK of the body on the "
-        "Stage 1 key joints (on by default: the trained Stage 2 alone tracks the wrist to "
-        "~20 cm; see the benchmark).",
+        False, description="IK polish after sampling: gradient steps that put FK of the "
+        "body on the Stage 1 key joints.",
     )  # fmt: skip
     guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
 
@@ -346,6 +356,10 @@ class Pipeline:
             mask[ALL_KEY_JOINTS.index(j)] = 1.0
         res2 = self.stage2.sample(shape, off_t, req.frames, full, mask, len(keep),
                                   opt.stage2_steps, opt.sampler, req.seed + 1,
+                                  projection=ProjectionConfig() if opt.projection else None,
+                                  collision=BodyCollision(env, frame, self.body, self.samples)
+                                  if opt.body_collision else None,
+                                  start=(prep.start_rot6d, prep.start_root),
                                   progress=report("stage2"))  # fmt: skip
         rot6d, root = res2.rot6d, res2.root
         if opt.polish:

@@ -7,7 +7,8 @@ synthesized in the episode's clutter. Figures: MJPE and root-translation error a
 captured motion (mean over frames and joints), right-hand JPE, distance to goal, success
 (wrist <= 10 cm from the goal and max body penetration <= 4 cm, the paper's definition),
 collision-frame ratio (> 5 cm), foot-skating ratio, seconds per sample by stage. Rows: the
-two-stage pipeline (default options), with IK polish, and the single-stage baseline (the
+two-stage pipeline (default options), without the Stage 2 key-joint projection, with the
+IK polish after sampling (with and without the projection), and the single-stage baseline (the
 Stage 2 base model alone, guided through FK by the Stage 1 objective), plus the captured
 motion itself scored by the same metrics.
 """
@@ -73,7 +74,8 @@ def single_stage(pipe: Pipeline, env, prep: Prepared, n_frames: int, steps: int,
     obj = Objective(GuidanceConfig(), env, prep.frame, s1.box_mlp, shape, start,
                     [Goal(joints.index(j), f, p)])  # fmt: skip
     res = pipe.stage2.sample(shape, off, n_frames, None, None, 1, steps, "ddim", seed,
-                             objective=obj, task_joints=joints)  # fmt: skip
+                             objective=obj, task_joints=joints,
+                             start=(prep.start_rot6d, prep.start_root))  # fmt: skip
     return res.rot6d[0], res.root[0]
 
 
@@ -84,8 +86,14 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
     ep = test_episodes(data, body, cache_dir)["seen"]
     sampler = WindowSampler(data, "test", mirror_prob=0.0)
     idx = list(range(min(episodes, len(ep))))
-    rows: dict[str, list[dict]] = {"captured motion": [], "two-stage, no polish": [],
-                                   "two-stage (default: + IK polish)": [],
+    bare = {"projection": False, "body_collision": False}
+    variants = {"two-stage (default)": {},
+                "two-stage, no body collision": {"body_collision": False},
+                "two-stage, no projection, no body collision": bare,
+                "two-stage, no projection, no body collision + IK polish": {**bare,
+                                                                            "polish": True},
+                "two-stage + IK polish": {"polish": True}}  # fmt: skip
+    rows: dict[str, list[dict]] = {"captured motion": [], **{k: [] for k in variants},
                                    "single-stage": []}  # fmt: skip
     secs: dict[str, list[dict]] = {k: [] for k in rows}
     row_of = {tuple(r): k for k, r in enumerate(sampler.index)}
@@ -101,11 +109,10 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
         off = gt["offsets"].float()
         rows["captured motion"].append(_score(env, pipe, gt["rot6d"], gt["root"], off, gt, goal))
         secs["captured motion"].append({})
-        variants = (("two-stage, no polish", False), ("two-stage (default: + IK polish)", True))
-        for name, polish in variants:
+        for name, options in variants.items():
             req = JobRequest(task="reach", start={"position": [0.0, 0.0]},
                              goals=[{"joint": "right_wrist", "position": goal.tolist()}],
-                             frames=n, seed=i, options={"polish": polish})  # fmt: skip
+                             frames=n, seed=i, options=options)  # fmt: skip
             res = pipe.generate(env, req, prepared=prep)
             m = res.motions[0]
             # the episode's frame is the world frame, so the JSON's rotations are canonical
@@ -126,7 +133,9 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
         row = {"method": name, "episodes": len(rs),
                **{k: round(v, 4) for k, v in agg.items()},
                "goal_m_median": round(float(np.median(goal_m)), 4),
-               "success": round(float(((goal_m <= 0.10) & (pen <= 0.04)).mean()), 3)}  # fmt: skip
+               "success": round(float(((goal_m <= 0.10) & (pen <= 0.04)).mean()), 3),
+               "goal_within_10cm": round(float((goal_m <= 0.10).mean()), 3),
+               "penetration_within_4cm": round(float((pen <= 0.04).mean()), 3)}  # fmt: skip
         if secs[name] and secs[name][0]:
             for key in secs[name][0]:
                 row[f"seconds_{key}"] = round(float(np.mean([s[key] for s in secs[name]])), 3)

@@ -54,6 +54,9 @@ def stage2(
     threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
     out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
     resume: Annotated[Path | None, typer.Option(help="Continue from this checkpoint.")] = None,
+    contacts: Annotated[bool, typer.Option(help="Foot-contact channels (off: the ablation).")
+                        ] = True,
+    lambda_key: Annotated[float, typer.Option(help="Weight of the key-joint FK loss.")] = 1.0,
 ) -> None:
     """Train the Stage 2 full-body denoiser on captured windows."""
     from models.data.build import build
@@ -62,7 +65,7 @@ def stage2(
     torch.set_num_threads(threads)
     s = get_settings()
     card = train_stage2(build(s.mocap_dir, s.cache_dir), minutes, steps, batch, seed, out=out,
-                        resume=resume, log=_log)
+                        resume=resume, contacts=contacts, lambda_key=lambda_key, log=_log)
     print(json.dumps(card))
 
 

@@ -4,8 +4,11 @@ Episodes: every test-split window with one clutter draw of the training types (s
 one of the held-out types (seed 2, "novel scenes"); `--episodes` of each, in a fixed order.
 The start state and goal (right wrist at the last frame) come from the captured motion.
 Per configuration: goal distance of the key joint (median, mean), success (goal <= 10 cm and
-max box penetration <= 4 cm), the collision rate (episodes whose boxes penetrate > 4 cm) and
-the seconds per sample. The captured motion itself is scored the same way for reference.
+max box penetration <= 4 cm, measured at the fixed `REPORT_BOX_GRID` points of the predicted
+boxes), the collision rate (episodes whose boxes penetrate > 4 cm) and the seconds per
+request: one returned trajectory, which is the best of `draws` samples drawn as one batch
+(the pipeline's default draws 4). The captured motion itself is scored the same way for
+reference.
 """
 
 from __future__ import annotations
@@ -28,12 +31,18 @@ from models.stage1.sampler import Stage1Sampler
 SUCCESS_GOAL_M = 0.10
 SUCCESS_PEN_M = 0.04
 
+FAST = "full (DDIM-20, best-of-4)"  # the pipeline's default configuration
 CONFIGS = {
-    "full (DDIM-20)": {"kind": "ddim", "steps": 20, "path": True, "collision": True},
-    "no collision guidance": {"kind": "ddim", "steps": 20, "path": True, "collision": False},
-    "no path feature": {"kind": "ddim", "steps": 20, "path": False, "collision": True},
-    "DDPM-100": {"kind": "ddpm", "steps": 100, "path": True, "collision": True},
-}
+    FAST: {"kind": "ddim", "steps": 20, "path": True, "collision": True, "draws": 4},
+    "full (DDIM-20, 1 draw)": {"kind": "ddim", "steps": 20, "path": True, "collision": True,
+                               "draws": 1},
+    "no collision guidance": {"kind": "ddim", "steps": 20, "path": True, "collision": False,
+                              "draws": 4},
+    "no path feature": {"kind": "ddim", "steps": 20, "path": False, "collision": True,
+                        "draws": 4},
+    "DDPM-100 (1 draw)": {"kind": "ddpm", "steps": 100, "path": True, "collision": True,
+                          "draws": 1},
+}  # fmt: skip
 
 
 def test_episodes(data: MotionData, body: BodyModel, cache_dir, task: str = "reach"
@@ -69,7 +78,7 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
     rows = []
     for set_name, ep in sets.items():
         idx = list(range(min(episodes, len(ep))))
-        names = list(configs) if set_name == "seen" else [next(iter(configs))]
+        names = list(configs) if set_name == "seen" else [n for n in configs if n == FAST]
         # the captured motion, scored with the same boxes and SDF
         gt = {"goal": [], "pen": []}
         for i in idx:
@@ -86,19 +95,20 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
             for i in idx:
                 obj, _, hint = objective_for(ep, i, sampler, g)
                 t0 = time.perf_counter()
-                out = sampler.sample(obj, model.config.frames, 1, c["steps"], c["kind"],
-                                     hint if c["path"] else None, seed=i)  # fmt: skip
+                out = sampler.sample(obj, model.config.frames, c["draws"], c["steps"],
+                                     c["kind"], hint if c["path"] else None, seed=i)  # fmt: skip
                 secs.append(time.perf_counter() - t0)
                 res["goal"].append(float(out.report["goal_error_m"][out.best]))
                 res["pen"].append(float(out.report["max_penetration_m"][out.best]))
-            rows.append(_row(set_name, name, res, secs))
+            rows.append({**_row(set_name, name, res, secs), "draws": c["draws"]})
             log(rows[-1])
-    fast = next(r for r in rows if r["config"] == "full (DDIM-20)" and r["set"] == "seen")
-    slow = next((r for r in rows if r["config"] == "DDPM-100"), None)
+    one = next((r for r in rows if r["config"] == "full (DDIM-20, 1 draw)"), None)
+    slow = next((r for r in rows if r["config"] == "DDPM-100 (1 draw)"), None)
     return {
         "task": task, "episodes_per_set": episodes, "threads": threads, "rows": rows,
         "ddpm100_over_ddim20_time": (
-            round(slow["seconds_per_sample"] / fast["seconds_per_sample"], 2) if slow else None
+            round(slow["seconds_per_sample"] / one["seconds_per_sample"], 2)
+            if slow and one else None
         ),
     }  # fmt: skip
 

@@ -24,6 +24,9 @@ from models.body import BodyBoxes, box_points, unit_box_grid
 from models.environment import Environment, Frame
 from models.stage1.boxmlp import BoxMLP
 
+# points per box axis where box penetration is measured (report, ranking, benchmarks)
+REPORT_BOX_GRID = 3
+
 
 class GuidanceConfig(BaseModel):
     """Guidance weights and schedules (defaults are the benchmarked configuration)."""
@@ -78,13 +81,17 @@ class Objective:
 
     def __post_init__(self) -> None:
         self.unit = torch.as_tensor(unit_box_grid(self.config.box_grid), dtype=torch.float32)
+        self.report_unit = torch.as_tensor(unit_box_grid(REPORT_BOX_GRID), dtype=torch.float32)
 
     def boxes(self, feats: torch.Tensor) -> BodyBoxes:
         return self.box_mlp(feats, self.shape)
 
-    def box_sdf(self, feats: torch.Tensor, stride: int = 1) -> torch.Tensor:
-        """(B, N / stride, 2, P) scene SDF at points sampled in the predicted boxes."""
-        pts = box_points(self.boxes(feats[:, ::stride]), self.unit)  # (B, N', 2, P, 3)
+    def box_sdf(self, feats: torch.Tensor, stride: int = 1, unit: torch.Tensor | None = None
+                ) -> torch.Tensor:  # fmt: skip
+        """(B, N / stride, 2, P) scene SDF at points sampled in the predicted boxes (the
+        guidance grid unless `unit` is given)."""
+        grid = self.unit if unit is None else unit
+        pts = box_points(self.boxes(feats[:, ::stride]), grid)  # (B, N', 2, P, 3)
         return self.env.sdf(self.frame.to_world_torch(pts))
 
     def losses(self, feats: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -112,8 +119,9 @@ class Objective:
 
     @torch.no_grad()
     def report(self, feats: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Per-sample figures: goal_error_m (max over goals), max_penetration_m of the boxes,
-        collision_frame_ratio (frames whose boxes penetrate > 4 cm... see caller)."""
+        """Per-sample figures: goal_error_m (max over goals), max_penetration_m of the boxes
+        and collision_frame_ratio (frames whose boxes penetrate at all), both measured on the
+        fixed `REPORT_BOX_GRID` points per box whatever grid the guidance uses."""
         b = feats.shape[0]
         out: dict[str, torch.Tensor] = {}
         if self.goals:
@@ -123,7 +131,7 @@ class Objective:
         else:
             out["goal_error_m"] = feats.new_zeros(b)
         if self.env is not None and self.box_mlp is not None:
-            d = self.box_sdf(feats)  # (B, N, 2, P)
+            d = self.box_sdf(feats, unit=self.report_unit)  # (B, N, 2, P), fixed grid
             pen = (-d).clamp_min(0)
             out["max_penetration_m"] = pen.amax((1, 2, 3))
             out["collision_frame_ratio"] = (pen.amax((2, 3)) > 0.0).float().mean(1)

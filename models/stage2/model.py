@@ -3,7 +3,8 @@
 Motion x: (B, D, N) normalized, D = 22 x 6 (local 6D rotations, the root's global) + 3
 (global root translation, canonical frame) + 4 (foot contacts: left/right ankle, toe), the
 paper's J x 6 + 3 plus contact channels (they let the sampler know when a foot should stay
-planted; see the ablation in the issue note). A base 1D U-Net conditioned on the body shape
+planted; `contacts=False` trains the ablation without them, see
+`docs/img/stage2_contact_ablation.png`). A base 1D U-Net conditioned on the body shape
 (AdaGN) plus a ControlNet branch fed frame-wise with the key-joint condition: every
 `ALL_KEY_JOINTS` joint's normalized global xyz + 6D and a per-joint availability mask (a task
 uses a subset). With the branch off (scale 0) the base alone is an unconditional motion
@@ -36,6 +37,11 @@ class Stage2Config:
     mults: tuple[int, ...] = (1, 2, 4)
     emb_dim: int = 128
     diffusion_steps: int = 1000
+    contacts: bool = True  # the 4 foot-contact channels (False: the ablation without them)
+
+    @property
+    def motion_channels(self) -> int:
+        return ROT_CH + 3 + (4 if self.contacts else 0)
 
     @property
     def key_channels(self) -> int:
@@ -53,12 +59,13 @@ class MotionDenoiser(nn.Module):
     def __init__(self, config: Stage2Config) -> None:
         super().__init__()
         self.config = config
-        self.unet = UNet1d(MOTION_CH, MOTION_CH, config.base, config.mults, cond_dim=SHAPE_DIM,
+        ch = config.motion_channels
+        self.unet = UNet1d(ch, ch, config.base, config.mults, cond_dim=SHAPE_DIM,
                            emb_dim=config.emb_dim)  # fmt: skip
         self.control = ControlBranch(self.unet, hint_channels=config.key_channels)
         k = len(ALL_KEY_JOINTS) * FEATURES_PER_JOINT
-        self.register_buffer("mean", torch.zeros(MOTION_CH))
-        self.register_buffer("std", torch.ones(MOTION_CH))
+        self.register_buffer("mean", torch.zeros(ch))
+        self.register_buffer("std", torch.ones(ch))
         self.register_buffer("key_mean", torch.zeros(k))
         self.register_buffer("key_std", torch.ones(k))
 
@@ -87,11 +94,17 @@ class MotionDenoiser(nn.Module):
         return self.unet(x_t, t, shape, control)
 
 
-def motion_tensor(rot6d: torch.Tensor, root: torch.Tensor, contacts: torch.Tensor) -> torch.Tensor:
-    """(B, N, 22, 6), (B, N, 3), (B, N, 4) -> (B, N, D)."""
-    return torch.cat([rot6d.flatten(-2), root, contacts.to(rot6d.dtype)], dim=-1)
+def motion_tensor(rot6d: torch.Tensor, root: torch.Tensor,
+                  contacts: torch.Tensor | None) -> torch.Tensor:  # fmt: skip
+    """(B, N, 22, 6), (B, N, 3), (B, N, 4) or None -> (B, N, D)."""
+    parts = [rot6d.flatten(-2), root]
+    if contacts is not None:
+        parts.append(contacts.to(rot6d.dtype))
+    return torch.cat(parts, dim=-1)
 
 
-def split_motion(m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(B, N, D) -> rot6d (B, N, 22, 6), root (B, N, 3), contacts (B, N, 4)."""
-    return m[..., :ROT_CH].unflatten(-1, (N_JOINTS, 6)), m[..., ROOT_SLICE], m[..., CONTACT_SLICE]
+def split_motion(m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """(B, N, D) -> rot6d (B, N, 22, 6), root (B, N, 3), contacts (B, N, 4) or None (a model
+    without contact channels)."""
+    contacts = m[..., CONTACT_SLICE] if m.shape[-1] >= MOTION_CH else None
+    return m[..., :ROT_CH].unflatten(-1, (N_JOINTS, 6)), m[..., ROOT_SLICE], contacts

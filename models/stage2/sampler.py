@@ -5,7 +5,12 @@ objective: the paper's "Ours single-stage" row).
 Conditioned sampling runs without gradients (the ControlNet branch carries the key joints);
 with `objective` set, every step also applies the x_0 guidance of Stage 1 to the key-joint
 features computed by FK from the x_0 estimate (gradients through the denoiser and FK).
-With a pelvis key joint the root translation of x_0 is imputed from it at every step.
+With a pelvis key joint the root translation of x_0 is imputed from it at every step (and
+the start pose into frame 0), and
+with `projection` set FK of x_0 is pulled onto the other key joints before each scheduler
+step (`models/stage2/projection.py`), so that the output tracks Stage 1 and the denoiser's
+remaining steps smooth the correction; with `collision` set the last steps also push the
+skinned body out of the scene first (`models/stage2/collision.py`).
 """
 
 from __future__ import annotations
@@ -20,7 +25,9 @@ from models.diffusion.ddpm import DDPMScheduler
 from models.diffusion.schedule import cosine_schedule
 from models.stage1.guidance import Objective
 from models.stage1.keyjoints import ALL_KEY_JOINTS, features_from_motion
-from models.stage2.model import ROOT_SLICE, MotionDenoiser, split_motion
+from models.stage2.collision import BodyCollision
+from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, split_motion
+from models.stage2.projection import ProjectionConfig, project
 
 Progress = Callable[[int, int], None]
 PELVIS = ALL_KEY_JOINTS.index("pelvis")
@@ -44,10 +51,13 @@ class Stage2Sampler:
                key_feats: torch.Tensor | None = None, joint_mask: torch.Tensor | None = None,
                n_samples: int = 1, steps: int = 10, kind: str = "ddim", seed: int = 0,
                objective: Objective | None = None, task_joints: tuple[str, ...] = (),
-               impute_root: bool = True,
+               impute_root: bool = True, projection: ProjectionConfig | None = None,
+               collision: BodyCollision | None = None,
+               start: tuple[torch.Tensor, torch.Tensor] | None = None,
                progress: Progress | None = None) -> Stage2Result:  # fmt: skip
         """key_feats (S, N, 5, 9) in ALL_KEY_JOINTS order + joint_mask (5,) for the
-        conditioned model; None for the base alone (then `objective` guides it)."""
+        conditioned model; None for the base alone (then `objective` guides it). `start`:
+        the start pose (local 6D (22, 6), root (3,)), imputed into frame 0 of every x_0."""
         m = self.model
         gen = torch.Generator().manual_seed(seed)
         if kind == "ddim":
@@ -59,6 +69,7 @@ class Stage2Sampler:
         shp = shape.expand(n_samples, -1)
         hint = None
         root_known = None
+        targets, target_names = None, ()
         if key_feats is not None:
             kf = key_feats
             if pad:
@@ -67,6 +78,14 @@ class Stage2Sampler:
             hint = m.hint(kf, mask)
             if impute_root and bool(joint_mask[PELVIS] > 0):
                 root_known = (kf[:, :, PELVIS, :3] - m.mean[ROOT_SLICE]) / m.std[ROOT_SLICE]
+            sel = [i for i in range(len(ALL_KEY_JOINTS)) if joint_mask[i] > 0]
+            target_names = tuple(ALL_KEY_JOINTS[i] for i in sel)
+            targets = key_feats[:, :, sel, :3]
+        start_x = None
+        if start is not None:
+            rot_ch = start[0].reshape(1, -1).float()
+            sx = torch.cat([rot_ch, start[1].reshape(1, 3).float()], dim=-1)
+            start_x = (sx - m.mean[: ROT_CH + 3]) / m.std[: ROT_CH + 3]  # (1, ROT_CH + 3)
         x = torch.randn((n_samples, m.mean.numel(), n), generator=gen)
         for i, t in enumerate(sched.timesteps):
             tt = torch.full((n_samples,), t, dtype=torch.long)
@@ -86,8 +105,38 @@ class Stage2Sampler:
             if root_known is not None:
                 x0 = x0.clone()
                 x0[:, ROOT_SLICE] = root_known.transpose(1, 2)
+            n_t = len(sched.timesteps)
+            push = collision is not None and i >= n_t - collision.config.last_steps
+            proj = (projection is not None and targets is not None
+                    and i >= int(projection.from_step * n_t))  # fmt: skip
+            if push or proj:
+                x0 = self._correct(x0, n_frames, offsets, targets, target_names,
+                                   projection if proj else None, collision if push else None)
+            if start_x is not None:  # last, so that frame 0 is exactly the start pose
+                x0 = x0.clone()
+                x0[:, : ROT_CH + 3, 0] = start_x
             x = sched.step(x0, t, x, generator=gen).prev_sample.detach()
             if progress is not None:
                 progress(i + 1, len(sched.timesteps))
         rot6d, root, contacts = split_motion(m.denormalize(x0)[:, :n_frames])
+        if contacts is None:
+            contacts = torch.zeros(*root.shape[:2], 4)
         return Stage2Result(rot6d.detach(), root.detach(), contacts.detach())
+
+    def _correct(self, x0: torch.Tensor, n_frames: int, offsets: torch.Tensor,
+                 targets: torch.Tensor | None, names: tuple[str, ...],
+                 projection: ProjectionConfig | None, collision: BodyCollision | None
+                 ) -> torch.Tensor:  # fmt: skip
+        """The body pushed out of the scene, then the key-joint projection, on x_0."""
+        m = self.model
+        motion = m.denormalize(x0)
+        r, root, contacts = split_motion(motion[:, :n_frames])
+        if collision is not None:
+            if targets is None:
+                targets, names = r.new_zeros(*r.shape[:2], 0, 3), ()
+            r = collision.push(r, root, offsets, targets, names)
+        if projection is not None:
+            r = project(r, root, offsets, targets, names, contacts, projection)
+        motion = motion.clone()
+        motion[:, :n_frames, :ROT_CH] = r.flatten(-2)
+        return m.normalize(motion)

@@ -70,15 +70,15 @@ def augment(feats: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
 
 def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 30000,
                  batch: int = 32, seed: int = 0, out: Path | None = None,
-                 resume: Path | None = None, log=print) -> dict:
+                 resume: Path | None = None, contacts: bool = True,
+                 lambda_key: float = LAMBDA_KEY, log=print) -> dict:  # fmt: skip
     torch.manual_seed(seed)
-    cfg = Stage2Config()
+    cfg = Stage2Config(contacts=contacts)
     model = MotionDenoiser(cfg)
     stats = feature_stats(data, "train")
-    model.mean.copy_(torch.cat([stats["rot6d"]["mean"], stats["root"]["mean"],
-                                stats["contacts"]["mean"]]))  # fmt: skip
-    model.std.copy_(torch.cat([stats["rot6d"]["std"], stats["root"]["std"],
-                               stats["contacts"]["std"]]).clamp_min(1e-2))  # fmt: skip
+    groups = ("rot6d", "root", "contacts") if contacts else ("rot6d", "root")
+    model.mean.copy_(torch.cat([stats[g]["mean"] for g in groups]))
+    model.std.copy_(torch.cat([stats[g]["std"] for g in groups]).clamp_min(1e-2))
     sampler = WindowSampler(data, "train", mirror_prob=0.5)
     gen = torch.Generator().manual_seed(seed)
     # key-joint statistics from a few batches
@@ -112,7 +112,8 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], offsets)
         feats = augment(key_joint_features(pos, grot, ALL_KEY_JOINTS), gen)
         mask = joint_masks(batch, gen)
-        x0 = model.normalize(motion_tensor(b["rot6d"], b["root"], b["contacts"]))
+        con = b["contacts"] if contacts else None
+        x0 = model.normalize(motion_tensor(b["rot6d"], b["root"], con))
         t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
         noise = torch.randn(x0.shape, generator=gen)
         x_t = sched.q_sample(x0, t, noise).float()
@@ -125,7 +126,7 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         l_fk = err.mean() / 0.01
         key = err[:, :, KEY_IDS] * mask[:, None, :]
         l_key = key.sum((1, 2)).div(mask.sum(1).clamp_min(1) * err.shape[1]).mean() / 0.01
-        loss = mse + LAMBDA_FK * l_fk + LAMBDA_KEY * l_key
+        loss = mse + LAMBDA_FK * l_fk + lambda_key * l_key
         return loss, {"mse": float(mse.detach()), "fk": float(l_fk.detach()),
                       "key": float(l_key.detach())}
 
@@ -137,7 +138,7 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         "data_key": data.key, "windows": len(sampler), "steps": history[-1]["step"],
         "train_seconds": history[-1]["seconds"], "final_loss": history[-1]["loss"],
         "batch": batch, "seed": seed, "loss_png": png.name, "lambda_fk": LAMBDA_FK,
-        "lambda_key": LAMBDA_KEY,
+        "lambda_key": lambda_key, "contacts": contacts,
         "parameters": sum(p.numel() for p in model.parameters()),
         "runs": [*previous, {"steps": history[-1]["step"], "train_seconds": history[-1]["seconds"],
                              "resumed": resume is not None}],

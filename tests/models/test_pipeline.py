@@ -69,14 +69,40 @@ def test_the_goal_is_reached_without_collision(result):
                                                          abs=1e-3)
 
 
+def _wrist_error(m: dict) -> np.ndarray:
+    pos = np.asarray(m["positions"])
+    return np.linalg.norm(pos[:, JOINT_INDEX["right_wrist"]]
+                          - np.asarray(m["key_joints"]["right_wrist"]), axis=-1)  # fmt: skip
+
+
 def test_fk_of_the_output_follows_the_stage1_key_joints(result):
     m = result[0].motions[0]
     pos = np.asarray(m["positions"])
     pelvis = np.linalg.norm(pos[:, 0] - np.asarray(m["key_joints"]["pelvis"]), axis=-1)
-    assert pelvis.mean() < 0.03  # imputed in Stage 2, then moved a little by the IK polish
-    wrist = np.linalg.norm(pos[:, JOINT_INDEX["right_wrist"]]
-                           - np.asarray(m["key_joints"]["right_wrist"]), axis=-1)
-    assert wrist.mean() < 0.06 and wrist[-1] < 0.08  # the stated tolerance
+    assert pelvis.max() < 1e-3  # imputed into the root channels
+    wrist = _wrist_error(m)
+    assert wrist.mean() < 0.01 and wrist.max() < 0.03  # the stated tolerance (projection)
+
+
+def test_the_key_joint_projection_is_what_makes_stage2_track(pipe, env):
+    opts = {"projection": False, "body_collision": False, "stage1_steps": 10}
+    bare = pipe.generate(env, request(options=opts)).motions[0]
+    proj = pipe.generate(env, request(options={**opts, "projection": True})).motions[0]
+    assert _wrist_error(proj).mean() * 3 < _wrist_error(bare).mean()
+
+
+def test_the_first_frame_is_the_start_pose(pipe, env):
+    req = request(options={"stage1_steps": 10})
+    prep = pipe.validate(env, req)
+    m = pipe.generate(env, req).motions[0]
+    # the start frame is the world frame here (start at the origin facing +Z)
+    assert np.allclose(m["root_translation"][0], prep.start_root.numpy(), atol=1e-4)
+    assert np.allclose(np.asarray(m["rotations_6d"][0]), prep.start_rot6d.numpy(), atol=1e-4)
+
+
+def test_the_ik_polish_can_be_added(pipe, env):
+    m = pipe.generate(env, request(options={"polish": True, "stage1_steps": 10})).motions[0]
+    assert m["metrics"]["dist_to_goal_m"][0] <= 0.10 and _wrist_error(m).mean() < 0.03
 
 
 def test_bone_lengths_are_the_bodys_and_constant(pipe, env):
@@ -129,8 +155,9 @@ def test_samples_are_ranked_and_longer_durations_work(pipe, env):
     assert res.motions[0]["metrics"]["dist_to_goal_m"][0] <= 0.12
 
 
-def test_without_polish_the_root_is_the_pelvis_key_joint(pipe, env):
-    m = pipe.generate(env, request(options={"polish": False, "stage1_steps": 10})).motions[0]
+def test_without_corrections_the_root_is_still_the_pelvis_key_joint(pipe, env):
+    opts = {"projection": False, "body_collision": False, "stage1_steps": 10}
+    m = pipe.generate(env, request(options=opts)).motions[0]
     pos = np.asarray(m["positions"])
     assert np.abs(pos[:, 0] - np.asarray(m["key_joints"]["pelvis"])).max() < 1e-3
 

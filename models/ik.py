@@ -1,0 +1,80 @@
+"""Damped least-squares IK on the skeleton, batched over frames (and samples).
+
+Targets are joint positions; the variables are small world-frame rotations w_j of the joints
+on the chains from the root to each target joint (root rotation and translation excluded).
+Per iteration, for every frame independently (Buss, "Introduction to inverse kinematics with
+Jacobian transpose, pseudoinverse and damped least squares methods", 2004, eq. 11, with a
+per-joint cost):
+
+  J_{t,j} = [p_j - p_t]_x            (d p_t / d w_j: rotating joint j about its own position)
+  dw      = C^-1 J^T (J C^-1 J^T + lambda I)^-1 e,   e = target - p_t  (rows of inactive
+                                                                        targets zeroed)
+  R_j    <- G_parent(j)^T exp(dw_j) G_parent(j) R_j   (the world rotation in the parent frame)
+
+C holds a cost per joint (a stiff spine, free limbs), so the arm does most of the work of a
+wrist target. A few iterations converge to sub-centimetre error for reachable targets; an
+unreachable target gets the least-squares compromise.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from models.kinematics import fk
+from models.rotations import axis_angle_to_matrix
+from models.skeleton import JOINT_NAMES, PARENTS
+
+SPINE = ("spine1", "spine2", "spine3", "neck")
+SPINE_COST = 6.0  # the spine resists 6x more than a limb joint
+
+
+def chain(joint: int) -> list[int]:
+    """The joints whose rotation moves `joint` (its ancestors), root excluded."""
+    out = []
+    j = PARENTS[joint]
+    while j > 0:
+        out.append(j)
+        j = PARENTS[j]
+    return out[::-1]
+
+
+def _skew(v: torch.Tensor) -> torch.Tensor:
+    x, y, z = v.unbind(-1)
+    o = torch.zeros_like(x)
+    return torch.stack([o, -z, y, z, o, -x, -y, x, o], dim=-1).unflatten(-1, (3, 3))
+
+
+def solve_ik(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
+             target_joints: list[int], targets: torch.Tensor, active: torch.Tensor | None = None,
+             iters: int = 4, damping: float = 1e-3) -> torch.Tensor:  # fmt: skip
+    """rot (..., 22, 3, 3) local rotations, root (..., 3), targets (..., T, 3) for
+    `target_joints`, active (..., T) in [0, 1] (None: all) -> new local rotations."""
+    if not target_joints:
+        return rot
+    var = sorted({j for t in target_joints for j in chain(t)})
+    cost = torch.tensor([SPINE_COST if JOINT_NAMES[j] in SPINE else 1.0 for j in var],
+                        dtype=rot.dtype).repeat_interleave(3)  # fmt: skip
+    # which variable moves which target
+    moves = torch.tensor([[float(j in chain(t)) for j in var] for t in target_joints],
+                         dtype=rot.dtype)  # fmt: skip
+    act = torch.ones(targets.shape[:-1], dtype=rot.dtype) if active is None else active
+    n_t, n_v = len(target_joints), len(var)
+    eye = torch.eye(3 * n_t, dtype=rot.dtype)
+    rot = rot.clone()
+    for _ in range(iters):
+        pos, grot = fk(rot, root, offsets)
+        p_t = pos[..., target_joints, :]  # (..., T, 3)
+        e = (targets - p_t) * act[..., None]
+        # J: (..., 3T, 3V)
+        diff = pos[..., None, var, :] - p_t[..., :, None, :]  # (..., T, V, 3)
+        blocks = _skew(diff) * (moves[:, :, None, None] * act[..., None, None, None])
+        jac = blocks.transpose(-3, -2).reshape(*blocks.shape[:-4], 3 * n_t, 3 * n_v)
+        jc = jac / cost
+        a = jc @ jac.transpose(-1, -2) + damping * eye
+        y = torch.linalg.solve(a, e.reshape(*e.shape[:-2], 3 * n_t, 1))
+        dw = (jc.transpose(-1, -2) @ y)[..., 0].unflatten(-1, (n_v, 3))  # (..., V, 3)
+        for k, j in enumerate(var):
+            gp = grot[..., PARENTS[j], :, :]
+            delta = gp.transpose(-1, -2) @ axis_angle_to_matrix(dw[..., k, :]) @ gp
+            rot[..., j, :, :] = delta @ rot[..., j, :, :]
+    return rot

@@ -1,0 +1,102 @@
+"""Stage 2's corrections on x_0: key-joint projection (IK, foot lock, floor) and the body-scene
+collision push."""
+
+import numpy as np
+import torch
+
+from models.body import load_body
+from models.environment import BoxEnvironment, Frame
+from models.kinematics import fk
+from models.rotations import matrix_to_6d, sixd_to_matrix
+from models.settings import get_settings
+from models.skeleton import FEET, JOINT_INDEX
+from models.stage2.collision import BodyCollision, CollisionConfig
+from models.stage2.projection import FLOOR_CLEARANCE_M, ProjectionConfig, foot_anchors, project
+
+WRIST = JOINT_INDEX["right_wrist"]
+
+
+def _standing(frames: int = 12):
+    body = load_body(get_settings().body_dir)
+    off = torch.as_tensor(body.rest_offsets, dtype=torch.float32)
+    rot6d = matrix_to_6d(torch.eye(3).expand(1, frames, 22, 3, 3).clone())
+    root = torch.as_tensor(body.rest_root_translation, dtype=torch.float32).expand(1, frames, 3)
+    return body, rot6d, root.clone(), off
+
+
+def test_foot_anchors_hold_the_first_contact_position_per_segment():
+    x = torch.arange(6, dtype=torch.float32)
+    ankle = torch.stack([x, torch.full_like(x, 0.1), -x], dim=-1)[None, :, None]  # (1, 6, 1, 3)
+    on = torch.tensor([0, 1, 1, 0, 1, 1], dtype=torch.bool)[None, :, None]
+    a = foot_anchors(ankle, on)[0, :, 0]
+    assert a[1:3, 0].tolist() == [1.0, 1.0] and a[4:6, 0].tolist() == [4.0, 4.0]
+    assert a[1:3, 2].tolist() == [-1.0, -1.0]
+    assert torch.allclose(a[:, 1], ankle[0, :, 0, 1])  # the height is not locked
+
+
+def _rot(rotvecs: torch.Tensor) -> torch.Tensor:
+    from models.rotations import axis_angle_to_matrix
+
+    return matrix_to_6d(axis_angle_to_matrix(rotvecs))
+
+
+def test_projection_puts_the_wrist_on_target_and_locks_a_planted_foot():
+    _, rot6d, root, off = _standing()
+    n = rot6d.shape[1]
+    pos, _ = fk(torch.eye(3).expand(1, n, 22, 3, 3), root, off)
+    rise = torch.linspace(0, 0.2, n)[None, :, None, None] * torch.tensor([0.5, 0.8, 0.3])
+    wrist_t = pos[:, :, [WRIST]] + rise  # a wrist path rising forward
+    targets = torch.cat([pos[:, :, [0]], wrist_t], dim=2)
+    bad = rot6d.clone()  # the left leg swings forward: the planted ankle slides
+    swing = torch.stack([torch.linspace(0, 0.25, n), torch.zeros(n), torch.zeros(n)], -1)
+    bad[0, :, JOINT_INDEX["left_hip"]] = _rot(swing)
+    contacts = torch.zeros(1, n, 4)
+    contacts[:, :, 0] = 1.0  # the left ankle is planted all along
+    out = project(bad, root, off, targets, ("pelvis", "right_wrist"), contacts,
+                  ProjectionConfig(iters=5))  # fmt: skip
+    p_bad, _ = fk(sixd_to_matrix(bad), root, off)
+    p2, _ = fk(sixd_to_matrix(out), root, off)
+    assert (p2[0, :, WRIST] - wrist_t[0, :, 0]).norm(dim=-1).max() < 0.01
+    slide_before = (p_bad[0, :, FEET[0], [0, 2]] - p_bad[0, 0, FEET[0], [0, 2]]).norm(dim=-1)
+    slide_after = (p2[0, :, FEET[0], [0, 2]] - p2[0, 0, FEET[0], [0, 2]]).norm(dim=-1)
+    assert slide_before.max() > 0.1 and slide_after.max() < 0.02
+    # without contact channels there is no lock
+    free = project(bad, root, off, targets, ("pelvis", "right_wrist"), None,
+                   ProjectionConfig(iters=5))  # fmt: skip
+    p3, _ = fk(sixd_to_matrix(free), root, off)
+    assert torch.allclose(p3[0, :, FEET[0]], p_bad[0, :, FEET[0]], atol=1e-5)
+
+
+def test_projection_lifts_feet_that_went_through_the_floor():
+    _, rot6d, root, off = _standing(4)
+    bent = rot6d.clone()  # knees bent, as a crouch
+    for side in ("left", "right"):
+        bent[0, :, JOINT_INDEX[f"{side}_hip"]] = _rot(torch.tensor([-0.5, 0.0, 0.0]))
+        bent[0, :, JOINT_INDEX[f"{side}_knee"]] = _rot(torch.tensor([1.0, 0.0, 0.0]))
+    low = root.clone()
+    p0, _ = fk(sixd_to_matrix(bent), low, off)
+    low[..., 1] -= float(p0[0, 0, FEET[2], 1]) + 0.05  # the toes 5 cm below the floor
+    p_bad, _ = fk(sixd_to_matrix(bent), low, off)
+    assert p_bad[0, :, list(FEET), 1].min() < -0.04
+    out = project(bent, low, off, p_bad[:, :, [0]], ("pelvis",), None, ProjectionConfig(iters=5))
+    p2, _ = fk(sixd_to_matrix(out), low, off)
+    for k, j in enumerate(FEET):
+        assert p2[0, :, j, 1].min() > FLOOR_CLEARANCE_M[k] - 0.01
+
+
+def test_the_collision_push_moves_the_body_out_of_a_box_and_keeps_the_wrist():
+    body, rot6d, root, off = _standing(4)
+    pos, _ = fk(torch.eye(3).expand(1, 4, 22, 3, 3), root, off)
+    elbow = pos[0, 0, JOINT_INDEX["left_elbow"]].numpy()
+    # a thin slab through the left upper arm
+    env = BoxEnvironment(np.array([[elbow[0] + 0.1, elbow[1], elbow[2], 0.06, 0.3, 0.3, 0.0]]))
+    coll = BodyCollision(env, Frame((0.0, 0.0, 0.0), 0.0), body,
+                         body.sample_surface_points(1024, seed=3),
+                         CollisionConfig(iters=30, lr=0.05))  # fmt: skip
+    targets = pos[:, :, [0, WRIST]]
+    before = coll.penalty(rot6d, root, off)
+    out = coll.push(rot6d, root, off, targets, ("pelvis", "right_wrist"))
+    after = coll.penalty(out, root, off)
+    assert float(before) > 0 and float(after) < 0.25 * float(before)
+    p2, _ = fk(sixd_to_matrix(out), root, off)
+    assert (p2[0, :, WRIST] - pos[0, :, WRIST]).norm(dim=-1).max() < 0.05  # IK restores it
