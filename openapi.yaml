@@ -820,6 +820,13 @@ components:
           title: Refine Lr
           description: Step size (m) of the final refinement.
           default: 0.02
+        smooth_sigma:
+          type: number
+          maximum: 10.0
+          minimum: 0.0
+          title: Smooth Sigma
+          description: 'Gaussian low-pass (frames) of the final x_0 before the refinement (0: off).'
+          default: 2.5
         w_smooth:
           type: number
           title: W Smooth

@@ -46,6 +46,10 @@ class GuidanceConfig(BaseModel):
         10, description="Gradient steps on the final x_0 (no network), with smoothness."
     )
     refine_lr: float = Field(0.02, description="Step size (m) of the final refinement.")
+    smooth_sigma: float = Field(
+        2.5, ge=0.0, le=10.0, description="Gaussian low-pass (frames) of the final x_0 before "
+        "the refinement (0: off)."
+    )
     w_smooth: float = Field(50.0, description="Acceleration penalty of the refinement.")
     impute: bool = Field(True, description="Overwrite the start frame of x_0 with the start.")
     condition_on_goals: bool = Field(

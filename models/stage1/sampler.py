@@ -8,21 +8,25 @@ Per step t (paper Alg. 1 with x_0 parameterization):
   x_0 <- x_0 - scale * clip(g / ||g||_rms) (normalized step, clipped per entry)
   x_0[:, :, 0] <- start                    (imputation of the start frame)
   x_{t-1} = scheduler.step(x_0, t, x_t)    (DDPM posterior or DDIM eq. 12)
-After the last step, `refine_steps` gradient steps on x_0 itself (no network) with an
-acceleration penalty keep the goal and clear the boxes. The N samples of a request are one
+After the last step, x_0 is low-passed in time (`smooth_sigma`: the trained denoiser's x_0
+is jittery at the frame level) and `refine_steps` gradient steps on x_0 itself (no network)
+with an acceleration penalty keep the goal and clear the boxes. The N samples of a request are one
 batch; `best` is the one with the smallest goal error + w * max box penetration.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 
 from models.diffusion.ddim import DDIMScheduler
 from models.diffusion.ddpm import DDPMScheduler
 from models.diffusion.schedule import cosine_schedule
+from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.stage1.guidance import GuidanceConfig, Objective
 from models.stage1.model import KeyJointDenoiser
 
@@ -105,7 +109,8 @@ class Stage1Sampler:
             x = sched.step(x0, t, x, generator=gen).prev_sample.detach()
             if progress is not None:
                 progress(i + 1, len(timesteps))
-        feats = self.refine(objective, m.denormalize(x0), mask)
+        feats = smooth(m.denormalize(x0), cfg.smooth_sigma, objective.start is not None)
+        feats = self.refine(objective, feats, mask)
         report = objective.report(feats)
         score = report["goal_error_m"] + cfg.rank_w_penetration * report["max_penetration_m"]
         order = torch.argsort(score).tolist()
@@ -137,3 +142,23 @@ class Stage1Sampler:
         with torch.no_grad():
             pos = base[..., :3] + torch.where(fixed, 0.0, delta)
             return torch.cat([pos, base[..., 3:]], -1)
+
+
+def smooth(feats: torch.Tensor, sigma: float, keep_start: bool) -> torch.Tensor:
+    """Gaussian low-pass over time (sigma in frames, edges replicated) of features (S, N, K, 9):
+    positions and 6D (re-orthonormalized). With `keep_start` the start frame stays exact and
+    the offset the filter made there fades out over ~2 sigma frames."""
+    if sigma <= 0:
+        return feats
+    r = max(1, math.ceil(3 * sigma))
+    t = torch.arange(-r, r + 1, dtype=feats.dtype)
+    w = torch.exp(-0.5 * (t / sigma) ** 2)
+    w = (w / w.sum()).view(1, 1, -1)
+    s, n, k, c = feats.shape
+    x = feats.permute(0, 2, 3, 1).reshape(s * k * c, 1, n)
+    y = F.conv1d(F.pad(x, (r, r), mode="replicate"), w).reshape(s, k, c, n).permute(0, 3, 1, 2)
+    if keep_start:
+        fade = torch.exp(-torch.arange(n, dtype=feats.dtype) / (2 * sigma)).view(1, n, 1, 1)
+        y = y + (feats[:, :1] - y[:, :1]) * fade
+    rot = matrix_to_6d(sixd_to_matrix(y[..., 3:]))
+    return torch.cat([y[..., :3], rot], dim=-1)

@@ -33,7 +33,7 @@ class CollisionConfig:
     margin_m: float = 0.02
     w_track: float = 1.0
     w_prox: float = 1.0
-    points: int = 256  # surface samples used
+    points: int = 128  # surface samples used
     floor_band_m: float = 0.03
 
 

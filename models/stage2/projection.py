@@ -33,7 +33,7 @@ class ProjectionConfig:
     foot_lock: bool = True  # hold predicted-planted ankles in place
     floor: bool = True  # no foot joint below the floor (y = 0 canonical)
     contact_threshold: float = 0.5
-    from_step: float = 0.0  # fraction of the denoising steps run before projecting
+    from_step: float = 0.5  # fraction of the denoising steps run before projecting
 
 
 def foot_anchors(ankle: torch.Tensor, contact: torch.Tensor) -> torch.Tensor:

@@ -344,7 +344,7 @@ function request() {
     frames: Math.round((Number($("#duration").value) || 4) * FPS),
     samples: Math.round(Number($("#samples").value) || 1),
     seed: Math.round(Number($("#seed").value) || 0),
-    options: { polish: $("#polish").checked },
+    options: { polish: $("#polish").checked, body_collision: $("#body-collision").checked },
   };
 }
 
