@@ -6,7 +6,8 @@ are taken from the captured motion, on the captured subject's skeleton, and the 
 synthesized in the episode's clutter. Figures: MJPE and root-translation error against the
 captured motion (mean over frames and joints), right-hand JPE, distance to goal, success
 (wrist <= 10 cm from the goal and max body penetration <= 4 cm, the paper's definition),
-collision-frame ratio (> 5 cm), foot-skating ratio, seconds per sample by stage. Rows: the
+collision-frame ratio (> 5 cm), foot-skating ratio, mean joint acceleration (m/s^2, jitter),
+seconds per sample by stage. Rows: the
 two-stage pipeline (default options), without the Stage 2 key-joint projection, with the
 IK polish after sampling (with and without the projection), and the single-stage baseline (the
 Stage 2 base model alone, guided through FK by the Stage 1 objective), plus the captured
@@ -58,6 +59,8 @@ def _score(env, pipe: Pipeline, rot6d, root, offsets, gt, goal) -> dict:
         "max_pen_m": float(pen.max()),
         "collision_frames": float((pen > COLLISION_DEPTH_M).mean()),
         "skating": foot_skating_ratio(pos, 0.0),
+        "accel_mps2": float(np.linalg.norm(pos[2:] - 2 * pos[1:-1] + pos[:-2], axis=-1).mean()
+                            * 30**2),  # mean joint acceleration: jitter
     }
 
 

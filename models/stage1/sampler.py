@@ -160,5 +160,7 @@ def smooth(feats: torch.Tensor, sigma: float, keep_start: bool) -> torch.Tensor:
     if keep_start:
         fade = torch.exp(-torch.arange(n, dtype=feats.dtype) / (2 * sigma)).view(1, n, 1, 1)
         y = y + (feats[:, :1] - y[:, :1]) * fade
-    rot = matrix_to_6d(sixd_to_matrix(y[..., 3:]))
-    return torch.cat([y[..., :3], rot], dim=-1)
+    out = torch.cat([y[..., :3], matrix_to_6d(sixd_to_matrix(y[..., 3:]))], dim=-1)
+    if keep_start:
+        out[:, 0] = feats[:, 0]
+    return out

@@ -52,9 +52,9 @@ def test_sampling_is_deterministic_for_a_seed(sampler):
 
 @pytest.mark.parametrize("goal", [[-0.45, 1.35, 0.55], [0.2, 0.6, 1.1]])
 def test_guidance_alone_moves_the_wrist_onto_an_arbitrary_goal(sampler, goal):
-    """Goals only in the guidance (not the model's condition, no imputation or refinement):
-    the guided samples end on the goal, the unguided ones do not."""
-    common = {"condition_on_goals": False, "impute": False, "refine_steps": 0}
+    """Goals only in the guidance (not the model's condition; no imputation, smoothing or
+    refinement): the guided samples end on the goal, the unguided ones do not."""
+    common = {"condition_on_goals": False, "impute": False, "refine_steps": 0, "smooth_sigma": 0.0}
     guided = sampler.sample(_objective(sampler, goal, **common), 120, 3, steps=20, seed=0)
     free = sampler.sample(_objective(sampler, goal, w_goal=0.0, **common), 120, 3, steps=20,
                           seed=0)  # fmt: skip
@@ -73,3 +73,22 @@ def test_collision_guidance_clears_the_boxes(sampler):
     # best-of-N picks the lowest score
     score = on.report["goal_error_m"] + 2.0 * on.report["max_penetration_m"]
     assert on.best == int(torch.argmin(score))
+
+
+def test_the_final_smoothing_removes_jitter_and_keeps_the_start():
+    from models.stage1.sampler import smooth
+
+    g = torch.Generator().manual_seed(0)
+    t = torch.linspace(0, 1, 120)
+    path = torch.stack([t, 0.5 * t**2, torch.zeros_like(t)], -1)  # a smooth reach
+    feats = torch.zeros(1, 120, 2, 9)
+    feats[0, :, :, :3] = path[:, None] + 0.01 * torch.randn(120, 2, 3, generator=g)
+    feats[..., 3], feats[..., 7] = 1.0, 1.0  # identity 6D
+    out = smooth(feats, 2.5, keep_start=True)
+
+    def accel(x):
+        return (x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]).norm(dim=-1).mean()
+
+    assert accel(out[..., :3]) < 0.2 * accel(feats[..., :3])
+    assert torch.equal(out[:, 0], feats[:, 0])
+    assert (out[0, :, :, :3] - path[:, None]).norm(dim=-1).max() < 0.03
