@@ -5,7 +5,8 @@ one of the held-out types (seed 2, "novel scenes"); `--episodes` of each, in a f
 The start state and goal (right wrist at the last frame) come from the captured motion.
 Per configuration: goal distance of the key joint (median, mean), success (goal <= 10 cm and
 max box penetration <= 4 cm, measured at the fixed `REPORT_BOX_GRID` points of the predicted
-boxes), the collision rate (episodes whose boxes penetrate > 4 cm) and the seconds per
+boxes), the collision rate (episodes whose boxes penetrate > 4 cm), the mean key-joint
+acceleration (jitter; m/s^2) and the seconds per
 request: one returned trajectory, which is the best of `draws` samples drawn as one batch
 (the pipeline's default draws 4). The captured motion itself is scored the same way for
 reference.
@@ -80,17 +81,18 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
         idx = list(range(min(episodes, len(ep))))
         names = list(configs) if set_name == "seen" else [n for n in configs if n == FAST]
         # the captured motion, scored with the same boxes and SDF
-        gt = {"goal": [], "pen": []}
+        gt = {"goal": [], "pen": [], "acc": []}
         for i in idx:
             obj, feats, _ = objective_for(ep, i, sampler, GuidanceConfig())
             rep = obj.report(feats[None])
             gt["goal"].append(float(rep["goal_error_m"][0]))
             gt["pen"].append(float(rep["max_penetration_m"][0]))
+            gt["acc"].append(acceleration(feats))
         rows.append(_row(set_name, "captured motion", gt, [0.0] * len(idx)))
         for name in names:
             c = configs[name]
             g = GuidanceConfig(collision=c["collision"])
-            res = {"goal": [], "pen": []}
+            res = {"goal": [], "pen": [], "acc": []}
             secs = []
             for i in idx:
                 obj, _, hint = objective_for(ep, i, sampler, g)
@@ -100,6 +102,7 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
                 secs.append(time.perf_counter() - t0)
                 res["goal"].append(float(out.report["goal_error_m"][out.best]))
                 res["pen"].append(float(out.report["max_penetration_m"][out.best]))
+                res["acc"].append(acceleration(out.features[out.best]))
             rows.append({**_row(set_name, name, res, secs), "draws": c["draws"]})
             log(rows[-1])
     one = next((r for r in rows if r["config"] == "full (DDIM-20, 1 draw)"), None)
@@ -113,6 +116,12 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
     }  # fmt: skip
 
 
+def acceleration(feats: torch.Tensor) -> float:
+    """Mean key-joint acceleration (m/s^2 at 30 fps) of (N, K, 9) features: jitter."""
+    p = feats[..., :3]
+    return float((p[2:] - 2 * p[1:-1] + p[:-2]).norm(dim=-1).mean() * 30**2)
+
+
 def _row(set_name: str, config: str, res: dict, secs: list[float]) -> dict:
     goal, pen = np.array(res["goal"]), np.array(res["pen"])
     return {
@@ -122,6 +131,7 @@ def _row(set_name: str, config: str, res: dict, secs: list[float]) -> dict:
         "success": round(float(((goal <= SUCCESS_GOAL_M) & (pen <= SUCCESS_PEN_M)).mean()), 3),
         "collision_rate": round(float((pen > SUCCESS_PEN_M).mean()), 3),
         "max_penetration_m_mean": round(float(pen.mean()), 4),
+        "accel_mps2": round(float(np.mean(res["acc"])), 2),
         "seconds_per_sample": round(float(np.mean(secs)), 3),
     }  # fmt: skip
 

@@ -16,12 +16,10 @@ batch; `best` is the one with the smallest goal error + w * max box penetration.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 
 from models.diffusion.ddim import DDIMScheduler
 from models.diffusion.ddpm import DDPMScheduler
@@ -29,6 +27,7 @@ from models.diffusion.schedule import cosine_schedule
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.stage1.guidance import GuidanceConfig, Objective
 from models.stage1.model import KeyJointDenoiser
+from models.temporal import gaussian_smooth
 
 Progress = Callable[[int, int], None]
 
@@ -145,18 +144,13 @@ class Stage1Sampler:
 
 
 def smooth(feats: torch.Tensor, sigma: float, keep_start: bool) -> torch.Tensor:
-    """Gaussian low-pass over time (sigma in frames, edges replicated) of features (S, N, K, 9):
-    positions and 6D (re-orthonormalized). With `keep_start` the start frame stays exact and
-    the offset the filter made there fades out over ~2 sigma frames."""
+    """Gaussian low-pass over time (sigma in frames) of features (S, N, K, 9): positions and
+    6D (re-orthonormalized). With `keep_start` the start frame stays exact and the offset the
+    filter made there fades out over ~2 sigma frames."""
     if sigma <= 0:
         return feats
-    r = max(1, math.ceil(3 * sigma))
-    t = torch.arange(-r, r + 1, dtype=feats.dtype)
-    w = torch.exp(-0.5 * (t / sigma) ** 2)
-    w = (w / w.sum()).view(1, 1, -1)
-    s, n, k, c = feats.shape
-    x = feats.permute(0, 2, 3, 1).reshape(s * k * c, 1, n)
-    y = F.conv1d(F.pad(x, (r, r), mode="replicate"), w).reshape(s, k, c, n).permute(0, 3, 1, 2)
+    n = feats.shape[1]
+    y = gaussian_smooth(feats, sigma)
     if keep_start:
         fade = torch.exp(-torch.arange(n, dtype=feats.dtype) / (2 * sigma)).view(1, n, 1, 1)
         y = y + (feats[:, :1] - y[:, :1]) * fade

@@ -1,10 +1,11 @@
 """`goalmotion bench stage2`: Stage 2 alone, conditioned on the *captured* key joints.
 
 Test-split windows (4 s, no mirroring, evenly spaced), the reach key joints (pelvis, right
-wrist) of the captured motion as the condition, one sample each (DDIM, seeded by the window).
-Figures: key-joint tracking (mean wrist / pelvis distance between FK of the output and the
-condition), MJPE against the captured motion, foot skating (models/metrics.py), seconds per
-sample. Rows: per checkpoint, without and with the key-joint projection.
+wrist) of the captured motion as the condition and its first frame as the start pose, one
+sample each (DDIM, seeded by the window). Figures: key-joint tracking (mean wrist / pelvis
+distance between FK of the output and the condition), MJPE against the captured motion, foot
+skating (models/metrics.py), mean joint acceleration (jitter), seconds per sample.
+Rows: per checkpoint, without and with the key-joint projection.
 This also makes the contact-channel ablation (`--ablation`): the run-1 model (with contacts)
 against the same recipe trained without them, same steps.
 """
@@ -41,7 +42,8 @@ def evaluate(model_path: Path, windows: dict, projection: ProjectionConfig | Non
     sampler = Stage2Sampler(model)
     joints = TASK_KEY_JOINTS[task]
     mask = torch.tensor([float(j in joints) for j in ALL_KEY_JOINTS])
-    res: dict[str, list[float]] = {"wrist_m": [], "pelvis_m": [], "mjpe_m": [], "skating": []}
+    res: dict[str, list[float]] = {"wrist_m": [], "pelvis_m": [], "mjpe_m": [], "skating": [],
+                                   "accel_mps2": []}  # fmt: skip
     secs = []
     for i in range(windows["root"].shape[0]):
         rot6d, root = windows["rot6d"][i].float(), windows["root"][i].float()
@@ -50,7 +52,8 @@ def evaluate(model_path: Path, windows: dict, projection: ProjectionConfig | Non
         kf = key_joint_features(pos[None], grot[None], ALL_KEY_JOINTS)
         t0 = time.perf_counter()
         out = sampler.sample(windows["shape"][i], off, pos.shape[0], kf, mask, 1, steps,
-                             seed=i, projection=projection)  # fmt: skip
+                             seed=i, projection=projection,
+                             start=(rot6d[0], root[0]))  # fmt: skip
         secs.append(time.perf_counter() - t0)
         p_hat, _ = fk(sixd_to_matrix(out.rot6d[0]), out.root[0], off)
         d = (p_hat - pos).norm(dim=-1)
@@ -58,9 +61,15 @@ def evaluate(model_path: Path, windows: dict, projection: ProjectionConfig | Non
         res["pelvis_m"].append(float(d[:, JOINT_INDEX["pelvis"]].mean()))
         res["mjpe_m"].append(float(d.mean()))
         res["skating"].append(foot_skating_ratio(p_hat.numpy(), 0.0))
+        res["accel_mps2"].append(accel(p_hat))
     row = {k: round(float(np.mean(v)), 4) for k, v in res.items()}
     row["seconds_per_sample"] = round(float(np.mean(secs)), 3)
     return row
+
+
+def accel(pos: torch.Tensor) -> float:
+    """Mean joint acceleration (m/s^2 at 30 fps) of (N, 22, 3) positions: jitter."""
+    return float((pos[2:] - 2 * pos[1:-1] + pos[:-2]).norm(dim=-1).mean() * 30**2)
 
 
 def captured_skating(windows: dict) -> float:
@@ -73,7 +82,8 @@ def run_bench(data: MotionData, checkpoints: dict[str, Path], n_windows: int = 5
     torch.set_num_threads(threads)
     windows = test_windows(data, n_windows)
     rows = [{"model": "captured motion", "projection": False, "wrist_m": 0.0, "pelvis_m": 0.0,
-             "mjpe_m": 0.0, "skating": captured_skating(windows)}]  # fmt: skip
+             "mjpe_m": 0.0, "skating": captured_skating(windows),
+             "accel_mps2": round(float(np.mean([accel(p) for p in windows["positions"]])), 2)}]
     for name, path in checkpoints.items():
         for proj in (None, ProjectionConfig()):
             row = {"model": name, "projection": proj is not None,

@@ -28,6 +28,7 @@ from models.skeleton import JOINT_INDEX
 @dataclass(frozen=True)
 class CollisionConfig:
     iters: int = 6  # Adam steps per guided denoising step
+    final_iters: int = 12  # on the last one (its x_0 is the output)
     last_steps: int = 2  # guide the last k denoising steps
     lr: float = 0.02  # in 6D units
     margin_m: float = 0.02
@@ -61,8 +62,10 @@ class BodyCollision:
         return pen.square().sum(-1).mean(-1) / c.margin_m**2
 
     def push(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-             targets: torch.Tensor, target_names: tuple[str, ...]) -> torch.Tensor:  # fmt: skip
-        """rot6d (S, N, 22, 6) -> rot6d with the body moved out of the scene."""
+             targets: torch.Tensor, target_names: tuple[str, ...], final: bool = False
+             ) -> torch.Tensor:  # fmt: skip
+        """rot6d (S, N, 22, 6) -> rot6d with the body moved out of the scene (`final`: the
+        last denoising step, `final_iters` Adam steps)."""
         c = self.config
         ids = [JOINT_INDEX[n] for n in target_names]
         base = rot6d.detach()
@@ -71,7 +74,7 @@ class BodyCollision:
         opt = torch.optim.Adam([delta], lr=c.lr)
         zero = torch.zeros_like(base[:, :, :1])
         with torch.enable_grad():
-            for _ in range(c.iters):
+            for _ in range(c.final_iters if final else c.iters):
                 r = base + torch.cat([zero, delta], dim=2)
                 loss = self.penalty(r, root, offsets).sum()
                 if ids:

@@ -5,11 +5,13 @@ that FK puts every key joint on its target, and the feet the model itself marks 
 stay where they were put down. The denoiser's remaining steps then smooth what the projection
 changed (the pelvis key joint goes into the root channels by imputation, not by IK).
 
-Foot lock: for each ankle (contact channels 0, 1), frames whose predicted contact is > 0.5
-form segments; within a segment the ankle's target is its horizontal position at the
-segment's first frame (height as estimated), solved on the leg chain (hip, knee). A model
-without contact channels has no foot lock. Floor: no foot joint goes below the floor (the
-canonical y = 0; `FLOOR_CLEARANCE_M` per joint).
+Feet: every foot joint (ankles, toes) not itself a key joint gets a target on every frame,
+solved on its leg chain: its own position, except that (foot lock) within a segment of frames
+whose predicted contact is > 0.5 (majority-voted over 5 frames) an ankle is held at its
+horizontal position at the segment's first frame, and (floor) no joint goes below its
+clearance above the canonical floor y = 0 (`FLOOR_CLEARANCE_M`); the target trajectory is
+low-passed in time (`target_sigma`) so that it never jumps where a segment starts or ends. A
+model without contact channels has no foot lock.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from models.ik import solve_ik
 from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import FEET, JOINT_INDEX
+from models.temporal import gaussian_smooth, median_filter_bool
 
 # lowest height of each foot joint (ankles, toes) above the floor
 FLOOR_CLEARANCE_M = (0.04, 0.04, 0.0, 0.0)
@@ -34,6 +37,9 @@ class ProjectionConfig:
     floor: bool = True  # no foot joint below the floor (y = 0 canonical)
     contact_threshold: float = 0.5
     from_step: float = 0.5  # fraction of the denoising steps run before projecting
+    target_sigma: float = 2.0  # low-pass (frames) of the foot targets
+    damping: float = 1e-3  # DLS damping (m^2) of the key-joint targets
+    foot_damping: float = 0.1  # and of the foot targets (a straight leg is singular)
 
 
 def foot_anchors(ankle: torch.Tensor, contact: torch.Tensor) -> torch.Tensor:
@@ -48,6 +54,32 @@ def foot_anchors(ankle: torch.Tensor, contact: torch.Tensor) -> torch.Tensor:
     return torch.cat([anchor[..., :1], ankle[..., 1:2], anchor[..., 2:]], dim=-1)
 
 
+def foot_targets(cur: torch.Tensor, feet: list[int], contacts: torch.Tensor | None,
+                 cfg: ProjectionConfig) -> torch.Tensor:  # fmt: skip
+    """cur (S, N, F, 3) foot-joint positions -> targets: planted ankles held at their
+    segment's anchor (contacts majority-voted over 5 frames against flicker), every joint
+    above its floor clearance, then low-passed in time so that no target jumps where a
+    segment starts or ends."""
+    tgt = cur.clone()
+    if cfg.foot_lock and contacts is not None:
+        ch = [FEET.index(f) for f in feet]
+        ankle = torch.tensor([f in FEET[:2] for f in feet])  # the toes follow the ankle
+        on = median_filter_bool(contacts[..., ch] > cfg.contact_threshold) & ankle
+        tgt = torch.where(on[..., None], foot_anchors(cur, on), tgt)
+        for t, toe in enumerate(feet):  # a toe moves with its ankle
+            k = FEET.index(toe)
+            if k >= 2 and FEET[k - 2] in feet:
+                a = feet.index(FEET[k - 2])
+                tgt[:, :, t] = cur[:, :, t] + tgt[:, :, a] - cur[:, :, a]
+    low = torch.tensor([FLOOR_CLEARANCE_M[FEET.index(f)] for f in feet])
+    if cfg.floor:
+        tgt[..., 1] = torch.maximum(tgt[..., 1], low)
+    tgt = gaussian_smooth(tgt, cfg.target_sigma)
+    if cfg.floor:
+        tgt[..., 1] = torch.maximum(tgt[..., 1], low)
+    return tgt
+
+
 def project(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
             targets: torch.Tensor, target_names: tuple[str, ...],
             contacts: torch.Tensor | None, cfg: ProjectionConfig) -> torch.Tensor:  # fmt: skip
@@ -57,29 +89,13 @@ def project(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
         return rot6d
     keep = [i for i, n in enumerate(target_names) if n != "pelvis"]
     joints = [JOINT_INDEX[target_names[i]] for i in keep]
-    tgt = targets[:, :, keep]
-    active = torch.ones(tgt.shape[:-1])
     rot = sixd_to_matrix(rot6d)
     feet = [f for f in FEET if f not in joints]
-    if feet and (cfg.foot_lock or cfg.floor):
+    if feet and (cfg.foot_lock or cfg.floor):  # the legs first, strongly damped
         pos, _ = fk(rot, root, offsets)
-        cur = pos[:, :, feet]  # (S, N, F, 3)
-        ftgt, fact = cur.clone(), torch.zeros(cur.shape[:-1], dtype=torch.bool)
-        if cfg.foot_lock and contacts is not None:
-            ch = [FEET.index(f) for f in feet]
-            on = (contacts[..., ch] > cfg.contact_threshold) & torch.tensor(
-                [f in FEET[:2] for f in feet])  # ankles only: the toes follow the ankle
-            ftgt = torch.where(on[..., None], foot_anchors(cur, on), ftgt)
-            fact |= on
-        if cfg.floor:
-            low = torch.tensor([FLOOR_CLEARANCE_M[FEET.index(f)] for f in feet])
-            below = cur[..., 1] < low
-            ftgt[..., 1] = torch.maximum(ftgt[..., 1], low)
-            fact |= below
-        joints = joints + feet
-        tgt = torch.cat([tgt, ftgt], dim=2)
-        active = torch.cat([active, fact.to(active.dtype)], dim=2)
-    if not joints:
-        return rot6d
-    rot = solve_ik(rot, root, offsets, joints, tgt, active, iters=cfg.iters)
+        rot = solve_ik(rot, root, offsets, feet, foot_targets(pos[:, :, feet], feet, contacts,
+                       cfg), iters=cfg.iters, damping=cfg.foot_damping)  # fmt: skip
+    if joints:
+        rot = solve_ik(rot, root, offsets, joints, targets[:, :, keep], iters=cfg.iters,
+                       damping=cfg.damping)  # fmt: skip
     return matrix_to_6d(rot)

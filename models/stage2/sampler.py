@@ -111,7 +111,8 @@ class Stage2Sampler:
                     and i >= int(projection.from_step * n_t))  # fmt: skip
             if push or proj:
                 x0 = self._correct(x0, n_frames, offsets, targets, target_names,
-                                   projection if proj else None, collision if push else None)
+                                   projection if proj else None, collision if push else None,
+                                   final=i == n_t - 1)  # fmt: skip
             if start_x is not None:  # last, so that frame 0 is exactly the start pose
                 x0 = x0.clone()
                 x0[:, : ROT_CH + 3, 0] = start_x
@@ -125,8 +126,8 @@ class Stage2Sampler:
 
     def _correct(self, x0: torch.Tensor, n_frames: int, offsets: torch.Tensor,
                  targets: torch.Tensor | None, names: tuple[str, ...],
-                 projection: ProjectionConfig | None, collision: BodyCollision | None
-                 ) -> torch.Tensor:  # fmt: skip
+                 projection: ProjectionConfig | None, collision: BodyCollision | None,
+                 final: bool = False) -> torch.Tensor:  # fmt: skip
         """The body pushed out of the scene, then the key-joint projection, on x_0."""
         m = self.model
         motion = m.denormalize(x0)
@@ -134,7 +135,7 @@ class Stage2Sampler:
         if collision is not None:
             if targets is None:
                 targets, names = r.new_zeros(*r.shape[:2], 0, 3), ()
-            r = collision.push(r, root, offsets, targets, names)
+            r = collision.push(r, root, offsets, targets, names, final)
         if projection is not None:
             r = project(r, root, offsets, targets, names, contacts, projection)
         motion = motion.clone()
