@@ -1078,7 +1078,7 @@ components:
           minimum: 2.0
           title: Stage1 Steps
           description: Stage 1 denoising steps.
-          default: 20
+          default: 15
         stage2_steps:
           type: integer
           maximum: 1000.0

@@ -93,7 +93,7 @@ class BodySpec(BaseModel):
 
 class Options(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    stage1_steps: int = Field(20, ge=2, le=1000, description="Stage 1 denoising steps.")
+    stage1_steps: int = Field(15, ge=2, le=1000, description="Stage 1 denoising steps.")
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
     sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")

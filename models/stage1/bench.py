@@ -32,14 +32,16 @@ from models.stage1.sampler import Stage1Sampler
 SUCCESS_GOAL_M = 0.10
 SUCCESS_PEN_M = 0.04
 
-FAST = "full (DDIM-20, best-of-4)"  # the pipeline's default configuration
+FAST = "full (DDIM-15, best-of-4)"  # the pipeline's default configuration
 CONFIGS = {
-    FAST: {"kind": "ddim", "steps": 20, "path": True, "collision": True, "draws": 4},
-    "full (DDIM-20, 1 draw)": {"kind": "ddim", "steps": 20, "path": True, "collision": True,
+    FAST: {"kind": "ddim", "steps": 15, "path": True, "collision": True, "draws": 4},
+    "full (DDIM-15, 1 draw)": {"kind": "ddim", "steps": 15, "path": True, "collision": True,
                                "draws": 1},
-    "no collision guidance": {"kind": "ddim", "steps": 20, "path": True, "collision": False,
+    "full (DDIM-20, best-of-4)": {"kind": "ddim", "steps": 20, "path": True, "collision": True,
+                                  "draws": 4},
+    "no collision guidance": {"kind": "ddim", "steps": 15, "path": True, "collision": False,
                               "draws": 4},
-    "no path feature": {"kind": "ddim", "steps": 20, "path": False, "collision": True,
+    "no path feature": {"kind": "ddim", "steps": 15, "path": False, "collision": True,
                         "draws": 4},
     "DDPM-100 (1 draw)": {"kind": "ddpm", "steps": 100, "path": True, "collision": True,
                           "draws": 1},
@@ -105,11 +107,11 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
                 res["acc"].append(acceleration(out.features[out.best]))
             rows.append({**_row(set_name, name, res, secs), "draws": c["draws"]})
             log(rows[-1])
-    one = next((r for r in rows if r["config"] == "full (DDIM-20, 1 draw)"), None)
+    one = next((r for r in rows if r["config"] == "full (DDIM-15, 1 draw)"), None)
     slow = next((r for r in rows if r["config"] == "DDPM-100 (1 draw)"), None)
     return {
         "task": task, "episodes_per_set": episodes, "threads": threads, "rows": rows,
-        "ddpm100_over_ddim20_time": (
+        "ddpm100_over_ddim15_time": (
             round(slow["seconds_per_sample"] / one["seconds_per_sample"], 2)
             if slow and one else None
         ),
@@ -149,7 +151,7 @@ def episode_figure(data: MotionData, body: BodyModel, cache_dir, path, task: str
     for set_name, i in picks:
         ep = sets[set_name]
         obj, feats, hint = objective_for(ep, i, sampler, GuidanceConfig())
-        out = sampler.sample(obj, model.config.frames, 4, 20, "ddim", hint, seed=i)
+        out = sampler.sample(obj, model.config.frames, 4, 15, "ddim", hint, seed=i)
         best = out.features[out.best].numpy()
         rep = {k: float(v[out.best]) for k, v in out.report.items()}
         panels.append({

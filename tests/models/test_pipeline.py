@@ -129,7 +129,7 @@ def test_progress_reports_every_step_and_the_stage1_preview(result):
     _, events = result
     s1 = [e for e in events if e.stage == "stage1" and e.preview is None]
     s2 = [e for e in events if e.stage == "stage2"]
-    assert [e.step for e in s1] == list(range(1, 21))
+    assert [e.step for e in s1] == list(range(1, 16))
     assert [e.step for e in s2] == list(range(1, 11))
     previews = [e for e in events if e.preview is not None]
     assert len(previews) == 1 and len(previews[0].preview["right_wrist"]) == 120
