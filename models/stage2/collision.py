@@ -29,7 +29,7 @@ from models.skeleton import JOINT_INDEX
 class CollisionConfig:
     iters: int = 6  # Adam steps per guided denoising step
     final_iters: int = 12  # on the last one (its x_0 is the output)
-    last_steps: int = 2  # guide the last k denoising steps
+    last_steps: int = 3  # guide the last k denoising steps
     lr: float = 0.02  # in 6D units
     margin_m: float = 0.02
     w_track: float = 1.0
