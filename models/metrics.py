@@ -7,6 +7,7 @@
 - collision_frame_ratio: frames whose deepest sample is > 5 cm inside (the paper's criterion).
 - foot_skating_ratio: frames where a foot joint (ankle or toe) is within 5 cm of the floor and
   moves > 2.5 cm horizontally to the next frame (GMD's definition), either foot.
+- mean_acceleration: mean joint acceleration (m/s^2), a jitter figure for the benchmarks.
 """
 
 from __future__ import annotations
@@ -42,3 +43,9 @@ def foot_skating_ratio(positions: np.ndarray, floor_y: float) -> float:
     low = feet[:-1, :, 1] - floor_y < SKATE_HEIGHT_M
     step = np.linalg.norm(feet[1:, :, [0, 2]] - feet[:-1, :, [0, 2]], axis=-1)
     return float(((low & (step > SKATE_STEP_M)).any(-1)).mean()) if len(step) else 0.0
+
+
+def mean_acceleration(positions, fps: float = 30.0) -> float:
+    """Mean acceleration magnitude (m/s^2) of joint positions (F, J, 3), numpy or torch."""
+    p = np.asarray(positions, dtype=np.float64)
+    return float(np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=-1).mean() * fps**2)

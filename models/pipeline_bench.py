@@ -26,7 +26,12 @@ from models.data.build import MotionData
 from models.data.windows import WindowSampler
 from models.environment import Frame
 from models.kinematics import fk
-from models.metrics import COLLISION_DEPTH_M, foot_skating_ratio, penetration_per_frame
+from models.metrics import (
+    COLLISION_DEPTH_M,
+    foot_skating_ratio,
+    mean_acceleration,
+    penetration_per_frame,
+)
 from models.pipeline import JobRequest, Pipeline, Prepared
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX, shape_vector
@@ -59,8 +64,7 @@ def _score(env, pipe: Pipeline, rot6d, root, offsets, gt, goal) -> dict:
         "max_pen_m": float(pen.max()),
         "collision_frames": float((pen > COLLISION_DEPTH_M).mean()),
         "skating": foot_skating_ratio(pos, 0.0),
-        "accel_mps2": float(np.linalg.norm(pos[2:] - 2 * pos[1:-1] + pos[:-2], axis=-1).mean()
-                            * 30**2),  # mean joint acceleration: jitter
+        "accel_mps2": mean_acceleration(pos),
     }
 
 

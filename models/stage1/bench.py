@@ -22,6 +22,7 @@ import torch
 from models.body import BodyModel
 from models.data.build import MotionData
 from models.environment import Frame
+from models.metrics import mean_acceleration
 from models.stage1.checkpoint import load_stage1, stage1_path
 from models.stage1.clutter import NOVEL_TYPES, TRAIN_TYPES
 from models.stage1.episodes import GOAL_JOINT, Episodes, build_episodes
@@ -89,7 +90,7 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
             rep = obj.report(feats[None])
             gt["goal"].append(float(rep["goal_error_m"][0]))
             gt["pen"].append(float(rep["max_penetration_m"][0]))
-            gt["acc"].append(acceleration(feats))
+            gt["acc"].append(mean_acceleration(feats[..., :3]))
         rows.append(_row(set_name, "captured motion", gt, [0.0] * len(idx)))
         for name in names:
             c = configs[name]
@@ -104,7 +105,7 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
                 secs.append(time.perf_counter() - t0)
                 res["goal"].append(float(out.report["goal_error_m"][out.best]))
                 res["pen"].append(float(out.report["max_penetration_m"][out.best]))
-                res["acc"].append(acceleration(out.features[out.best]))
+                res["acc"].append(mean_acceleration(out.features[out.best, ..., :3]))
             rows.append({**_row(set_name, name, res, secs), "draws": c["draws"]})
             log(rows[-1])
     one = next((r for r in rows if r["config"] == "full (DDIM-15, 1 draw)"), None)
@@ -116,12 +117,6 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
             if slow and one else None
         ),
     }  # fmt: skip
-
-
-def acceleration(feats: torch.Tensor) -> float:
-    """Mean key-joint acceleration (m/s^2 at 30 fps) of (N, K, 9) features: jitter."""
-    p = feats[..., :3]
-    return float((p[2:] - 2 * p[1:-1] + p[:-2]).norm(dim=-1).mean() * 30**2)
 
 
 def _row(set_name: str, config: str, res: dict, secs: list[float]) -> dict:

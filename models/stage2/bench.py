@@ -21,7 +21,7 @@ import torch
 from models.data.build import MotionData
 from models.data.windows import WindowSampler
 from models.kinematics import fk
-from models.metrics import foot_skating_ratio
+from models.metrics import foot_skating_ratio, mean_acceleration
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX
 from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, key_joint_features
@@ -61,15 +61,10 @@ def evaluate(model_path: Path, windows: dict, projection: ProjectionConfig | Non
         res["pelvis_m"].append(float(d[:, JOINT_INDEX["pelvis"]].mean()))
         res["mjpe_m"].append(float(d.mean()))
         res["skating"].append(foot_skating_ratio(p_hat.numpy(), 0.0))
-        res["accel_mps2"].append(accel(p_hat))
+        res["accel_mps2"].append(mean_acceleration(p_hat))
     row = {k: round(float(np.mean(v)), 4) for k, v in res.items()}
     row["seconds_per_sample"] = round(float(np.mean(secs)), 3)
     return row
-
-
-def accel(pos: torch.Tensor) -> float:
-    """Mean joint acceleration (m/s^2 at 30 fps) of (N, 22, 3) positions: jitter."""
-    return float((pos[2:] - 2 * pos[1:-1] + pos[:-2]).norm(dim=-1).mean() * 30**2)
 
 
 def captured_skating(windows: dict) -> float:
@@ -81,9 +76,10 @@ def run_bench(data: MotionData, checkpoints: dict[str, Path], n_windows: int = 5
               steps: int = 10, threads: int = 2, log=print) -> dict:  # fmt: skip
     torch.set_num_threads(threads)
     windows = test_windows(data, n_windows)
+    acc = float(np.mean([mean_acceleration(p) for p in windows["positions"]]))
     rows = [{"model": "captured motion", "projection": False, "wrist_m": 0.0, "pelvis_m": 0.0,
              "mjpe_m": 0.0, "skating": captured_skating(windows),
-             "accel_mps2": round(float(np.mean([accel(p) for p in windows["positions"]])), 2)}]
+             "accel_mps2": round(acc, 2)}]  # fmt: skip
     for name, path in checkpoints.items():
         for proj in (None, ProjectionConfig()):
             row = {"model": name, "projection": proj is not None,

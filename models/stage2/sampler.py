@@ -87,6 +87,7 @@ class Stage2Sampler:
             sx = torch.cat([rot_ch, start[1].reshape(1, 3).float()], dim=-1)
             start_x = (sx - m.mean[: ROT_CH + 3]) / m.std[: ROT_CH + 3]  # (1, ROT_CH + 3)
         x = torch.randn((n_samples, m.mean.numel(), n), generator=gen)
+        n_t = len(sched.timesteps)
         for i, t in enumerate(sched.timesteps):
             tt = torch.full((n_samples,), t, dtype=torch.long)
             if objective is not None:
@@ -105,7 +106,6 @@ class Stage2Sampler:
             if root_known is not None:
                 x0 = x0.clone()
                 x0[:, ROOT_SLICE] = root_known.transpose(1, 2)
-            n_t = len(sched.timesteps)
             push = collision is not None and i >= n_t - collision.config.last_steps
             proj = (projection is not None and targets is not None
                     and i >= int(projection.from_step * n_t))  # fmt: skip
