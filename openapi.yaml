@@ -805,6 +805,12 @@ components:
           title: Max Step
           description: Clip on the x_0 correction's per-entry size.
           default: 0.5
+        through_denoiser:
+          type: boolean
+          title: Through Denoiser
+          description: 'Guidance gradient through the denoiser (d L / d x_t, the paper''s); off: d L /
+            d x_0 on the estimate itself (no backward pass).'
+          default: true
         guide_after:
           type: number
           title: Guide After

@@ -523,6 +523,20 @@ class BodyModel:
         corners = torch.as_tensor(inverse.reshape(-1, 3), device=verts.device)
         return _barycentric(verts[..., corners, :], samples.barycentric)
 
+    def surface_points_from_globals(
+        self,
+        samples: SurfaceSamples,
+        global_rot: torch.Tensor,
+        positions: torch.Tensor,
+        offsets: torch.Tensor,
+    ) -> torch.Tensor:
+        """Like `skin_surface_points`, from FK output (global rotations (..., 22, 3, 3), joint
+        positions (..., 22, 3)): for callers that need the joints too (one FK, not two)."""
+        ids, inverse = np.unique(self.faces[samples.face_index], return_inverse=True)
+        verts = self.skin_from_globals(global_rot, positions, offsets, vertex_ids=ids)
+        corners = torch.as_tensor(inverse.reshape(-1, 3), device=verts.device)
+        return _barycentric(verts[..., corners, :], samples.barycentric)
+
     def boxes(
         self,
         rotations: torch.Tensor,

@@ -52,6 +52,7 @@ def solve_ik(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
     if not target_joints:
         return rot
     var = sorted({j for t in target_joints for j in chain(t)})
+    parents = [PARENTS[j] for j in var]
     cost = torch.tensor([SPINE_COST if JOINT_NAMES[j] in SPINE else 1.0 for j in var],
                         dtype=rot.dtype).repeat_interleave(3)  # fmt: skip
     # which variable moves which target
@@ -73,8 +74,7 @@ def solve_ik(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
         a = jc @ jac.transpose(-1, -2) + damping * eye
         y = torch.linalg.solve(a, e.reshape(*e.shape[:-2], 3 * n_t, 1))
         dw = (jc.transpose(-1, -2) @ y)[..., 0].unflatten(-1, (n_v, 3))  # (..., V, 3)
-        for k, j in enumerate(var):
-            gp = grot[..., PARENTS[j], :, :]
-            delta = gp.transpose(-1, -2) @ axis_angle_to_matrix(dw[..., k, :]) @ gp
-            rot[..., j, :, :] = delta @ rot[..., j, :, :]
+        gp = grot[..., parents, :, :]  # every update uses this iteration's FK
+        delta = gp.transpose(-1, -2) @ axis_angle_to_matrix(dw) @ gp
+        rot[..., var, :, :] = delta @ rot[..., var, :, :]
     return rot

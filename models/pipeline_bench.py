@@ -8,7 +8,9 @@ captured motion (mean over frames and joints), right-hand JPE, distance to goal,
 (wrist <= 10 cm from the goal and max body penetration <= 4 cm, the paper's definition),
 collision-frame ratio (> 5 cm), foot-skating ratio, mean joint acceleration (m/s^2, jitter),
 seconds per sample by stage. Rows: the
-two-stage pipeline (default options), without the Stage 2 key-joint projection, with the
+two-stage pipeline (default options), without the suggestive-path feature, with Stage 1's
+guidance gradient taken on x_0 instead of through the denoiser, without the Stage 2 body
+collision, without the Stage 2 key-joint projection, with the
 IK polish after sampling (with and without the projection), and the single-stage baseline (the
 Stage 2 base model alone, guided through FK by the Stage 1 objective), plus the captured
 motion itself scored by the same metrics.
@@ -95,6 +97,9 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
     idx = list(range(min(episodes, len(ep))))
     bare = {"projection": False, "body_collision": False}
     variants = {"two-stage (default)": {},
+                "two-stage, no path feature": {"path_feature": False},
+                "two-stage, Stage 1 guidance on x_0 only": {
+                    "guidance": {"through_denoiser": False}},
                 "two-stage, no body collision": {"body_collision": False},
                 "two-stage, no projection, no body collision": bare,
                 "two-stage, no projection, no body collision + IK polish": {**bare,
@@ -110,6 +115,7 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
         gt = {key: v[0] for key, v in b.items()}
         gt["rot6d"], gt["root"] = gt["rot6d"].float(), gt["root"].float()
         env = ep.environment(i)
+        _ = env.planner  # the SDF grid + A* planner built before timing (a cached scene has them)
         prep = _prepared(gt)
         goal = prep.goals[0][2]
         n = gt["root"].shape[0]

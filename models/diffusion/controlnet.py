@@ -17,6 +17,7 @@ import copy
 import torch
 from torch import nn
 
+from models.diffusion.activations import Mish
 from models.diffusion.unet1d import UNet1d
 
 
@@ -35,8 +36,8 @@ class ControlBranch(nn.Module):
         self.encoder = enc
         widths = base.skip_channels
         self.hint = nn.Sequential(
-            nn.Conv1d(hint_channels, hint_width, 3, padding=1), nn.Mish(),
-            nn.Conv1d(hint_width, hint_width, 3, padding=1), nn.Mish(),
+            nn.Conv1d(hint_channels, hint_width, 3, padding=1), Mish(),
+            nn.Conv1d(hint_width, hint_width, 3, padding=1), Mish(),
             zero_conv(hint_width, widths[0]),
         )  # fmt: skip
         self.zero = nn.ModuleList([zero_conv(w, w) for w in widths] +

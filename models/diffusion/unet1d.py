@@ -16,6 +16,8 @@ import math
 import torch
 from torch import nn
 
+from models.diffusion.activations import Mish
+
 
 def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
     """Sinusoidal embedding of integer timesteps (B,) -> (B, dim) (Vaswani et al. 2017)."""
@@ -33,7 +35,7 @@ class ResBlock1d(nn.Module):
         self.norm1 = nn.GroupNorm(8, c_out)
         self.conv2 = nn.Conv1d(c_out, c_out, kernel, padding=pad)
         self.norm2 = nn.GroupNorm(8, c_out)
-        self.act = nn.Mish()
+        self.act = Mish()
         self.ada = nn.Linear(emb_dim, 2 * c_out)  # AdaGN scale / shift, zero-initialized
         nn.init.zeros_(self.ada.weight)
         nn.init.zeros_(self.ada.bias)
@@ -54,7 +56,7 @@ class UNet1d(nn.Module):
         out_channels = out_channels or in_channels
         self.emb_dim = emb_dim
         self.levels = len(mults)
-        self.time_mlp = nn.Sequential(nn.Linear(emb_dim, emb_dim), nn.Mish(),
+        self.time_mlp = nn.Sequential(nn.Linear(emb_dim, emb_dim), Mish(),
                                       nn.Linear(emb_dim, emb_dim))  # fmt: skip
         self.cond_mlp = nn.Linear(cond_dim, emb_dim) if cond_dim else None
         widths = [base * m for m in mults]

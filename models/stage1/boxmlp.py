@@ -20,6 +20,7 @@ from torch import nn
 from models.body import BodyBoxes, BodyModel, unit_box_points
 from models.data.build import MotionData
 from models.data.windows import mirror
+from models.diffusion.activations import Mish
 from models.kinematics import facing_yaw, fk
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.skeleton import SHAPE_DIM, shape_vector
@@ -32,7 +33,7 @@ class BoxMLP(nn.Module):
     def __init__(self, n_joints: int, hidden: int = HIDDEN) -> None:
         super().__init__()
         self.n_joints = n_joints
-        self.net = nn.Sequential(nn.Linear(n_joints * 9 + SHAPE_DIM, hidden), nn.Mish(),
+        self.net = nn.Sequential(nn.Linear(n_joints * 9 + SHAPE_DIM, hidden), Mish(),
                                  nn.Linear(hidden, 2 * 12))  # fmt: skip
 
     @staticmethod

@@ -39,6 +39,10 @@ class GuidanceConfig(BaseModel):
     box_grid: int = Field(3, description="Points per box axis (3 -> 27 points per box).")
     scale: float = Field(0.5, description="Step size of the x_0 correction (normalized units).")
     max_step: float = Field(0.5, description="Clip on the x_0 correction's per-entry size.")
+    through_denoiser: bool = Field(
+        True, description="Guidance gradient through the denoiser (d L / d x_t, the "
+        "paper's); off: d L / d x_0 on the estimate itself (no backward pass).",
+    )  # fmt: skip
     guide_after: float = Field(
         0.0, description="Fraction of the denoising steps run before guidance starts."
     )

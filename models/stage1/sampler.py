@@ -4,7 +4,8 @@ best-of-N ranking.
 
 Per step t (paper Alg. 1 with x_0 parameterization):
   x_0 = D(x_t, t, c)                       (one forward pass, graph kept when guiding)
-  g   = d L(x_0) / d x_t                   (L = `Objective.total`, backprop through D)
+  g   = d L(x_0) / d x_t                   (L = `Objective.total`, backprop through D;
+                                            `through_denoiser` off: d L / d x_0, no backward)
   x_0 <- x_0 - scale * clip(g / ||g||_rms) (normalized step, clipped per entry)
   x_0[:, :, 0] <- start                    (imputation of the start frame)
   x_{t-1} = scheduler.step(x_0, t, x_t)    (DDPM posterior or DDIM eq. 12)
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 
 import torch
 
+from models.diffusion.cpu import native_convolutions
 from models.diffusion.ddim import DDIMScheduler
 from models.diffusion.ddpm import DDPMScheduler
 from models.diffusion.schedule import cosine_schedule
@@ -72,6 +74,7 @@ class Stage1Sampler:
         norm = ((vals.flatten(-2) - m.mean) / m.std).transpose(1, 2)
         return norm, mask.flatten(-2).transpose(1, 2)
 
+    @native_convolutions
     def sample(self, objective: Objective, n_frames: int, n_samples: int = 1,
                steps: int = 20, kind: str = "ddim", hint: torch.Tensor | None = None,
                seed: int = 0, progress: Progress | None = None) -> Stage1Result:  # fmt: skip
@@ -90,13 +93,21 @@ class Stage1Sampler:
         for i, t in enumerate(timesteps):
             tt = torch.full((n_samples,), t, dtype=torch.long)
             guide = i >= start_guide and (cfg.w_goal > 0 or cfg.w_start > 0 or cfg.collision)
-            if guide:
+            if guide and cfg.through_denoiser:
                 with torch.enable_grad():
                     xg = x.detach().requires_grad_(True)
                     x0 = m(xg, tt, known, mask, shape, h)
                     loss = objective.total(m.denormalize(x0)).sum()
                     (grad,) = torch.autograd.grad(loss, xg)
                 x0 = x0.detach()
+            elif guide:
+                with torch.no_grad():
+                    x0 = m(x, tt, known, mask, shape, h)
+                with torch.enable_grad():
+                    xg = x0.requires_grad_(True)
+                    (grad,) = torch.autograd.grad(objective.total(m.denormalize(xg)).sum(), xg)
+                x0 = x0.detach()
+            if guide:
                 rms = grad.square().mean((1, 2), keepdim=True).sqrt().clamp_min(1e-8)
                 x0 = x0 - (cfg.scale * grad / rms).clamp(-cfg.max_step, cfg.max_step)
             else:

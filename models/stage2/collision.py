@@ -8,8 +8,11 @@ On the last denoising steps the x_0 estimate's local rotations take a few Adam s
 
 with a fixed subset of the body model's surface samples, T the canonical -> world map and
 SDF the scene's. Samples within `floor_band_m` of the floor do not count (standing is not a
-collision), as in `models/metrics.py`. The root rotation and translation stay; the
-key-joint projection runs after it, so the key joints end exact.
+collision), as in `models/metrics.py`. Only the frames whose samples come within
+`margin_m + near_m` of the scene are optimized: elsewhere the first term and its gradient are
+zero (the key-joint projection that runs after the push keeps the key joints there), and the
+means over the near frames are the full means times one constant, to which Adam is blind.
+The root rotation and translation stay; the projection makes the key joints exact.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ class CollisionConfig:
     last_steps: int = 3  # guide the last k denoising steps
     lr: float = 0.02  # in 6D units
     margin_m: float = 0.02
+    near_m: float = 0.2  # frames with a sample within margin + this are optimized (the
+    # 128 samples are ~10 cm apart: a frame whose samples are clear by less may still collide)
     w_track: float = 1.0
     w_prox: float = 1.0
     points: int = 128  # surface samples used
@@ -50,15 +55,23 @@ class BodyCollision:
         n = min(self.config.points, len(self.samples.face_index))
         self.subset = SurfaceSamples(self.samples.face_index[:n], self.samples.barycentric[:n])
 
+    def _clearance(self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+        """Scene SDF at the samples (S, N, P), with frames' joint positions (S, N, 22, 3);
+        samples in the floor band read +inf."""
+        pos, grot = fk(rot, root, offsets)
+        pts = self.body.surface_points_from_globals(self.subset, grot, pos, offsets)
+        w = self.frame.to_world_torch(pts)
+        d = self.env.sdf(w)
+        above = w[..., 1] > self.env.floor_y + self.config.floor_band_m
+        return torch.where(above, d, torch.full_like(d, float("inf"))), pos
+
     def penalty(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
                 ) -> torch.Tensor:  # fmt: skip
         """Per-sample collision loss (S,)."""
         c = self.config
-        pts = self.body.skin_surface_points(self.subset, rot6d, root, offsets)  # (S, N, P, 3)
-        w = self.frame.to_world_torch(pts)
-        d = self.env.sdf(w)
-        above = (w[..., 1] > self.env.floor_y + c.floor_band_m).to(d.dtype)
-        pen = (c.margin_m - d).clamp_min(0.0) * above
+        d, _ = self._clearance(sixd_to_matrix(rot6d), root, offsets)
+        pen = (c.margin_m - d).clamp_min(0.0)
         return pen.square().sum(-1).mean(-1) / c.margin_m**2
 
     def push(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
@@ -67,8 +80,15 @@ class BodyCollision:
         """rot6d (S, N, 22, 6) -> rot6d with the body moved out of the scene (`final`: the
         last denoising step, `final_iters` Adam steps)."""
         c = self.config
+        with torch.no_grad():
+            d, _ = self._clearance(sixd_to_matrix(rot6d), root, offsets)
+            near = (d < c.margin_m + c.near_m).any(-1).any(0)  # (N,) over every sample
+        frames = near.nonzero()[:, 0]
+        if len(frames) == 0:
+            return rot6d
         ids = [JOINT_INDEX[n] for n in target_names]
-        base = rot6d.detach()
+        base = rot6d[:, frames].detach()
+        sub_root, sub_targets = root[:, frames], targets[:, frames]
         delta = torch.zeros_like(base[:, :, 1:])  # every joint but the root
         delta.requires_grad_(True)
         opt = torch.optim.Adam([delta], lr=c.lr)
@@ -76,13 +96,16 @@ class BodyCollision:
         with torch.enable_grad():
             for _ in range(c.final_iters if final else c.iters):
                 r = base + torch.cat([zero, delta], dim=2)
-                loss = self.penalty(r, root, offsets).sum()
+                d, pos = self._clearance(sixd_to_matrix(r), sub_root, offsets)
+                pen = (c.margin_m - d).clamp_min(0.0)
+                loss = (pen.square().sum(-1).mean(-1) / c.margin_m**2).sum()
                 if ids:
-                    pos, _ = fk(sixd_to_matrix(r), root, offsets)
-                    track = (pos[:, :, ids] - targets).square().sum(-1).mean((1, 2))
+                    track = (pos[:, :, ids] - sub_targets).square().sum(-1).mean((1, 2))
                     loss = loss + c.w_track * track.sum() / 1e-4
                 loss = loss + c.w_prox * delta.square().mean((1, 2, 3)).sum()
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
-        return base + torch.cat([zero, delta.detach()], dim=2)
+        out = rot6d.detach().clone()
+        out[:, frames] = base + torch.cat([zero, delta.detach()], dim=2)
+        return out

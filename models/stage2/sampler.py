@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import torch
 
+from models.diffusion.cpu import native_convolutions
 from models.diffusion.ddim import DDIMScheduler
 from models.diffusion.ddpm import DDPMScheduler
 from models.diffusion.schedule import cosine_schedule
@@ -47,6 +48,7 @@ class Stage2Sampler:
             p.requires_grad_(False)
         self.schedule = cosine_schedule(model.config.diffusion_steps)
 
+    @native_convolutions
     def sample(self, shape: torch.Tensor, offsets: torch.Tensor, n_frames: int,
                key_feats: torch.Tensor | None = None, joint_mask: torch.Tensor | None = None,
                n_samples: int = 1, steps: int = 10, kind: str = "ddim", seed: int = 0,

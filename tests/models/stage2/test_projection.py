@@ -100,3 +100,20 @@ def test_the_collision_push_moves_the_body_out_of_a_box_and_keeps_the_wrist():
     assert float(before) > 0 and float(after) < 0.25 * float(before)
     p2, _ = fk(sixd_to_matrix(out), root, off)
     assert (p2[0, :, WRIST] - pos[0, :, WRIST]).norm(dim=-1).max() < 0.05  # IK restores it
+
+
+def test_the_collision_push_leaves_frames_far_from_the_scene_untouched():
+    body, rot6d, root, off = _standing(6)
+    root = root.clone()
+    root[0, 3:, 0] += 3.0  # the last three frames stand 3 m away from the slab
+    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
+    elbow = pos[0, 0, JOINT_INDEX["left_elbow"]].numpy()
+    env = BoxEnvironment(np.array([[elbow[0] + 0.1, elbow[1], elbow[2], 0.06, 0.3, 0.3, 0.0]]))
+    coll = BodyCollision(env, Frame((0.0, 0.0, 0.0), 0.0), body,
+                         body.sample_surface_points(1024, seed=3),
+                         CollisionConfig(iters=10, lr=0.05))  # fmt: skip
+    out = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
+    assert torch.equal(out[:, 3:], rot6d[:, 3:])
+    assert not torch.equal(out[:, :3], rot6d[:, :3])
+    clear = coll.push(rot6d[:, 3:], root[:, 3:], off, pos[:, 3:, [WRIST]], ("right_wrist",))
+    assert torch.equal(clear, rot6d[:, 3:])  # nothing near: returned as is
