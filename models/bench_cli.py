@@ -86,6 +86,7 @@ def stage2(
 def pipeline(
     episodes: Annotated[int, typer.Option(help="Episodes (seen clutter).")] = 50,
     threads: int = 2,
+    only: Annotated[list[str] | None, typer.Option(help="Run only this row (repeatable).")] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Two-stage pipeline vs the captured motion and the single-stage baseline."""
@@ -95,7 +96,7 @@ def pipeline(
 
     s = get_settings()
     res = run_bench(build(s.mocap_dir, s.cache_dir), load_body(s.body_dir), s.cache_dir,
-                    episodes=episodes, threads=threads, log=_log)  # fmt: skip
+                    episodes=episodes, threads=threads, only=only, log=_log)  # fmt: skip
     _print(res, as_json)
 
 

@@ -89,7 +89,8 @@ def single_stage(pipe: Pipeline, env, prep: Prepared, n_frames: int, steps: int,
 
 
 def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
-              threads: int = 2, log=print) -> dict:  # fmt: skip
+              threads: int = 2, only: list[str] | None = None, log=print) -> dict:  # fmt: skip
+    """`only`: the rows (method names) to run besides the captured motion (default: all)."""
     torch.set_num_threads(threads)
     pipe = Pipeline.load(threads=threads)
     ep = test_episodes(data, body, cache_dir)["seen"]
@@ -105,8 +106,14 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
                 "two-stage, no projection, no body collision + IK polish": {**bare,
                                                                             "polish": True},
                 "two-stage + IK polish": {"polish": True}}  # fmt: skip
+    if only:
+        unknown = set(only) - set(variants) - {"single-stage"}
+        if unknown:
+            raise ValueError(f"unknown rows {sorted(unknown)}; rows: {[*variants, 'single-stage']}")
+        variants = {k: v for k, v in variants.items() if k in only}
+    single = not only or "single-stage" in only
     rows: dict[str, list[dict]] = {"captured motion": [], **{k: [] for k in variants},
-                                   "single-stage": []}  # fmt: skip
+                                   **({"single-stage": []} if single else {})}  # fmt: skip
     secs: dict[str, list[dict]] = {k: [] for k in rows}
     row_of = {tuple(r): k for k, r in enumerate(sampler.index)}
     for i in idx:
@@ -132,10 +139,11 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
             rows[name].append(_score(env, pipe, torch.tensor(m["rotations_6d"]),
                                      torch.tensor(m["root_translation"]), off, gt, goal))
             secs[name].append(res.seconds)
-        t0 = time.perf_counter()
-        r6, rt = single_stage(pipe, env, prep, n, 20, i)
-        secs["single-stage"].append({"total": time.perf_counter() - t0})
-        rows["single-stage"].append(_score(env, pipe, r6, rt, off, gt, goal))
+        if single:
+            t0 = time.perf_counter()
+            r6, rt = single_stage(pipe, env, prep, n, 20, i)
+            secs["single-stage"].append({"total": time.perf_counter() - t0})
+            rows["single-stage"].append(_score(env, pipe, r6, rt, off, gt, goal))
         if (i + 1) % 10 == 0:
             log(f"{i + 1}/{len(idx)} episodes")
     table = []

@@ -32,11 +32,12 @@ from models.skeleton import JOINT_INDEX
 class CollisionConfig:
     iters: int = 6  # Adam steps per guided denoising step
     final_iters: int = 12  # on the last one (its x_0 is the output)
-    last_steps: int = 3  # guide the last k denoising steps
+    last_steps: int = 4  # guide the last k denoising steps
     lr: float = 0.02  # in 6D units
     margin_m: float = 0.02
-    near_m: float = 0.2  # frames with a sample within margin + this are optimized (the
-    # 128 samples are ~10 cm apart: a frame whose samples are clear by less may still collide)
+    # frames with a sample within margin + this are optimized: the 128 samples are ~12 cm
+    # apart (1.8 m^2 of skin / 128), so a frame clear by less than that may still collide
+    near_m: float = 0.1
     w_track: float = 1.0
     w_prox: float = 1.0
     points: int = 128  # surface samples used

@@ -33,6 +33,7 @@ FLOOR_CLEARANCE_M = (0.04, 0.04, 0.0, 0.0)
 @dataclass(frozen=True)
 class ProjectionConfig:
     iters: int = 3  # IK iterations per denoising step (0: off)
+    final_iters: int = 8  # on the last one (its x_0 is the output: the key joints end exact)
     foot_lock: bool = True  # hold predicted-planted ankles in place
     floor: bool = True  # no foot joint below the floor (y = 0 canonical)
     contact_threshold: float = 0.5
@@ -82,11 +83,14 @@ def foot_targets(cur: torch.Tensor, feet: list[int], contacts: torch.Tensor | No
 
 def project(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
             targets: torch.Tensor, target_names: tuple[str, ...],
-            contacts: torch.Tensor | None, cfg: ProjectionConfig) -> torch.Tensor:  # fmt: skip
+            contacts: torch.Tensor | None, cfg: ProjectionConfig, final: bool = False
+            ) -> torch.Tensor:  # fmt: skip
     """rot6d (S, N, 22, 6), root (S, N, 3), targets (S, N, K, 3) canonical positions of
-    `target_names`, contacts (S, N, 4) or None -> projected rot6d."""
+    `target_names`, contacts (S, N, 4) or None -> projected rot6d (`final`: the last
+    denoising step, `final_iters` IK iterations)."""
     if cfg.iters <= 0:
         return rot6d
+    iters = cfg.final_iters if final else cfg.iters
     keep = [i for i, n in enumerate(target_names) if n != "pelvis"]
     joints = [JOINT_INDEX[target_names[i]] for i in keep]
     rot = sixd_to_matrix(rot6d)
@@ -94,8 +98,8 @@ def project(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
     if feet and (cfg.foot_lock or cfg.floor):  # the legs first, strongly damped
         pos, _ = fk(rot, root, offsets)
         rot = solve_ik(rot, root, offsets, feet, foot_targets(pos[:, :, feet], feet, contacts,
-                       cfg), iters=cfg.iters, damping=cfg.foot_damping)  # fmt: skip
+                       cfg), iters=iters, damping=cfg.foot_damping)  # fmt: skip
     if joints:
-        rot = solve_ik(rot, root, offsets, joints, targets[:, :, keep], iters=cfg.iters,
+        rot = solve_ik(rot, root, offsets, joints, targets[:, :, keep], iters=iters,
                        damping=cfg.damping)  # fmt: skip
     return matrix_to_6d(rot)

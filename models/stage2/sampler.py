@@ -139,7 +139,7 @@ class Stage2Sampler:
                 targets, names = r.new_zeros(*r.shape[:2], 0, 3), ()
             r = collision.push(r, root, offsets, targets, names, final)
         if projection is not None:
-            r = project(r, root, offsets, targets, names, contacts, projection)
+            r = project(r, root, offsets, targets, names, contacts, projection, final)
         motion = motion.clone()
         motion[:, :n_frames, :ROT_CH] = r.flatten(-2)
         return m.normalize(motion)
