@@ -518,10 +518,11 @@ class BodyModel:
         offsets: torch.Tensor | np.ndarray | None = None,
     ) -> torch.Tensor:
         """Posed surface samples (..., n, 3), skinning only the vertices they need."""
-        ids, inverse = np.unique(self.faces[samples.face_index], return_inverse=True)
-        verts = self.skin(rotations, root_translation, offsets, vertex_ids=ids)
-        corners = torch.as_tensor(inverse.reshape(-1, 3), device=verts.device)
-        return _barycentric(verts[..., corners, :], samples.barycentric)
+        rot = sixd_to_matrix(rotations) if rotations.shape[-1] == 6 else rotations
+        off = torch.as_tensor(self.rest_offsets if offsets is None else offsets,
+                              dtype=rot.dtype, device=rot.device)  # fmt: skip
+        positions, global_rot = fk(rot, root_translation.to(rot.dtype), off)
+        return self.surface_points_from_globals(samples, global_rot, positions, off)
 
     def surface_points_from_globals(
         self,

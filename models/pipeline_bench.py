@@ -88,32 +88,34 @@ def single_stage(pipe: Pipeline, env, prep: Prepared, n_frames: int, steps: int,
     return res.rot6d[0], res.root[0]
 
 
+_BARE = {"projection": False, "body_collision": False}
+VARIANTS = {  # row -> request options
+    "two-stage (default)": {},
+    "two-stage, no path feature": {"path_feature": False},
+    "two-stage, Stage 1 guidance on x_0 only": {"guidance": {"through_denoiser": False}},
+    "two-stage, no body collision": {"body_collision": False},
+    "two-stage, no projection, no body collision": _BARE,
+    "two-stage, no projection, no body collision + IK polish": {**_BARE, "polish": True},
+    "two-stage + IK polish": {"polish": True},
+}
+SINGLE = "single-stage"
+
+
 def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
               threads: int = 2, only: list[str] | None = None, log=print) -> dict:  # fmt: skip
     """`only`: the rows (method names) to run besides the captured motion (default: all)."""
+    unknown = set(only or ()) - set(VARIANTS) - {SINGLE}
+    if unknown:
+        raise ValueError(f"unknown rows {sorted(unknown)}; rows: {[*VARIANTS, SINGLE]}")
+    variants = {k: v for k, v in VARIANTS.items() if not only or k in only}
+    single = not only or SINGLE in only
     torch.set_num_threads(threads)
     pipe = Pipeline.load(threads=threads)
     ep = test_episodes(data, body, cache_dir)["seen"]
     sampler = WindowSampler(data, "test", mirror_prob=0.0)
     idx = list(range(min(episodes, len(ep))))
-    bare = {"projection": False, "body_collision": False}
-    variants = {"two-stage (default)": {},
-                "two-stage, no path feature": {"path_feature": False},
-                "two-stage, Stage 1 guidance on x_0 only": {
-                    "guidance": {"through_denoiser": False}},
-                "two-stage, no body collision": {"body_collision": False},
-                "two-stage, no projection, no body collision": bare,
-                "two-stage, no projection, no body collision + IK polish": {**bare,
-                                                                            "polish": True},
-                "two-stage + IK polish": {"polish": True}}  # fmt: skip
-    if only:
-        unknown = set(only) - set(variants) - {"single-stage"}
-        if unknown:
-            raise ValueError(f"unknown rows {sorted(unknown)}; rows: {[*variants, 'single-stage']}")
-        variants = {k: v for k, v in variants.items() if k in only}
-    single = not only or "single-stage" in only
     rows: dict[str, list[dict]] = {"captured motion": [], **{k: [] for k in variants},
-                                   **({"single-stage": []} if single else {})}  # fmt: skip
+                                   **({SINGLE: []} if single else {})}  # fmt: skip
     secs: dict[str, list[dict]] = {k: [] for k in rows}
     row_of = {tuple(r): k for k, r in enumerate(sampler.index)}
     for i in idx:
@@ -142,8 +144,8 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, episodes: int = 50,
         if single:
             t0 = time.perf_counter()
             r6, rt = single_stage(pipe, env, prep, n, 20, i)
-            secs["single-stage"].append({"total": time.perf_counter() - t0})
-            rows["single-stage"].append(_score(env, pipe, r6, rt, off, gt, goal))
+            secs[SINGLE].append({"total": time.perf_counter() - t0})
+            rows[SINGLE].append(_score(env, pipe, r6, rt, off, gt, goal))
         if (i + 1) % 10 == 0:
             log(f"{i + 1}/{len(idx)} episodes")
     table = []

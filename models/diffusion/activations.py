@@ -16,12 +16,17 @@ from torch import nn
 _CLAMP = 20.0
 
 
+def _tanh_softplus(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """w = tanh(softplus(x)) and e = exp(x) (clamped)."""
+    e = torch.exp(x.clamp(max=_CLAMP))
+    n = e * (e + 2.0)
+    return n / (n + 2.0), e
+
+
 class _MishFn(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: torch.Tensor) -> torch.Tensor:
-        e = torch.exp(x.clamp(max=_CLAMP))
-        n = e * (e + 2.0)
-        w = n / (n + 2.0)
+        w, e = _tanh_softplus(x)
         ctx.save_for_backward(x, w, e)
         return x * w
 
@@ -32,11 +37,9 @@ class _MishFn(torch.autograd.Function):
 
 
 def mish(x: torch.Tensor) -> torch.Tensor:
-    if not (x.requires_grad and torch.is_grad_enabled()):
-        e = torch.exp(x.clamp(max=_CLAMP))
-        n = e * (e + 2.0)
-        return x * (n / (n + 2.0))
-    return _MishFn.apply(x)
+    if x.requires_grad and torch.is_grad_enabled():
+        return _MishFn.apply(x)
+    return x * _tanh_softplus(x)[0]
 
 
 class Mish(nn.Module):

@@ -93,21 +93,18 @@ class Stage1Sampler:
         for i, t in enumerate(timesteps):
             tt = torch.full((n_samples,), t, dtype=torch.long)
             guide = i >= start_guide and (cfg.w_goal > 0 or cfg.w_start > 0 or cfg.collision)
-            if guide and cfg.through_denoiser:
-                with torch.enable_grad():
-                    xg = x.detach().requires_grad_(True)
-                    x0 = m(xg, tt, known, mask, shape, h)
-                    loss = objective.total(m.denormalize(x0)).sum()
-                    (grad,) = torch.autograd.grad(loss, xg)
-                x0 = x0.detach()
-            elif guide:
-                with torch.no_grad():
-                    x0 = m(x, tt, known, mask, shape, h)
-                with torch.enable_grad():
-                    xg = x0.requires_grad_(True)
-                    (grad,) = torch.autograd.grad(objective.total(m.denormalize(xg)).sum(), xg)
-                x0 = x0.detach()
             if guide:
+                with torch.enable_grad():
+                    if cfg.through_denoiser:  # d L / d x_t
+                        var = x.detach().requires_grad_(True)
+                        x0 = m(var, tt, known, mask, shape, h)
+                    else:  # d L / d x_0
+                        with torch.no_grad():
+                            x0 = m(x, tt, known, mask, shape, h)
+                        var = x0.requires_grad_(True)
+                    loss = objective.total(m.denormalize(x0)).sum()
+                    (grad,) = torch.autograd.grad(loss, var)
+                x0 = x0.detach()
                 rms = grad.square().mean((1, 2), keepdim=True).sqrt().clamp_min(1e-8)
                 x0 = x0 - (cfg.scale * grad / rms).clamp(-cfg.max_step, cfg.max_step)
             else:

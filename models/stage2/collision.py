@@ -9,10 +9,10 @@ On the last denoising steps the x_0 estimate's local rotations take a few Adam s
 with a fixed subset of the body model's surface samples, T the canonical -> world map and
 SDF the scene's. Samples within `floor_band_m` of the floor do not count (standing is not a
 collision), as in `models/metrics.py`. Only the frames whose samples come within
-`margin_m + near_m` of the scene are optimized: elsewhere the first term and its gradient are
-zero (the key-joint projection that runs after the push keeps the key joints there), and the
-means over the near frames are the full means times one constant, to which Adam is blind.
-The root rotation and translation stay; the projection makes the key joints exact.
+`margin_m + near_m` of the scene are optimized (elsewhere the first term and its gradient are
+zero); the other frames get their tracking from the key-joint projection that runs after the
+push (`ProjectionConfig.final_iters` on the last step). The root rotation and translation
+stay.
 """
 
 from __future__ import annotations
@@ -70,10 +70,13 @@ class BodyCollision:
     def penalty(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
                 ) -> torch.Tensor:  # fmt: skip
         """Per-sample collision loss (S,)."""
-        c = self.config
         d, _ = self._clearance(sixd_to_matrix(rot6d), root, offsets)
-        pen = (c.margin_m - d).clamp_min(0.0)
-        return pen.square().sum(-1).mean(-1) / c.margin_m**2
+        return self._penalty(d)
+
+    def _penalty(self, d: torch.Tensor) -> torch.Tensor:
+        """SDF at the samples (S, N, P) -> the collision term per sample (S,)."""
+        m = self.config.margin_m
+        return (m - d).clamp_min(0.0).square().sum(-1).mean(-1) / m**2
 
     def push(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
              targets: torch.Tensor, target_names: tuple[str, ...], final: bool = False
@@ -98,8 +101,7 @@ class BodyCollision:
             for _ in range(c.final_iters if final else c.iters):
                 r = base + torch.cat([zero, delta], dim=2)
                 d, pos = self._clearance(sixd_to_matrix(r), sub_root, offsets)
-                pen = (c.margin_m - d).clamp_min(0.0)
-                loss = (pen.square().sum(-1).mean(-1) / c.margin_m**2).sum()
+                loss = self._penalty(d).sum()
                 if ids:
                     track = (pos[:, :, ids] - sub_targets).square().sum(-1).mean((1, 2))
                     loss = loss + c.w_track * track.sum() / 1e-4
