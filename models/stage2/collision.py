@@ -5,14 +5,17 @@ On the last denoising steps the x_0 estimate's local rotations take a few Adam s
   L = mean_f sum_p relu(m - SDF(T(skin(R)_p(f))))^2 / m^2          (body surface samples)
     + w_track * mean_{f,k} || FK(R)_k(f) - kj_k(f) ||^2 / (1 cm)^2   (keep the key joints)
     + w_prox  * mean || R - R_x0 ||^2                               (stay near the estimate)
+    + w_smooth * sum_f || D^2_f (R - R_x0) ||^2 / #frames            (no new jitter in time)
 
 with a fixed subset of the body model's surface samples, T the canonical -> world map and
 SDF the scene's. Samples within `floor_band_m` of the floor do not count (standing is not a
 collision), as in `models/metrics.py`. Only the frames whose samples come within
 `margin_m + near_m` of the scene are optimized (elsewhere the first term and its gradient are
-zero); the other frames get their tracking from the key-joint projection that runs after the
-push (`ProjectionConfig.final_iters` on the last step). The root rotation and translation
-stay.
+zero); the other frames get their tracking from the key-joint projection. On the last
+denoising step (its x_0 is the output) the push runs after the projection, with more Adam
+steps and denser samples (`final_iters`, `final_points`): the projection's foot lock and IK
+could otherwise put a limb back into the scene. D^2 is the second difference over frames of
+the change (zero on the frames not optimized). The root rotation and translation stay.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from models.kinematics import fk
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX
 
+FLOOR_TOL_M = 0.01
+
 
 @dataclass(frozen=True)
 class CollisionConfig:
@@ -40,7 +45,11 @@ class CollisionConfig:
     near_m: float = 0.1
     w_track: float = 1.0
     w_prox: float = 1.0
+    w_smooth: float = 1.0
     points: int = 128  # surface samples used
+    # on the last step: ~6 cm apart (1.8 m^2 / 512), so that a forearm or shin cannot cross
+    # a 10 cm slab between two samples unseen (pipeline success 0.90 with 256, 0.94 with 512)
+    final_points: int = 512
     floor_band_m: float = 0.03
 
 
@@ -53,19 +62,42 @@ class BodyCollision:
     config: CollisionConfig = CollisionConfig()
 
     def __post_init__(self) -> None:
-        n = min(self.config.points, len(self.samples.face_index))
-        self.subset = SurfaceSamples(self.samples.face_index[:n], self.samples.barycentric[:n])
+        self.subsets = {final: self._first(n) for final, n in
+                        ((False, self.config.points), (True, self.config.final_points))}
 
-    def _clearance(self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
-                   ) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
-        """Scene SDF at the samples (S, N, P), with frames' joint positions (S, N, 22, 3);
-        samples in the floor band read +inf."""
+    def _first(self, n: int) -> SurfaceSamples:
+        n = min(n, len(self.samples.face_index))
+        return SurfaceSamples(self.samples.face_index[:n], self.samples.barycentric[:n])
+
+    def _scene_distance(self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
+                        final: bool) -> tuple[torch.Tensor, ...]:  # fmt: skip
+        """Scene SDF at the samples (S, N, P), the frames' joint positions (S, N, 22, 3) and
+        the samples' heights above the floor (S, N, P) (`final`: the denser samples)."""
         pos, grot = fk(rot, root, offsets)
-        pts = self.body.surface_points_from_globals(self.subset, grot, pos, offsets)
+        pts = self.body.surface_points_from_globals(self.subsets[final], grot, pos, offsets)
         w = self.frame.to_world_torch(pts)
-        d = self.env.sdf(w)
-        above = w[..., 1] > self.env.floor_y + self.config.floor_band_m
+        return self.env.sdf(w), pos, w[..., 1] - self.env.floor_y
+
+    def _clearance(self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
+                   final: bool = False) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+        """The SDF at the samples with those in the floor band read as +inf, and the joint
+        positions."""
+        d, pos, height = self._scene_distance(rot, root, offsets, final)
+        above = height > self.config.floor_band_m
         return torch.where(above, d, torch.full_like(d, float("inf"))), pos
+
+    def near_frames(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
+                    final: bool = False) -> torch.Tensor:  # fmt: skip
+        """Indices of the frames (over every sample) with a body sample within margin +
+        `near_m` of something other than the floor: where the floor is the nearest surface
+        the SDF equals the height (to `FLOOR_TOL_M`, the grid's interpolation), and a foot
+        near the floor is standing, not colliding. Samples in the floor band count here: a
+        foot sole inside a box on the floor is near."""
+        c = self.config
+        with torch.no_grad():
+            d, _, height = self._scene_distance(sixd_to_matrix(rot6d), root, offsets, final)
+            near = (d < c.margin_m + c.near_m) & (d < height - FLOOR_TOL_M)
+        return near.any(-1).any(0).nonzero()[:, 0]
 
     def penalty(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
                 ) -> torch.Tensor:  # fmt: skip
@@ -84,10 +116,7 @@ class BodyCollision:
         """rot6d (S, N, 22, 6) -> rot6d with the body moved out of the scene (`final`: the
         last denoising step, `final_iters` Adam steps)."""
         c = self.config
-        with torch.no_grad():
-            d, _ = self._clearance(sixd_to_matrix(rot6d), root, offsets)
-            near = (d < c.margin_m + c.near_m).any(-1).any(0)  # (N,) over every sample
-        frames = near.nonzero()[:, 0]
+        frames = self.near_frames(rot6d, root, offsets, final)
         if len(frames) == 0:
             return rot6d
         ids = [JOINT_INDEX[n] for n in target_names]
@@ -100,12 +129,17 @@ class BodyCollision:
         with torch.enable_grad():
             for _ in range(c.final_iters if final else c.iters):
                 r = base + torch.cat([zero, delta], dim=2)
-                d, pos = self._clearance(sixd_to_matrix(r), sub_root, offsets)
+                d, pos = self._clearance(sixd_to_matrix(r), sub_root, offsets, final)
                 loss = self._penalty(d).sum()
                 if ids:
                     track = (pos[:, :, ids] - sub_targets).square().sum(-1).mean((1, 2))
                     loss = loss + c.w_track * track.sum() / 1e-4
                 loss = loss + c.w_prox * delta.square().mean((1, 2, 3)).sum()
+                if c.w_smooth > 0:
+                    full = delta.new_zeros(delta.shape[0], rot6d.shape[1], *delta.shape[2:])
+                    full = full.index_copy(1, frames, delta)
+                    acc = full[:, 2:] - 2 * full[:, 1:-1] + full[:, :-2]
+                    loss = loss + c.w_smooth * acc.square().sum() / len(frames)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()

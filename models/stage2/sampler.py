@@ -10,7 +10,8 @@ the start pose into frame 0), and
 with `projection` set FK of x_0 is pulled onto the other key joints before each scheduler
 step (`models/stage2/projection.py`), so that the output tracks Stage 1 and the denoiser's
 remaining steps smooth the correction; with `collision` set the last steps also push the
-skinned body out of the scene first (`models/stage2/collision.py`).
+skinned body out of the scene (`models/stage2/collision.py`): before the projection, and on
+the very last step after it.
 """
 
 from __future__ import annotations
@@ -130,16 +131,21 @@ class Stage2Sampler:
                  targets: torch.Tensor | None, names: tuple[str, ...],
                  projection: ProjectionConfig | None, collision: BodyCollision | None,
                  final: bool = False) -> torch.Tensor:  # fmt: skip
-        """The body pushed out of the scene, then the key-joint projection, on x_0."""
+        """The body pushed out of the scene, then the key-joint projection, on x_0. On the
+        last step (its x_0 is the output) the order flips: the projection's foot lock and IK
+        could put a limb back into the scene, and nothing would smooth it afterwards, so the
+        push, which keeps the key joints through its tracking term, has the last word."""
         m = self.model
         motion = m.denormalize(x0)
         r, root, contacts = split_motion(motion[:, :n_frames])
-        if collision is not None:
-            if targets is None:
-                targets, names = r.new_zeros(*r.shape[:2], 0, 3), ()
-            r = collision.push(r, root, offsets, targets, names, final)
+        if collision is not None and targets is None:
+            targets, names = r.new_zeros(*r.shape[:2], 0, 3), ()
+        if collision is not None and not final:
+            r = collision.push(r, root, offsets, targets, names)
         if projection is not None:
             r = project(r, root, offsets, targets, names, contacts, projection, final)
+        if collision is not None and final:
+            r = collision.push(r, root, offsets, targets, names, final=True)
         motion = motion.clone()
         motion[:, :n_frames, :ROT_CH] = r.flatten(-2)
         return m.normalize(motion)

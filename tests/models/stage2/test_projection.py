@@ -112,6 +112,8 @@ def test_the_collision_push_leaves_frames_far_from_the_scene_untouched():
     coll = BodyCollision(env, Frame((0.0, 0.0, 0.0), 0.0), body,
                          body.sample_surface_points(1024, seed=3),
                          CollisionConfig(iters=10, lr=0.05))  # fmt: skip
+    # the far frames' feet are within centimetres of the floor: standing, not near the scene
+    assert coll.near_frames(rot6d, root, off).tolist() == [0, 1, 2]
     out = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
     assert torch.equal(out[:, 3:], rot6d[:, 3:])
     assert not torch.equal(out[:, :3], rot6d[:, :3])
