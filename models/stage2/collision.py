@@ -30,8 +30,6 @@ from models.kinematics import fk
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX
 
-FLOOR_TOL_M = 0.01
-
 
 @dataclass(frozen=True)
 class CollisionConfig:
@@ -51,6 +49,8 @@ class CollisionConfig:
     # a 10 cm slab between two samples unseen (pipeline success 0.90 with 256, 0.94 with 512)
     final_points: int = 512
     floor_band_m: float = 0.03
+    # a sample whose SDF is its height above the floor (to this) is nearest to the floor
+    floor_tol_m: float = 0.01
 
 
 @dataclass
@@ -90,13 +90,13 @@ class BodyCollision:
                     final: bool = False) -> torch.Tensor:  # fmt: skip
         """Indices of the frames (over every sample) with a body sample within margin +
         `near_m` of something other than the floor: where the floor is the nearest surface
-        the SDF equals the height (to `FLOOR_TOL_M`, the grid's interpolation), and a foot
+        the SDF equals the height (to `floor_tol_m`, the grid's interpolation), and a foot
         near the floor is standing, not colliding. Samples in the floor band count here: a
         foot sole inside a box on the floor is near."""
         c = self.config
         with torch.no_grad():
             d, _, height = self._scene_distance(sixd_to_matrix(rot6d), root, offsets, final)
-            near = (d < c.margin_m + c.near_m) & (d < height - FLOOR_TOL_M)
+            near = (d < c.margin_m + c.near_m) & (d < height - c.floor_tol_m)
         return near.any(-1).any(0).nonzero()[:, 0]
 
     def penalty(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor

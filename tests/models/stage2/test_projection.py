@@ -119,3 +119,24 @@ def test_the_collision_push_leaves_frames_far_from_the_scene_untouched():
     assert not torch.equal(out[:, :3], rot6d[:, :3])
     clear = coll.push(rot6d[:, 3:], root[:, 3:], off, pos[:, 3:, [WRIST]], ("right_wrist",))
     assert torch.equal(clear, rot6d[:, 3:])  # nothing near: returned as is
+
+
+def test_the_smoothness_term_spreads_the_push_over_neighbouring_frames():
+    body, rot6d, root, off = _standing(8)
+    root = root.clone()
+    root[0, 4, 0] -= 0.08  # frame 4 stands 8 cm off: its arm crosses the slab elsewhere
+    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
+    elbow = pos[0, 0, JOINT_INDEX["left_elbow"]].numpy()
+    env = BoxEnvironment(np.array([[elbow[0] + 0.1, elbow[1], elbow[2], 0.06, 0.3, 0.3, 0.0]]))
+    samples = body.sample_surface_points(1024, seed=3)
+
+    def change(w_smooth: float) -> torch.Tensor:
+        coll = BodyCollision(env, Frame((0.0, 0.0, 0.0), 0.0), body, samples,
+                             CollisionConfig(iters=30, lr=0.05, w_smooth=w_smooth))  # fmt: skip
+        out = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
+        assert float(coll.penalty(out, root, off)) < 0.5 * float(coll.penalty(rot6d, root, off))
+        return (out - rot6d)[0]
+
+    rough, smooth = change(0.0), change(10.0)
+    jerk = lambda d: (d[2:] - 2 * d[1:-1] + d[:-2]).square().sum()  # noqa: E731
+    assert float(jerk(smooth)) < 0.5 * float(jerk(rough))
