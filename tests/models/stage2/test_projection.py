@@ -137,6 +137,8 @@ def test_the_smoothness_term_spreads_the_push_over_neighbouring_frames():
         assert float(coll.penalty(out, root, off)) < 0.5 * float(coll.penalty(rot6d, root, off))
         return (out - rot6d)[0]
 
+    def jerk(d: torch.Tensor) -> float:  # squared second difference in time
+        return float((d[2:] - 2 * d[1:-1] + d[:-2]).square().sum())
+
     rough, smooth = change(0.0), change(10.0)
-    jerk = lambda d: (d[2:] - 2 * d[1:-1] + d[:-2]).square().sum()  # noqa: E731
-    assert float(jerk(smooth)) < 0.5 * float(jerk(rough))
+    assert jerk(smooth) < 0.5 * jerk(rough)
