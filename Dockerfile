@@ -27,7 +27,10 @@ COPY pyproject.toml README.md ./
 RUN if [ -n "$TORCH_INDEX_URL" ]; then \
       pip install --index-url "$TORCH_INDEX_URL" "torch==$(sed -n 's/.*"torch==\([^"]*\)".*/\1/p' pyproject.toml)"; \
     fi
+COPY cli ./cli
+COPY bench ./bench
 COPY models ./models
+COPY jobs ./jobs
 COPY service ./service
 COPY worker ./worker
 COPY openapi.yaml ./

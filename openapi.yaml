@@ -460,6 +460,23 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+  /v1/tasks:
+    get:
+      tags:
+      - jobs
+      summary: Tasks, their joints, and the progress stages
+      description: 'Every task a job may name, with the joints its goals may use and when they apply,
+        and
+
+        the span of overall progress each sampler stage covers.'
+      operationId: list_tasks
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/TaskCatalog'
   /v1/jobs/{job_id}/motion.json:
     get:
       tags:
@@ -490,7 +507,7 @@ paths:
           content:
             application/json:
               schema:
-                type: object
+                $ref: '#/components/schemas/Motion'
         '404':
           description: No such resource.
           content:
@@ -848,6 +865,20 @@ components:
           title: Condition On Goals
           description: Also give the goals to the denoiser's inpainting condition.
           default: true
+        w_ground:
+          type: number
+          title: W Ground
+          description: 'Weight of the grounding term: the pelvis key joint no higher than the standing
+            start''s pelvis plus `ground_rise_m` (the body reaches up with its arm and on its toes; it
+            does not levitate).'
+          default: 50.0
+        ground_rise_m:
+          type: number
+          maximum: 0.5
+          minimum: 0.0
+          title: Ground Rise M
+          description: How far the pelvis may rise above its standing height (rising on the toes).
+          default: 0.06
         collision_frame_stride:
           type: integer
           minimum: 1.0
@@ -861,7 +892,7 @@ components:
           default: 2.0
       type: object
       title: GuidanceConfig
-      description: Guidance weights and schedules (defaults are the benchmarked configuration).
+      description: Stage 1 guidance weights and schedules (defaults are the benchmarked configuration).
     Health:
       properties:
         status:
@@ -1076,6 +1107,220 @@ components:
         scene_id: 3f9c0c5e...
         status: running
         task: reach
+    Motion:
+      properties:
+        fps:
+          type: integer
+          title: Fps
+          description: Frames per second.
+          default: 30
+        joint_names:
+          items:
+            type: string
+          type: array
+          title: Joint Names
+          description: 22 joints, SMPL order.
+        parents:
+          items:
+            type: integer
+          type: array
+          title: Parents
+          description: Parent index per joint (-1 for the root).
+        frames:
+          type: integer
+          title: Frames
+          description: Number of frames F.
+        positions:
+          items:
+            items:
+              items:
+                type: number
+              type: array
+            type: array
+          type: array
+          title: Positions
+          description: '[F][22][3] global joint positions.'
+        rotations_6d:
+          items:
+            items:
+              items:
+                type: number
+              type: array
+            type: array
+          type: array
+          title: Rotations 6D
+          description: '[F][22][6] local rotations in 6D (the root''s is global).'
+        root_translation:
+          items:
+            items:
+              type: number
+            type: array
+          type: array
+          title: Root Translation
+          description: '[F][3] pelvis translation.'
+        offsets:
+          items:
+            items:
+              type: number
+            type: array
+          type: array
+          title: Offsets
+          description: '[22][3] rest offsets from the parent (m).'
+        body:
+          $ref: '#/components/schemas/BodySpec'
+          description: The body the motion was made for.
+        goals:
+          items:
+            $ref: '#/components/schemas/MotionGoal'
+          type: array
+          title: Goals
+          description: The request's goals, frames resolved.
+        key_joints:
+          additionalProperties:
+            items:
+              items:
+                type: number
+              type: array
+            type: array
+          type: object
+          title: Key Joints
+          description: 'Stage 1''s key-joint trajectories: name -> [F][3] world positions.'
+        metrics:
+          $ref: '#/components/schemas/MotionMetrics'
+        seed:
+          type: integer
+          title: Seed
+        sample:
+          type: integer
+          title: Sample
+          description: Index of this motion among the job's samples.
+        task:
+          type: string
+          enum:
+          - reach
+          - climb
+          - contact
+          - sit
+          title: Task
+        model_versions:
+          additionalProperties: true
+          type: object
+          title: Model Versions
+          description: Checkpoint names and commits that made it.
+        suggestive_path:
+          anyOf:
+          - items:
+              items:
+                type: number
+              type: array
+            type: array
+          - type: 'null'
+          title: Suggestive Path
+          description: The A* path of the task's goal joint (world), when one was used.
+      type: object
+      required:
+      - joint_names
+      - parents
+      - frames
+      - positions
+      - rotations_6d
+      - root_translation
+      - offsets
+      - body
+      - goals
+      - key_joints
+      - metrics
+      - seed
+      - sample
+      - task
+      title: Motion
+      description: One motion of a job's result (motion.json), world frame, +Y up, meters, 30 fps.
+    MotionGoal:
+      properties:
+        joint:
+          type: string
+          title: Joint
+          description: Joint name (`joint_names`).
+        position:
+          items:
+            type: number
+          type: array
+          title: Position
+          description: World position (m).
+        frame:
+          type: integer
+          title: Frame
+          description: Frame index the goal applies to.
+      type: object
+      required:
+      - joint
+      - position
+      - frame
+      title: MotionGoal
+    MotionMetrics:
+      properties:
+        dist_to_goal_m:
+          items:
+            type: number
+          type: array
+          title: Dist To Goal M
+          description: 'Per goal: distance (m) of its joint from the goal at its frame.'
+        max_penetration_m:
+          type: number
+          title: Max Penetration M
+          description: Deepest vertex of the skinned body inside the scene's exact geometry or below the
+            floor (m), over all frames.
+        collision_frame_ratio:
+          type: number
+          title: Collision Frame Ratio
+          description: Share of frames with a vertex more than 5 cm inside the scene.
+        grid_max_penetration_m:
+          type: number
+          title: Grid Max Penetration M
+          description: max_penetration_m as the SDF grid that guidance uses sees it.
+        below_floor_m:
+          type: number
+          title: Below Floor M
+          description: Deepest vertex below the floor (m).
+        unsupported_frame_ratio:
+          type: number
+          title: Unsupported Frame Ratio
+          description: Share of frames with neither foot within 3 cm of the floor.
+        max_hover_m:
+          type: number
+          title: Max Hover M
+          description: Highest the body's lowest vertex gets above the floor (m).
+        start_sole_m:
+          type: number
+          title: Start Sole M
+          description: 'Lowest vertex above the floor at frame 0 (m): 0 is standing on it.'
+        grounded:
+          type: boolean
+          title: Grounded
+          description: unsupported_frame_ratio <= 0.05 and below_floor_m <= 0.02.
+        foot_skating_ratio:
+          type: number
+          title: Foot Skating Ratio
+          description: Share of frames in which a foot near the floor slides.
+        seconds:
+          additionalProperties:
+            type: number
+          type: object
+          title: Seconds
+          description: 'Wall seconds by stage: stage1, stage2, metrics, total.'
+      type: object
+      required:
+      - dist_to_goal_m
+      - max_penetration_m
+      - collision_frame_ratio
+      - grid_max_penetration_m
+      - below_floor_m
+      - unsupported_frame_ratio
+      - max_hover_m
+      - start_sole_m
+      - grounded
+      - foot_skating_ratio
+      title: MotionMetrics
     Options:
       properties:
         stage1_steps:
@@ -1127,6 +1372,12 @@ components:
           type: boolean
           title: Body Collision
           description: Stage 2 body-scene collision guidance on the last steps (models/stage2/collision.py).
+          default: true
+        grounding:
+          type: boolean
+          title: Grounding
+          description: 'Feet on the floor, measured on the skinned mesh: no foot vertex below it, and
+            a foot on it in every frame (models/stage2/grounding.py).'
           default: true
         polish:
           type: boolean
@@ -1545,6 +1796,102 @@ components:
       required:
       - position
       title: StartSpec
+    TaskCatalog:
+      properties:
+        tasks:
+          items:
+            $ref: '#/components/schemas/TaskInfo'
+          type: array
+          title: Tasks
+          description: Every task of the task table.
+        stage_spans:
+          additionalProperties:
+            prefixItems:
+            - type: number
+            - type: number
+            type: array
+            maxItems: 2
+            minItems: 2
+          type: object
+          title: Stage Spans
+          description: 'The share of a job''s progress each sampler stage covers, [start, end]: step k
+            of n in a stage is `start + (end - start) * k / n` (a progress `fraction`).'
+      type: object
+      required:
+      - tasks
+      - stage_spans
+      title: TaskCatalog
+      examples:
+      - stage_spans:
+          metrics:
+          - 0.95
+          - 1.0
+          stage1:
+          - 0.0
+          - 0.35
+          stage2:
+          - 0.35
+          - 0.95
+        tasks:
+        - goal_frames: last
+          goal_joints:
+          - right_wrist
+          key_joints:
+          - pelvis
+          - right_wrist
+          name: reach
+          path_joint: right_wrist
+          summary: Walk to and put the right hand on a point.
+    TaskInfo:
+      properties:
+        name:
+          type: string
+          enum:
+          - reach
+          - climb
+          - contact
+          - sit
+          title: Name
+          description: The task (a job's `task`).
+        key_joints:
+          items:
+            type: string
+          type: array
+          title: Key Joints
+          description: Stage 1's key joints, in feature order (the joints of a `preview` event).
+        goal_joints:
+          items:
+            type: string
+          type: array
+          title: Goal Joints
+          description: Joints a goal of this task may name.
+        goal_frames:
+          type: string
+          enum:
+          - last
+          - first_and_last
+          - any
+          title: Goal Frames
+          description: 'When its goals apply: `last` frame, `first_and_last`, or `any` frame a goal names.'
+        path_joint:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Path Joint
+          description: The joint whose suggestive path (A*) conditions Stage 1, if the task has one.
+        summary:
+          type: string
+          title: Summary
+          description: What the task does, for a person.
+      type: object
+      required:
+      - name
+      - key_joints
+      - goal_joints
+      - goal_frames
+      - path_joint
+      - summary
+      title: TaskInfo
 tags:
 - name: scenes
   description: 'Scene meshes: upload, build status, delete.'

@@ -8,7 +8,8 @@ the floor height, start validation and the end-effector suggestive path (A*). Tw
 
 - `SceneEnvironment` wraps an ingested `models.scene.Scene` (mesh SDF grid, libigl distances).
 - `BoxEnvironment` holds oriented boxes (procedural clutter) with an exact analytic SDF, and a
-  grid sampled from it for A*; the floor is the plane y = 0.
+  grid sampled from it for A*; the floor is the plane y = 0, open beyond the grid (starts and
+  paths may leave the grid's bounds, as on a scene's open floor).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 import torch
 
 from models.scene.config import SceneConfig
-from models.scene.grid import GridSpec, SdfGrid
+from models.scene.grid import GridSpec, OpenFloor, SdfGrid
 from models.scene.path import PathPlanner, SuggestivePath
 from models.scene.scene import Scene
 from models.scene.walkable import Floor, WalkableMap
@@ -157,7 +158,10 @@ class BoxEnvironment(Environment):
         shape = tuple(int(v) for v in np.ceil((self.hi - self.lo) / self.voxel).astype(int) + 1)
         spec = GridSpec(tuple(float(v) for v in self.lo), float(self.voxel), shape)
         values = self.sdf_numpy(spec.points()).reshape(shape).astype(np.float32)
-        return SdfGrid(values, spec)
+        # the floor plane is open beyond the boxes' grid, as the analytic SDF says
+        floor = OpenFloor(self.floor_y, (float(self.lo[0]), float(self.lo[2])),
+                          (float(self.hi[0]), float(self.hi[2])))  # fmt: skip
+        return SdfGrid(values, spec, floor)
 
     @cached_property
     def planner(self) -> PathPlanner:

@@ -1,7 +1,7 @@
 """Binary glTF 2.0 (`motion.glb`) of a motion: the CC0 body mesh skinned to our 22-joint
 skeleton and animated, optionally with the scene mesh, goal markers and Stage-1 key-joint paths.
 
-Layout of the file (a small numpy writer, no glTF library):
+Layout of the file (a small numpy writer, `models.gltf_writer`; no glTF library):
 - Nodes: one node per joint, named as `models.skeleton.JOINT_NAMES`, in the skeleton's hierarchy
   (pelvis at the scene root). A joint node's translation is its rest offset (the pelvis': the
   root translation) and its rotation is the joint's local rotation, so glTF's node transforms are
@@ -25,28 +25,24 @@ frames), else the body's offsets for `motion["body"]["height_m"]` (default 1.70)
 
 from __future__ import annotations
 
-import json
-import struct
-from typing import Any
-
 import numpy as np
 import torch
 
+from models.gltf_writer import (
+    ARRAY_BUFFER,
+    ELEMENT_ARRAY_BUFFER,
+    LINE_STRIP,
+    TRIANGLES,
+    GlbWriter,
+    unit32,
+    weights32,
+)
 from models.rotations import matrix_to_quat, sixd_to_matrix
 from models.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, rest_positions
 
 MAX_SCENE_TRIANGLES = 60_000
 DEFAULT_HEIGHT_M = 1.70
 MARKER_RADIUS_M = 0.035
-GENERATOR = "goalmotion models.gltf"
-
-# glTF constants
-_FLOAT, _UBYTE, _USHORT, _UINT = 5126, 5121, 5123, 5125
-_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
-_TRIANGLES, _LINE_STRIP = 4, 3
-_COMPONENT = {np.dtype(np.float32): _FLOAT, np.dtype(np.uint8): _UBYTE,
-              np.dtype(np.uint16): _USHORT, np.dtype(np.uint32): _UINT}  # fmt: skip
-_TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 
 BODY_COLOR = (0.30, 0.36, 0.46, 1.0)  # linear RGB: a slate-blue mannequin
 SCENE_COLOR = (0.60, 0.57, 0.52, 1.0)
@@ -59,98 +55,6 @@ JOINT_COLORS: dict[str, tuple[float, float, float, float]] = {
     "left_foot": (0.15, 0.70, 0.45, 1.0),
 }
 _OTHER_COLOR = (0.60, 0.30, 0.80, 1.0)
-
-
-# ----------------------------------------------------------------------------- writer
-
-
-class _GlbWriter:
-    """Accumulates glTF JSON and one binary buffer; `to_bytes` makes the GLB container."""
-
-    def __init__(self) -> None:
-        self.doc: dict[str, Any] = {
-            "asset": {"version": "2.0", "generator": GENERATOR},
-            "scene": 0,
-            "scenes": [{"name": "scene", "nodes": []}],
-            "nodes": [],
-            "meshes": [],
-            "materials": [],
-            "skins": [],
-            "animations": [],
-            "accessors": [],
-            "bufferViews": [],
-            "buffers": [],
-        }
-        self.bin = bytearray()
-
-    def _add(self, key: str, item: dict) -> int:
-        self.doc[key].append(item)
-        return len(self.doc[key]) - 1
-
-    def node(self, item: dict, root: bool = True) -> int:
-        i = self._add("nodes", item)
-        if root:
-            self.doc["scenes"][0]["nodes"].append(i)
-        return i
-
-    def material(self, name: str, color, roughness: float = 0.7, double_sided: bool = False):
-        mat = {"name": name, "pbrMetallicRoughness": {
-            "baseColorFactor": [float(c) for c in color], "metallicFactor": 0.0,
-            "roughnessFactor": roughness}}  # fmt: skip
-        if double_sided:
-            mat["doubleSided"] = True
-        return self._add("materials", mat)
-
-    def mesh(self, name: str, primitive: dict) -> int:
-        return self._add("meshes", {"name": name, "primitives": [primitive]})
-
-    def accessor(
-        self,
-        data: np.ndarray,
-        target: int | None = None,
-        minmax: bool = False,
-        normalized: bool = False,
-    ) -> int:
-        """Append `data` ((n,), (n, k) or (n, 4, 4) row-major matrices) as an accessor."""
-        arr = np.asarray(data)
-        if arr.ndim == 3:  # matrices: glTF stores them column-major
-            arr = arr.transpose(0, 2, 1).reshape(len(arr), -1)
-        arr = np.ascontiguousarray(arr)
-        width = 1 if arr.ndim == 1 else arr.shape[1]
-        self.bin.extend(b"\0" * (-len(self.bin) % 4))
-        view: dict[str, Any] = {"buffer": 0, "byteOffset": len(self.bin), "byteLength": arr.nbytes}
-        if target is not None:
-            view["target"] = target
-        self.bin.extend(arr.tobytes())
-        acc: dict[str, Any] = {
-            "bufferView": self._add("bufferViews", view),
-            "componentType": _COMPONENT[arr.dtype],
-            "count": len(arr),
-            "type": _TYPE[width],
-        }
-        if normalized:
-            acc["normalized"] = True
-        if minmax:
-            flat = arr.reshape(len(arr), width)
-            acc["min"] = [_num(v) for v in flat.min(axis=0)]
-            acc["max"] = [_num(v) for v in flat.max(axis=0)]
-        return self._add("accessors", acc)
-
-    def to_bytes(self) -> bytes:
-        self.bin.extend(b"\0" * (-len(self.bin) % 4))
-        doc = {k: v for k, v in self.doc.items() if v != []}
-        if self.bin:
-            doc["buffers"] = [{"byteLength": len(self.bin)}]
-        body = json.dumps(doc, separators=(",", ":")).encode()
-        body += b" " * (-len(body) % 4)
-        chunks = struct.pack("<I4s", len(body), b"JSON") + body
-        if self.bin:
-            chunks += struct.pack("<I4s", len(self.bin), b"BIN\0") + bytes(self.bin)
-        return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
-
-
-def _num(v) -> float | int:
-    return int(v) if np.issubdtype(type(v), np.integer) else float(v)
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -263,7 +167,7 @@ def motion_offsets(motion: dict, local_rot: np.ndarray | None = None, body=None)
 
 
 def _default_body():
-    from models.body import load_body
+    from models.body.model import load_body
     from models.settings import get_settings
 
     return load_body(get_settings().body_dir)
@@ -278,20 +182,122 @@ def _quaternions(rot: np.ndarray) -> np.ndarray:
     return q
 
 
-def _unit32(v: np.ndarray) -> np.ndarray:
-    """Normalize rows in float64, then cast to float32 (unit to float32 precision)."""
-    return (v / np.linalg.norm(v, axis=-1, keepdims=True)).astype(np.float32)
+# ----------------------------------------------------------------------------- parts
 
 
-def _weights32(w: np.ndarray) -> np.ndarray:
-    """Skin weights as float32 rows that sum to 1 in float32 arithmetic (rounding error goes
-    to the largest weight)."""
-    w32 = (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
-    top = np.argmax(w32, axis=1)
-    rows = np.arange(len(w32))
-    w32[rows, top] = 0.0
-    w32[rows, top] = np.float32(1.0) - w32.sum(axis=1, dtype=np.float32)
-    return w32
+def _add_skeleton(w: GlbWriter, quats0: np.ndarray, root0: np.ndarray, offsets: np.ndarray
+                  ) -> list[int]:  # fmt: skip
+    """One node per joint in the skeleton's hierarchy (defaults = frame 0: local rotations
+    `quats0` (22, 4), root translation `root0`), pelvis at the scene root; their indices."""
+    joint_nodes = []
+    for j, name in enumerate(JOINT_NAMES):
+        trans = root0 if PARENTS[j] < 0 else offsets[j]
+        node = {"name": name, "translation": [float(x) for x in trans],
+                "rotation": [float(x) for x in unit32(quats0[j])]}  # fmt: skip
+        joint_nodes.append(w.node(node, root=PARENTS[j] < 0))
+    for j, p in enumerate(PARENTS):
+        if p >= 0:
+            w.doc["nodes"][joint_nodes[p]].setdefault("children", []).append(joint_nodes[j])
+    return joint_nodes
+
+
+def _add_skin(w: GlbWriter, joint_nodes: list[int], offsets: np.ndarray) -> int:
+    """The skin over the joint nodes; inverse bind matrix j = translation by minus joint j's
+    rest position (rest global rotations are the identity)."""
+    ibm = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
+    ibm[:, :3, 3] = -rest_positions(offsets)
+    return w.skin({"name": "skeleton", "joints": joint_nodes, "skeleton": joint_nodes[0],
+                   "inverseBindMatrices": w.accessor(ibm.astype(np.float32))})  # fmt: skip
+
+
+def _add_body_mesh(w: GlbWriter, body, offsets: np.ndarray, skin: int) -> int:
+    """Root node `body`: the rest mesh fitted to `offsets`, skinned by `skin`; its index."""
+    rest_v = body.rest_vertices_for(torch.as_tensor(offsets, dtype=torch.float64)).numpy()
+    weights = weights32(np.asarray(body.vertex_weights, dtype=np.float64))
+    joints = np.where(weights > 0, body.joint_indices, 0).astype(np.uint8)
+    faces = np.asarray(body.faces)
+    index_type = np.uint16 if len(rest_v) < 65535 else np.uint32
+    prim = {
+        "attributes": {
+            "POSITION": w.accessor(rest_v.astype(np.float32), ARRAY_BUFFER, minmax=True),
+            "NORMAL": w.accessor(unit32(vertex_normals(rest_v, faces)), ARRAY_BUFFER),
+            "JOINTS_0": w.accessor(joints, ARRAY_BUFFER),
+            "WEIGHTS_0": w.accessor(weights, ARRAY_BUFFER),
+        },
+        "indices": w.accessor(faces.reshape(-1).astype(index_type), ELEMENT_ARRAY_BUFFER),
+        "material": w.material("body", BODY_COLOR, roughness=0.6),
+        "mode": TRIANGLES,
+    }
+    return w.node({"name": "body", "mesh": w.mesh("body", prim), "skin": skin})
+
+
+def _add_animation(w: GlbWriter, joint_nodes: list[int], quats: np.ndarray, root: np.ndarray,
+                   fps: float) -> int:  # fmt: skip
+    """Animation `motion`: root translation + all local rotations, one LINEAR key per frame."""
+    times = w.accessor((np.arange(len(root)) / fps).astype(np.float32), minmax=True)
+    samplers = [{"input": times, "output": w.accessor(root.astype(np.float32)),
+                 "interpolation": "LINEAR"}]  # fmt: skip
+    channels = [{"sampler": 0, "target": {"node": joint_nodes[0], "path": "translation"}}]
+    for j in range(NUM_JOINTS):
+        samplers.append({"input": times, "output": w.accessor(unit32(quats[:, j])),
+                         "interpolation": "LINEAR"})  # fmt: skip
+        channels.append({"sampler": j + 1, "target": {"node": joint_nodes[j], "path": "rotation"}})
+    return w.animation({"name": "motion", "samplers": samplers, "channels": channels})
+
+
+class _JointMaterials:
+    """One marker material per key joint, added on first use (shared by goals and paths)."""
+
+    def __init__(self, w: GlbWriter) -> None:
+        self.w = w
+        self.materials: dict[str, int] = {}
+
+    def __call__(self, name: str) -> int:
+        if name not in self.materials:
+            self.materials[name] = self.w.material(
+                f"marker_{name}", JOINT_COLORS.get(name, _OTHER_COLOR), roughness=0.4)  # fmt: skip
+        return self.materials[name]
+
+
+def _add_goal_markers(w: GlbWriter, goals: list[dict], material: _JointMaterials) -> None:
+    """A sphere node per goal (`goal_<joint>`, `_<k>` appended for a joint's later goals)."""
+    if not goals:
+        return
+    sv, sf = icosphere(MARKER_RADIUS_M)
+    sphere_attrs = {
+        "POSITION": w.accessor(sv.astype(np.float32), ARRAY_BUFFER, minmax=True),
+        "NORMAL": w.accessor(unit32(sv), ARRAY_BUFFER),
+    }
+    sphere_idx = w.accessor(sf.reshape(-1).astype(np.uint16), ELEMENT_ARRAY_BUFFER)
+    sphere_mesh: dict[str, int] = {}
+    seen: dict[str, int] = {}
+    for goal in goals:
+        joint = str(goal["joint"])
+        if joint not in sphere_mesh:
+            sphere_mesh[joint] = w.mesh(f"goal_{joint}", {
+                "attributes": sphere_attrs, "indices": sphere_idx,
+                "material": material(joint), "mode": TRIANGLES})  # fmt: skip
+        k = seen.get(joint, 0)
+        seen[joint] = k + 1
+        frame = goal.get("frame")
+        w.node({
+            "name": f"goal_{joint}" + (f"_{k}" if k else ""),
+            "mesh": sphere_mesh[joint],
+            "translation": [float(x) for x in goal["position"]],
+            "extras": {"joint": joint, "frame": frame if frame is None else int(frame)},
+        })  # fmt: skip
+
+
+def _add_key_joint_paths(w: GlbWriter, key_joints: dict, material: _JointMaterials) -> None:
+    """A line-strip node `keyjoints_<joint>` per key-joint track of at least two points."""
+    for name, track in key_joints.items():
+        pts = np.asarray(track, dtype=np.float32).reshape(-1, 3)
+        if len(pts) < 2:
+            continue
+        prim = {"attributes": {"POSITION": w.accessor(pts, ARRAY_BUFFER, minmax=True)},
+                "material": material(name), "mode": LINE_STRIP}  # fmt: skip
+        w.node({"name": f"keyjoints_{name}", "mesh": w.mesh(f"keyjoints_{name}", prim),
+                "extras": {"joint": name}})  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- public
@@ -321,125 +327,40 @@ def motion_to_glb(
     offsets = motion_offsets(motion, local_rot, body)
     fps = float(motion.get("fps") or 30.0)
 
-    w = _GlbWriter()
+    w = GlbWriter()
     w.doc["scenes"][0]["extras"] = {"fps": fps, "frames": n_frames}
-
-    # --- skeleton nodes (defaults = frame 0), pelvis at the scene root
     quats = _quaternions(local_rot)
-    joint_nodes = []
-    for j, name in enumerate(JOINT_NAMES):
-        trans = root[0] if PARENTS[j] < 0 else offsets[j]
-        node = {"name": name, "translation": [float(x) for x in trans],
-                "rotation": [float(x) for x in _unit32(quats[0, j])]}  # fmt: skip
-        joint_nodes.append(w.node(node, root=PARENTS[j] < 0))
-    for j, p in enumerate(PARENTS):
-        if p >= 0:
-            w.doc["nodes"][joint_nodes[p]].setdefault("children", []).append(joint_nodes[j])
-
-    # --- skinned body mesh
-    off_t = torch.as_tensor(offsets, dtype=torch.float64)
-    rest_v = body.rest_vertices_for(off_t).numpy()
-    rest_j = rest_positions(offsets)
-    ibm = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
-    ibm[:, :3, 3] = -rest_j
-    skin = w._add("skins", {"name": "skeleton", "joints": joint_nodes, "skeleton": joint_nodes[0],
-                            "inverseBindMatrices": w.accessor(ibm.astype(np.float32))})  # fmt: skip
-    weights = _weights32(np.asarray(body.vertex_weights, dtype=np.float64))
-    joints = np.where(weights > 0, body.joint_indices, 0).astype(np.uint8)
-    faces = np.asarray(body.faces)
-    index_type = np.uint16 if len(rest_v) < 65535 else np.uint32
-    prim = {
-        "attributes": {
-            "POSITION": w.accessor(rest_v.astype(np.float32), _ARRAY_BUFFER, minmax=True),
-            "NORMAL": w.accessor(_unit32(vertex_normals(rest_v, faces)), _ARRAY_BUFFER),
-            "JOINTS_0": w.accessor(joints, _ARRAY_BUFFER),
-            "WEIGHTS_0": w.accessor(weights, _ARRAY_BUFFER),
-        },
-        "indices": w.accessor(faces.reshape(-1).astype(index_type), _ELEMENT_ARRAY_BUFFER),
-        "material": w.material("body", BODY_COLOR, roughness=0.6),
-        "mode": _TRIANGLES,
-    }
-    w.node({"name": "body", "mesh": w.mesh("body", prim), "skin": skin})
-
-    # --- animation: root translation + all local rotations, one key per frame
-    times = w.accessor((np.arange(n_frames) / fps).astype(np.float32), minmax=True)
-    samplers = [{"input": times, "output": w.accessor(root.astype(np.float32)),
-                 "interpolation": "LINEAR"}]  # fmt: skip
-    channels = [{"sampler": 0, "target": {"node": joint_nodes[0], "path": "translation"}}]
-    for j in range(NUM_JOINTS):
-        samplers.append({"input": times, "output": w.accessor(_unit32(quats[:, j])),
-                         "interpolation": "LINEAR"})  # fmt: skip
-        channels.append({"sampler": j + 1, "target": {"node": joint_nodes[j], "path": "rotation"}})
-    w._add("animations", {"name": "motion", "samplers": samplers, "channels": channels})
-
-    # --- scene mesh
+    joint_nodes = _add_skeleton(w, quats[0], root[0], offsets)
+    _add_body_mesh(w, body, offsets, _add_skin(w, joint_nodes, offsets))
+    _add_animation(w, joint_nodes, quats, root, fps)
     if include_scene:
         if scene is None:
             raise ValueError("include_scene=True needs a scene")
         _add_scene(w, scene, max_scene_triangles)
-
-    # --- goal markers and key-joint paths
-    materials: dict[str, int] = {}
-
-    def joint_material(name: str) -> int:
-        if name not in materials:
-            materials[name] = w.material(f"marker_{name}", JOINT_COLORS.get(name, _OTHER_COLOR),
-                                         roughness=0.4)  # fmt: skip
-        return materials[name]
-
-    goals = list(motion.get("goals") or [])
-    if markers and goals:
-        sv, sf = icosphere(MARKER_RADIUS_M)
-        sphere_attrs = {
-            "POSITION": w.accessor(sv.astype(np.float32), _ARRAY_BUFFER, minmax=True),
-            "NORMAL": w.accessor(_unit32(sv), _ARRAY_BUFFER),
-        }
-        sphere_idx = w.accessor(sf.reshape(-1).astype(np.uint16), _ELEMENT_ARRAY_BUFFER)
-        sphere_mesh: dict[str, int] = {}
-        seen: dict[str, int] = {}
-        for goal in goals:
-            joint = str(goal["joint"])
-            if joint not in sphere_mesh:
-                sphere_mesh[joint] = w.mesh(f"goal_{joint}", {
-                    "attributes": sphere_attrs, "indices": sphere_idx,
-                    "material": joint_material(joint), "mode": _TRIANGLES})  # fmt: skip
-            k = seen.get(joint, 0)
-            seen[joint] = k + 1
-            frame = goal.get("frame")
-            w.node({
-                "name": f"goal_{joint}" + (f"_{k}" if k else ""),
-                "mesh": sphere_mesh[joint],
-                "translation": [float(x) for x in goal["position"]],
-                "extras": {"joint": joint, "frame": frame if frame is None else int(frame)},
-            })  # fmt: skip
+    material = _JointMaterials(w)
+    if markers:
+        _add_goal_markers(w, list(motion.get("goals") or []), material)
     if markers if paths is None else paths:
-        for name, track in (motion.get("key_joints") or {}).items():
-            pts = np.asarray(track, dtype=np.float32).reshape(-1, 3)
-            if len(pts) < 2:
-                continue
-            prim = {"attributes": {"POSITION": w.accessor(pts, _ARRAY_BUFFER, minmax=True)},
-                    "material": joint_material(name), "mode": _LINE_STRIP}  # fmt: skip
-            w.node({"name": f"keyjoints_{name}", "mesh": w.mesh(f"keyjoints_{name}", prim),
-                    "extras": {"joint": name}})  # fmt: skip
+        _add_key_joint_paths(w, motion.get("key_joints") or {}, material)
     return w.to_bytes()
 
 
 def scene_to_glb(scene, max_triangles: int = MAX_SCENE_TRIANGLES) -> bytes:
     """The scene mesh alone as a binary glTF (decimated if large): what the web client shows."""
-    w = _GlbWriter()
+    w = GlbWriter()
     _add_scene(w, scene, max_triangles)
     return w.to_bytes()
 
 
-def _add_scene(w: _GlbWriter, scene, max_triangles: int) -> int:
+def _add_scene(w: GlbWriter, scene, max_triangles: int) -> int:
     """Add the (decimated) scene mesh as root node `scene_mesh`; returns the node index."""
     sv, sf = decimate(*_scene_arrays(scene), max_triangles=max_triangles)
     idx_type = np.uint16 if len(sv) < 65535 else np.uint32
     prim = {
-        "attributes": {"POSITION": w.accessor(sv.astype(np.float32), _ARRAY_BUFFER, minmax=True)},
-        "indices": w.accessor(sf.reshape(-1).astype(idx_type), _ELEMENT_ARRAY_BUFFER),
+        "attributes": {"POSITION": w.accessor(sv.astype(np.float32), ARRAY_BUFFER, minmax=True)},
+        "indices": w.accessor(sf.reshape(-1).astype(idx_type), ELEMENT_ARRAY_BUFFER),
         "material": w.material("scene", SCENE_COLOR, roughness=0.9, double_sided=True),
-        "mode": _TRIANGLES,
+        "mode": TRIANGLES,
     }
     return w.node({"name": "scene_mesh", "mesh": w.mesh("scene_mesh", prim),
                    "extras": {"triangles": len(sf), "vertices": len(sv)}})  # fmt: skip

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from models.body import BodyModel, SurfaceSamples
+from models.body.model import BodyModel, SurfaceSamples
 from models.environment import Environment, Frame
 from models.skeleton import FEET
 

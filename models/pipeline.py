@@ -23,120 +23,38 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, ConfigDict, Field
 
-from models.body import BodyModel, load_body
+from models.body.model import BodyModel, load_body
 from models.environment import Environment, Frame, SceneEnvironment
 from models.kinematics import fk
-from models.metrics import COLLISION_DEPTH_M, foot_skating_ratio, penetration_per_frame
+from models.motion_json import motion_json
+from models.polish import polish
+from models.request import FPS, GuidanceConfig, JobCanceled, JobRequest, PipelineError
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.scene.config import SceneConfig
 from models.scene.errors import InvalidStart, SceneError, Unreachable
 from models.scene.scene import Scene
 from models.settings import ModelSettings, get_settings
-from models.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, SEGMENTS, shape_vector
+from models.skeleton import FEET, shape_vector
 from models.stage1.checkpoint import load_stage1, stage1_path
-from models.stage1.guidance import Goal, GuidanceConfig, Objective
-from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, key_joint_features
+from models.stage1.guidance import Goal, Objective
+from models.stage1.keyjoints import key_joint_features
 from models.stage1.pathfeatures import path_condition, scene_basis
 from models.stage1.sampler import Stage1Sampler
 from models.stage2.checkpoint import load_stage2, stage2_path
 from models.stage2.collision import BodyCollision
-from models.stage2.projection import ProjectionConfig
+from models.stage2.grounding import foot_vertex_ids, ground_feet
+from models.stage2.projection import FLOOR_CLEARANCE_M, ProjectionConfig
 from models.stage2.sampler import Stage2Sampler
-from models.startpose import START_POSE_PATH, leg_length, load_start_pose
+from models.startpose import START_POSE_PATH, load_start_pose
+from models.tasks import ALL_KEY_JOINTS, GOAL_JOINT, TASK_KEY_JOINTS
 
-FPS = 30
-MAX_FRAMES = 360
-MIN_FRAMES = 30
 MAX_WALK_SPEED = 1.5  # m/s: a goal farther than this x duration + arm reach is refused
 ARM_REACH_M = 0.9
-GOAL_JOINT = {"reach": "right_wrist"}
-
-
-# ----------------------------------------------------------------------------- request
-
-
-class StartSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    position: list[float] = Field(
-        ..., min_length=2, max_length=3,
-        description="[x, z] or [x, y, z] on the floor (m); y is replaced by the floor height.",
-        examples=[[0.0, 0.0, 0.0]],
-    )  # fmt: skip
-    facing_deg: float = Field(0.0, description="Yaw about +Y: 0 faces +Z, 90 faces +X.")
-    pose_6d: list[list[float]] | None = Field(
-        None, description="Optional initial pose: 22 local 6D rotations (root's yaw is "
-        "replaced by facing_deg); default a relaxed standing pose.",
-    )  # fmt: skip
-
-
-class GoalSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    joint: str = Field(..., description="A key joint of the task.", examples=["right_wrist"])
-    position: list[float] = Field(..., min_length=3, max_length=3, description="World (m).")
-    frame: int | None = Field(None, ge=1, description="Frame index; null = the last frame.")
-
-
-class BodySpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    height_m: float = Field(1.70, ge=1.2, le=2.2, description="Standing height (m).")
-    segment_scales: dict[str, float] | None = Field(
-        None, description=f"Per-segment length scales (0.8..1.25): {', '.join(SEGMENTS)}."
-    )
-
-
-class Options(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    stage1_steps: int = Field(15, ge=2, le=1000, description="Stage 1 denoising steps.")
-    stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
-    sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")
-    best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")
-    path_feature: bool = Field(True, description="Use the suggestive-path ControlNet branch.")
-    collision_guidance: bool = Field(True, description="Use the collision guidance term.")
-    projection: bool = Field(
-        True, description="Stage 2 key-joint projection: IK on every x_0 estimate puts the "
-        "key joints on Stage 1's and holds planted feet (models/stage2/projection.py).",
-    )  # fmt: skip
-    body_collision: bool = Field(
-        True, description="Stage 2 body-scene collision guidance on the last steps "
-        "(models/stage2/collision.py).",
-    )  # fmt: skip
-    polish: bool = Field(
-        False, description="IK polish after sampling: gradient steps that put FK of the "
-        "body on the Stage 1 key joints.",
-    )  # fmt: skip
-    guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
-
-
-class JobRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    scene_id: str | None = Field(None, description="Scene resource id (content address).")
-    task: Literal["reach", "climb", "contact", "sit"] = Field("reach")
-    start: StartSpec
-    goals: list[GoalSpec] = Field(..., min_length=1, max_length=8)
-    body: BodySpec = Field(default_factory=BodySpec)
-    frames: int = Field(120, ge=MIN_FRAMES, le=MAX_FRAMES, description="30 fps frames.")
-    samples: int = Field(1, ge=1, le=8, description="Motions returned, best first.")
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    options: Options = Field(default_factory=Options)
-
-
-class PipelineError(ValueError):
-    """A request the pipeline refuses, with a field path and a reason a person can act on."""
-
-    def __init__(self, code: str, detail: str, field: str | None = None) -> None:
-        super().__init__(detail)
-        self.code, self.detail, self.field = code, detail, field
-
-
-class JobCanceled(RuntimeError):
-    pass
 
 
 @dataclass
@@ -155,6 +73,7 @@ class Prepared:
     start_root: torch.Tensor  # (3,) canonical
     goals: list[tuple[str, int, np.ndarray]]  # joint, frame (request timeline), world
     start_world: np.ndarray
+    sole_clearance: tuple[float, float, float, float] = FLOOR_CLEARANCE_M  # FEET, this body
 
 
 @dataclass
@@ -177,6 +96,7 @@ class Pipeline:
         self.scene_config = scene_config
         self.basis = scene_basis(scene_config)
         self.samples = body.sample_surface_points(1024, seed=3)
+        self._foot_vertices = foot_vertex_ids(body)
         self.threads = threads
         self.versions: dict = {}
 
@@ -229,6 +149,7 @@ class Pipeline:
         frame = Frame((float(start[0]), float(start[1]), float(start[2])),
                       math.radians(req.start.facing_deg))  # fmt: skip
         rot6d, root = self._start_pose(req, offsets)
+        clearance = self._sole_height(sixd_to_matrix(rot6d), offsets)[1]
         goals = []
         height = req.body.height_m
         for i, g in enumerate(req.goals):
@@ -264,7 +185,7 @@ class Pipeline:
                 i = next(k for k, g in enumerate(goals) if g is last[-1])
                 raise PipelineError(e.reason or "unreachable", f"goals[{i}]: {e.detail}",
                                     f"goals[{i}].position") from e  # fmt: skip
-        return Prepared(frame, offsets, rot6d, root, goals, start)
+        return Prepared(frame, offsets, rot6d, root, goals, start, clearance)
 
     def _start_pose(self, req: JobRequest, offsets: np.ndarray
                     ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -281,8 +202,32 @@ class Pipeline:
         yaw = torch.atan2(fwd[0], fwd[2])
         m = m.clone()
         m[0] = yaw_matrix(-yaw) @ m[0]
-        h = self.start_pose["root_height_over_leg"] * leg_length(offsets)
-        return matrix_to_6d(m), torch.tensor([0.0, h, 0.0])
+        return matrix_to_6d(m), torch.tensor([0.0, self._sole_height(m, offsets)[0], 0.0])
+
+    def _sole_height(self, rot: torch.Tensor, offsets: np.ndarray
+                     ) -> tuple[float, tuple[float, float, float, float]]:  # fmt: skip
+        """For a pose (22, 3, 3) on this body: the root height that puts its lowest vertex on
+        the floor, and each foot joint's height above its foot's sole (FEET order)."""
+        off = torch.as_tensor(offsets, dtype=torch.float32)
+        with torch.no_grad():
+            verts, pos, _ = self.body.skin_with_joints(rot[None], torch.zeros(1, 3), off)
+        verts, pos = verts[0], pos[0]
+        clear = []
+        for j in FEET:
+            side = FEET.index(j) % 2
+            ids = self._foot_vertices[side]
+            clear.append(float(pos[j, 1] - verts[ids, 1].min()))
+        return float(-verts[:, 1].min()), tuple(clear)  # type: ignore[return-value]
+
+    @staticmethod
+    def _ground_bound(joints: tuple[str, ...], prep: Prepared, guidance: GuidanceConfig
+                      ) -> tuple[int | None, float | None]:  # fmt: skip
+        """The pelvis index among the key joints and its highest canonical y: standing height
+        (the start pose's, its lowest vertex on the floor) + `ground_rise_m`; off for a task
+        without a pelvis key joint."""
+        if "pelvis" not in joints or guidance.w_ground <= 0:
+            return None, None
+        return joints.index("pelvis"), float(prep.start_root[1]) + guidance.ground_rise_m
 
     def _start_key_features(self, rot6d, root, offsets, joints) -> torch.Tensor:
         pos, grot = fk(sixd_to_matrix(rot6d)[None], root[None], torch.as_tensor(offsets).float())
@@ -319,7 +264,8 @@ class Pipeline:
         goals = [Goal(joints.index(j), _to_stage1_frame(f, req.frames, n1),
                       frame.to_canonical(p)) for j, f, p in prep.goals]  # fmt: skip
         guidance = opt.guidance.model_copy(update={"collision": opt.collision_guidance})
-        objective = Objective(guidance, env, frame, s1.box_mlp, shape, start_feats, goals)
+        objective = Objective(guidance, env, frame, s1.box_mlp, shape, start_feats, goals,
+                              *self._ground_bound(joints, prep, guidance))  # fmt: skip
         hint = None
         gj = GOAL_JOINT.get(req.task)
         path_info: dict = {}
@@ -356,7 +302,8 @@ class Pipeline:
             mask[ALL_KEY_JOINTS.index(j)] = 1.0
         res2 = self.stage2.sample(shape, off_t, req.frames, full, mask, len(keep),
                                   opt.stage2_steps, opt.sampler, req.seed + 1,
-                                  projection=ProjectionConfig() if opt.projection else None,
+                                  projection=ProjectionConfig(clearance=prep.sole_clearance)
+                                  if opt.projection else None,
                                   collision=BodyCollision(env, frame, self.body, self.samples)
                                   if opt.body_collision else None,
                                   start=(prep.start_rot6d, prep.start_root),
@@ -364,14 +311,16 @@ class Pipeline:
         rot6d, root = res2.rot6d, res2.root
         if opt.polish:
             rot6d, root = polish(rot6d, root, off_t, kf, joints)
+        if opt.grounding:
+            rot6d = ground_feet(self.body, rot6d, root, off_t)
         t_s2 = time.perf_counter() - t0
 
         # ---- metrics + JSON
         t0 = time.perf_counter()
         motions = []
         for s in range(len(keep)):
-            motions.append(self._motion_json(env, frame, rot6d[s], root[s], off_t, kf[s],
-                                             joints, prep, req, s))  # fmt: skip
+            motions.append(motion_json(env, frame, self.body, rot6d[s], root[s], off_t, kf[s],
+                                       joints, prep.goals, req, s, self.versions))  # fmt: skip
             if progress is not None:
                 progress(ProgressEvent("metrics", s + 1, len(keep)))
         t_m = time.perf_counter() - t0
@@ -383,47 +332,6 @@ class Pipeline:
             m["suggestive_path"] = path_info.get("path")
         return GenerateResult(motions, seconds, {"stage1_report": {
             k: v[keep].tolist() for k, v in res1.report.items()}})  # fmt: skip
-
-    def _motion_json(self, env: Environment, frame: Frame, rot6d: torch.Tensor,
-                     root: torch.Tensor, offsets: torch.Tensor, kf: torch.Tensor,
-                     joints: tuple[str, ...], prep: Prepared, req: JobRequest,
-                     index: int) -> dict:  # fmt: skip
-        rot = sixd_to_matrix(rot6d)
-        pos_c, _ = fk(rot, root, offsets)
-        pos_w = frame.to_world(pos_c.numpy().astype(np.float64))
-        # world rotations: the root's global rotation turns by the frame's yaw
-        ry = frame.rotation_torch(rot.dtype)
-        rot_w = rot.clone()
-        rot_w[:, 0] = ry @ rot[:, 0]
-        root_w = frame.to_world(root.numpy().astype(np.float64))
-        pen = penetration_per_frame(env, frame, self.body, self.samples, rot6d, root, offsets)
-        dists = [float(np.linalg.norm(pos_w[f, JOINT_INDEX[j]] - p)) for j, f, p in prep.goals]
-        return {
-            "fps": FPS,
-            "joint_names": list(JOINT_NAMES),
-            "parents": list(PARENTS),
-            "frames": int(req.frames),
-            "positions": pos_w.round(5).tolist(),
-            "rotations_6d": matrix_to_6d(rot_w).numpy().round(6).tolist(),
-            "root_translation": root_w.round(5).tolist(),
-            "offsets": offsets.numpy().round(6).tolist(),
-            "body": req.body.model_dump(),
-            "goals": [{"joint": j, "position": p.tolist(), "frame": f} for j, f, p in prep.goals],
-            "key_joints": {
-                j: frame.to_world(kf[:, i, :3].numpy().astype(np.float64)).round(5).tolist()
-                for i, j in enumerate(joints)
-            },
-            "metrics": {
-                "dist_to_goal_m": [round(d, 4) for d in dists],
-                "max_penetration_m": round(float(pen.max()), 4),
-                "collision_frame_ratio": round(float((pen > COLLISION_DEPTH_M).mean()), 4),
-                "foot_skating_ratio": round(foot_skating_ratio(pos_w, env.floor_y), 4),
-            },
-            "seed": int(req.seed),
-            "sample": index,
-            "task": req.task,
-            "model_versions": self.versions,
-        }
 
 
 def _card_version(path: Path) -> str:
@@ -452,25 +360,3 @@ def _resample_features(kf: torch.Tensor, frames: int) -> torch.Tensor:
     x = x.reshape(s, k, c, frames).permute(0, 3, 1, 2)
     rot = matrix_to_6d(sixd_to_matrix(x[..., 3:]))
     return torch.cat([x[..., :3], rot], dim=-1)
-
-
-def polish(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, kf: torch.Tensor,
-           joints: tuple[str, ...], steps: int = 40, lr: float = 0.01
-           ) -> tuple[torch.Tensor, torch.Tensor]:
-    """IK polish: Adam steps on the 6D rotations and root so that FK puts the key joints on
-    Stage 1's trajectory, with a penalty on departing from the sampled motion (strong on the
-    root, so that the arms and spine do the work and the feet stay planted)."""
-    ids = [JOINT_INDEX[j] for j in joints]
-    r = rot6d.clone().requires_grad_(True)
-    t = root.clone().requires_grad_(True)
-    opt = torch.optim.Adam([r, t], lr=lr)
-    target = kf[..., :3]
-    for _ in range(steps):
-        with torch.enable_grad():
-            pos, _ = fk(sixd_to_matrix(r), t, offsets)
-            loss = ((pos[..., ids, :] - target).square().sum(-1).mean()
-                    + 0.1 * (r - rot6d).square().mean() + 10.0 * (t - root).square().mean())
-            opt.zero_grad()
-            loss.backward()
-        opt.step()
-    return r.detach(), t.detach()

@@ -16,11 +16,12 @@ from fastapi import FastAPI
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from jobs.runtime import get_pipeline
 from service import problems
-from service.backend import backend_for
+from service.backend import Backend, backend_for
 from service.context import ServiceContext
 from service.problems import Problem
-from service.routes import health, jobs, results, samples, scenes
+from service.routes import health, jobs, results, samples, scenes, tasks
 from service.settings import ServiceSettings, get_service_settings
 
 log = logging.getLogger(__name__)
@@ -40,7 +41,9 @@ TAGS = [
 ]
 
 
-def create_app(settings: ServiceSettings | None = None, backend=None) -> FastAPI:
+def create_app(
+    settings: ServiceSettings | None = None, backend: Backend | None = None
+) -> FastAPI:
     settings = settings or get_service_settings()
     backend = backend or backend_for(settings)
 
@@ -65,6 +68,7 @@ def create_app(settings: ServiceSettings | None = None, backend=None) -> FastAPI
     app.include_router(scenes.router)
     app.include_router(samples.router)  # sample scenes + scene mesh.glb (web client)
     app.include_router(jobs.router)
+    app.include_router(tasks.router)  # the task table and progress stages (clients)
     app.include_router(results.router)
     app.include_router(health.router)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
@@ -81,8 +85,6 @@ def create_app(settings: ServiceSettings | None = None, backend=None) -> FastAPI
 
 
 def _preload(settings: ServiceSettings) -> None:
-    from worker.runtime import get_pipeline
-
     try:
         get_pipeline(settings)
     except Exception:

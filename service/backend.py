@@ -1,30 +1,54 @@
 """Where Redis is: a real server (`REDIS_URL`) or the embedded in-process fakeredis server.
 
-A backend hands out a sync client (RQ enqueueing, workers) and, inside the running event loop,
-an async client for the API's reads and writes; both talk to the same data. The embedded
-backend also runs a worker thread, so `goalmotion serve` with no Redis is a whole service.
+A backend hands out a sync client (RQ enqueueing, cancel requests) and, inside the running
+event loop, an async client for the API's reads and writes; both talk to the same data. The
+embedded backend also runs worker threads, so `goalmotion serve` with no Redis is a whole
+service: `EmbeddedBackend.start` is the one place in `service/` that imports `worker/`.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import redis
 import redis.asyncio as aredis
 
 from service.settings import ServiceSettings
 
+if TYPE_CHECKING:
+    from worker.worker import WorkerThreads
+
 log = logging.getLogger(__name__)
+
+Mode = Literal["embedded", "redis"]
+
+
+class Backend(Protocol):
+    """What the app needs from where Redis is."""
+
+    mode: Mode
+    sync: redis.Redis
+
+    def make_async(self) -> aredis.Redis:
+        """A new async client (call inside the running event loop)."""
+        ...
+
+    def start(self, settings: ServiceSettings) -> None:
+        """On app startup (the embedded backend starts its worker threads)."""
+        ...
+
+    def stop(self) -> None:
+        """On app shutdown."""
+        ...
 
 
 class RedisBackend:
-    mode: Literal["embedded", "redis"] = "redis"
+    mode: Mode = "redis"
 
     def __init__(self, url: str) -> None:
         self.url = url
-        self.sync = redis.Redis.from_url(url)
+        self.sync: redis.Redis = redis.Redis.from_url(url)
 
     def make_async(self) -> aredis.Redis:
         return aredis.Redis.from_url(self.url)
@@ -39,18 +63,17 @@ class RedisBackend:
 class EmbeddedBackend:
     """fakeredis's in-process server shared by the API and `workers` worker threads."""
 
-    mode: Literal["embedded", "redis"] = "embedded"
+    mode: Mode = "embedded"
 
     def __init__(self, workers: int = 1) -> None:
         import fakeredis
 
         self.server = fakeredis.FakeServer()
-        self.sync = fakeredis.FakeRedis(server=self.server)
+        self.sync: redis.Redis = fakeredis.FakeRedis(server=self.server)
         self.n_workers = workers
-        self.workers: list = []
-        self.threads: list[threading.Thread] = []
+        self.threads: WorkerThreads | None = None
 
-    def make_async(self):
+    def make_async(self) -> aredis.Redis:
         import fakeredis
 
         return fakeredis.FakeAsyncRedis(server=self.server)
@@ -58,36 +81,17 @@ class EmbeddedBackend:
     def start(self, settings: ServiceSettings) -> None:
         import fakeredis
 
-        from worker import jobs
-        from worker.worker import ThreadWorker
+        from worker.worker import WorkerThreads
 
-        jobs.configure(settings)
-        for i in range(self.n_workers):
-            conn = fakeredis.FakeRedis(server=self.server)
-            w = ThreadWorker.for_settings(settings, conn, name=f"embedded-{i}")
-            t = threading.Thread(target=self._run, args=(w, settings), daemon=True,
-                                 name=f"embedded-worker-{i}")
-            self.workers.append(w)
-            self.threads.append(t)
-            t.start()
-
-    @staticmethod
-    def _run(w, settings: ServiceSettings) -> None:
-        if settings.preload_pipeline:
-            from worker.runtime import get_pipeline
-
-            try:
-                get_pipeline(settings)
-            except Exception:
-                log.exception("the pipeline failed to load; jobs will fail until it does")
-        w.work(logging_level="WARNING")
+        self.threads = WorkerThreads(
+            settings, lambda: fakeredis.FakeRedis(server=self.server), self.n_workers,
+            prefix="embedded", preload=settings.preload_pipeline)
+        self.threads.start()
 
     def stop(self) -> None:
-        for w in self.workers:
-            w.stop()
-        for t in self.threads:
-            t.join(timeout=0.1)
+        if self.threads is not None:
+            self.threads.stop(timeout=0.1)
 
 
-def backend_for(settings: ServiceSettings, workers: int = 1):
+def backend_for(settings: ServiceSettings, workers: int = 1) -> Backend:
     return RedisBackend(settings.redis_url) if settings.redis_url else EmbeddedBackend(workers)

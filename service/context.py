@@ -1,25 +1,31 @@
-"""What the routes share: settings, Redis clients, RQ queues, the scene cache, the pipeline."""
+"""What the routes share: settings, Redis clients, RQ queues, the scene cache, the pipeline;
+`Ctx`, the dependency every route takes it by."""
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import anyio
-from fastapi import Request
+import redis.asyncio as aredis
+from fastapi import Depends, Request
 from rq import Queue, Worker
 
+from jobs.runtime import MotionPipeline, SceneLRU, get_pipeline, make_scene_cache
+from jobs.settings import queue_names
+from jobs.state import Keys
+from models.scene.store import BlobStore
+from service.backend import Backend, Mode
+from service.problems import ProblemError
 from service.settings import ServiceSettings
-from service.state import Keys
-from worker.runtime import SceneLRU, get_pipeline, make_scene_cache
-from worker.worker import queue_names
 
 
 @dataclass
 class ServiceContext:
     settings: ServiceSettings
-    backend: object
-    aredis: object  # redis.asyncio.Redis or fakeredis.FakeAsyncRedis
+    backend: Backend
+    aredis: aredis.Redis  # redis.asyncio.Redis or fakeredis.FakeAsyncRedis
     keys: Keys = field(init=False)
     jobs_queue: Queue = field(init=False)
     scenes_queue: Queue = field(init=False)
@@ -35,17 +41,15 @@ class ServiceContext:
         self.scenes = SceneLRU(make_scene_cache(s), s.scene_lru)
 
     @property
-    def mode(self) -> str:
+    def mode(self) -> Mode:
         return self.backend.mode
 
     @property
-    def store(self):
+    def store(self) -> BlobStore:
         return self.scenes.cache.store
 
-    async def pipeline(self):
+    async def pipeline(self) -> MotionPipeline:
         """The loaded pipeline (job validation needs its models); 503 if it cannot load."""
-        from service.problems import ProblemError
-
         try:
             return await anyio.to_thread.run_sync(get_pipeline, self.settings)
         except Exception as e:
@@ -71,3 +75,6 @@ class ServiceContext:
 
 def get_ctx(request: Request) -> ServiceContext:
     return request.app.state.svc
+
+
+Ctx = Annotated[ServiceContext, Depends(get_ctx)]

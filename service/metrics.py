@@ -9,17 +9,22 @@ service, whichever machine ran the jobs:
 - `goalmotion_queue_wait_seconds`: histogram of submit-to-start time;
 - `goalmotion_workers`: workers with a recent heartbeat.
 
-Workers write the histograms' buckets with HINCRBY when a job ends (`service.state.observe`).
+Workers write the histograms' buckets with HINCRBY when a job ends (`jobs.state.observe`).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import anyio
 from prometheus_client import CollectorRegistry, generate_latest
-from prometheus_client.core import GaugeMetricFamily, HistogramMetricFamily
+from prometheus_client.core import GaugeMetricFamily, HistogramMetricFamily, Metric
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
 
-from service.state import HISTOGRAMS, read_histogram
+from jobs.state import HISTOGRAMS, read_histogram
+
+if TYPE_CHECKING:
+    from service.context import ServiceContext
 
 
 class _Snapshot:
@@ -30,7 +35,7 @@ class _Snapshot:
         return self.families
 
 
-async def render_metrics(ctx) -> tuple[bytes, str]:
+async def render_metrics(ctx: ServiceContext) -> tuple[bytes, str]:
     r = ctx.aredis
     jobs_q, scenes_q = ctx.jobs_queue, ctx.scenes_queue
     async with r.pipeline(transaction=False) as p:
@@ -58,7 +63,7 @@ async def render_metrics(ctx) -> tuple[bytes, str]:
     workers = GaugeMetricFamily("goalmotion_workers", "Workers with a recent heartbeat.")
     workers.add_metric([], await anyio.to_thread.run_sync(ctx.live_workers))
 
-    families = [jobs, depth, workers]
+    families: list[Metric] = [jobs, depth, workers]
     for metric, help_text in (("job_seconds", "Sampler time of whole jobs (s)."),
                               ("queue_wait_seconds", "Submit-to-start time (s).")):
         buckets, total, _ = read_histogram(hists[metric], metric)

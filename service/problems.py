@@ -8,6 +8,7 @@ on and a stable `code` that clients switch on. FastAPI's request-validation erro
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from http import HTTPStatus
 from typing import Any
 
@@ -19,10 +20,11 @@ from redis.exceptions import ConnectionError as RedisConnectionError
 from redis.exceptions import TimeoutError as RedisTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from jobs.problems import TYPE_BASE, problem_body
+
 log = logging.getLogger(__name__)
 
 PROBLEM_JSON = "application/problem+json"
-TYPE_BASE = "https://goalmotion.dev/problems/"
 
 
 class FieldError(BaseModel):
@@ -69,32 +71,12 @@ class ProblemError(Exception):
         self.extra = extra
 
 
-_TITLES = {413: "Content Too Large", 422: "Unprocessable Content"}  # RFC 9110 names
-
-
-def title(status: int) -> str:
-    return _TITLES.get(status) or HTTPStatus(status).phrase
-
-
-def problem_body(
-    status: int, code: str, detail: str, instance: str | None = None, **extra: Any
-) -> dict[str, Any]:
-    body = {
-        "type": TYPE_BASE + code, "title": title(status), "status": status,
-        "detail": detail, "code": code,
-    }
-    if instance:
-        body["instance"] = instance
-    body.update({k: v for k, v in extra.items() if v is not None})
-    return body
-
-
 def problem_response(
     status: int, code: str, detail: str, instance: str | None = None,
-    headers: dict[str, str] | None = None, **extra: Any,
+    headers: Mapping[str, str] | None = None, **extra: Any,
 ) -> JSONResponse:
     return JSONResponse(
-        problem_body(status, code, detail, instance, **extra), status_code=status,
+        problem_body(status, code, detail, instance=instance, **extra), status_code=status,
         media_type=PROBLEM_JSON, headers=headers,
     )
 

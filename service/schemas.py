@@ -1,7 +1,7 @@
 """Response models of the HTTP API (pydantic v2), with descriptions and examples.
 
-The job request body is the pipeline's own `JobRequest` (see `service/jobspec.py`), so the
-service validates exactly what the sampler accepts.
+The job request body is the pipeline's own `JobRequest` and motion.json is `Motion` (both in
+`models/request.py`), so the service validates exactly what the sampler accepts.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from models.tasks import GoalFrames, TaskName
 from service.problems import Problem
 
 JobStatus = Literal["queued", "running", "succeeded", "failed", "canceled"]
@@ -124,6 +125,34 @@ class JobResource(BaseModel):
                                              "(stage1, stage2, metrics, total, queue_wait).")
     error: Problem | None = Field(None, description="Why it failed (status failed).")
     links: JobLinks
+
+
+# ----------------------------------------------------------------------------------- tasks
+class TaskInfo(BaseModel):
+    name: TaskName = Field(description="The task (a job's `task`).")
+    key_joints: list[str] = Field(description="Stage 1's key joints, in feature order (the "
+                                  "joints of a `preview` event).")
+    goal_joints: list[str] = Field(description="Joints a goal of this task may name.")
+    goal_frames: GoalFrames = Field(description="When its goals apply: `last` frame, "
+                                    "`first_and_last`, or `any` frame a goal names.")
+    path_joint: str | None = Field(description="The joint whose suggestive path (A*) "
+                                   "conditions Stage 1, if the task has one.")
+    summary: str = Field(description="What the task does, for a person.")
+
+
+class TaskCatalog(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "tasks": [{"name": "reach", "key_joints": ["pelvis", "right_wrist"],
+                   "goal_joints": ["right_wrist"], "goal_frames": "last",
+                   "path_joint": "right_wrist",
+                   "summary": "Walk to and put the right hand on a point."}],
+        "stage_spans": {"stage1": [0.0, 0.35], "stage2": [0.35, 0.95], "metrics": [0.95, 1.0]},
+    }]})
+
+    tasks: list[TaskInfo] = Field(description="Every task of the task table.")
+    stage_spans: dict[str, tuple[float, float]] = Field(
+        description="The share of a job's progress each sampler stage covers, [start, end]: "
+        "step k of n in a stage is `start + (end - start) * k / n` (a progress `fraction`).")
 
 
 class Health(BaseModel):

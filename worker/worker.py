@@ -10,30 +10,31 @@ and puts it back on the queue (RQ `Retry`). With the defaults (5 + 10 s lease, 1
 15 s wake-up) a killed worker's job is running again elsewhere within about 30-40 s.
 
 `ThreadWorker` runs in a thread of the API process (the embedded mode): timer-based job timeout
-instead of SIGALRM, no signal handlers.
+instead of SIGALRM, no signal handlers; `WorkerThreads` starts and stops a few of them (the
+embedded backend and the service tests).
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
+from typing import Self
 
+from redis import Redis
 from rq import Queue, SimpleWorker
 from rq.job import Job
 from rq.timeouts import TimerDeathPenalty
 
-from service.settings import ServiceSettings
+from jobs.runtime import get_pipeline
+from jobs.settings import JobSettings, queue_names
+from worker import jobs
 
 log = logging.getLogger(__name__)
 
 
-def queue_names(settings: ServiceSettings) -> tuple[str, str]:
-    """(scene-build queue, job queue); workers serve them in this order."""
-    return f"{settings.queue_name}-scenes", settings.queue_name
-
-
 class GoalmotionWorker(SimpleWorker):
-    def __init__(self, queues, *, settings: ServiceSettings, **kwargs) -> None:
+    def __init__(self, queues, *, settings: JobSettings, **kwargs) -> None:
         kwargs.setdefault("worker_ttl", settings.worker_ttl_s)
         kwargs.setdefault("maintenance_interval", settings.maintenance_interval_s)
         kwargs.setdefault("job_monitoring_interval", settings.heartbeat_s)
@@ -41,7 +42,7 @@ class GoalmotionWorker(SimpleWorker):
         self.settings = settings
 
     @classmethod
-    def for_settings(cls, settings: ServiceSettings, connection, **kwargs) -> GoalmotionWorker:
+    def for_settings(cls, settings: JobSettings, connection: Redis, **kwargs) -> Self:
         queues = [Queue(n, connection=connection) for n in queue_names(settings)]
         return cls(queues, settings=settings, connection=connection, **kwargs)
 
@@ -90,3 +91,42 @@ class ThreadWorker(GoalmotionWorker):
             if result is not None:
                 return result
         return None
+
+
+class WorkerThreads:
+    """`count` `ThreadWorker`s on daemon threads of this process, each with its own connection
+    from `connect`; named `<prefix>-<i>`. With `preload`, a thread loads the pipeline before
+    it takes jobs (a failure is logged; its jobs fail until the pipeline loads)."""
+
+    def __init__(self, settings: JobSettings, connect: Callable[[], Redis], count: int, *,
+                 prefix: str = "embedded", preload: bool = False) -> None:
+        self.settings, self.connect, self.count = settings, connect, count
+        self.prefix, self.preload = prefix, preload
+        self.workers: list[ThreadWorker] = []
+        self.threads: list[threading.Thread] = []
+
+    def start(self) -> None:
+        jobs.configure(self.settings)
+        for i in range(self.count):
+            w = ThreadWorker.for_settings(self.settings, self.connect(),
+                                          name=f"{self.prefix}-{i}")
+            t = threading.Thread(target=self._run, args=(w,), daemon=True,
+                                 name=f"{self.prefix}-worker-{i}")
+            self.workers.append(w)
+            self.threads.append(t)
+            t.start()
+
+    def _run(self, w: ThreadWorker) -> None:
+        if self.preload:
+            try:
+                get_pipeline(self.settings)
+            except Exception:
+                log.exception("the pipeline failed to load; jobs will fail until it does")
+        w.work(logging_level="WARNING")
+
+    def stop(self, timeout: float = 0.1) -> None:
+        """Ask every thread to finish and wait up to `timeout` s for each."""
+        for w in self.workers:
+            w.stop()
+        for t in self.threads:
+            t.join(timeout=timeout)

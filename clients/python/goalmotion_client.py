@@ -11,6 +11,9 @@
         job = gm.wait(job.id)                               # raises JobFailed on failure
         gm.download(job.id, "glb", "motion.glb")
 
+The tasks a job may name, the joints their goals may use and the progress span of each
+sampler stage are the service's (`gm.tasks()`, `gm.stage_spans()`: `GET /v1/tasks`).
+
 Errors from the API (RFC 9457 problem+json) raise `ApiError` with the problem's `detail`,
 `code` and `field`.
 """
@@ -26,7 +29,7 @@ from typing import Any, Literal, TypedDict
 
 import httpx
 
-Task = Literal["reach", "climb", "contact", "sit"]
+Task = str  # a task name: `GoalMotionClient.tasks()` lists the service's
 Format = Literal["json", "bvh", "glb"]
 TERMINAL = frozenset({"succeeded", "failed", "canceled"})
 FPS = 30
@@ -40,6 +43,7 @@ __all__ = [
     "JobFailed",
     "Scene",
     "StartSpec",
+    "TaskInfo",
 ]
 
 
@@ -116,6 +120,24 @@ class Job:
 
 
 @dataclass(frozen=True)
+class TaskInfo:
+    """One task of the service's task table (`GET /v1/tasks`)."""
+
+    name: str
+    key_joints: tuple[str, ...]  # Stage 1's key joints (the joints of a `preview` event)
+    goal_joints: tuple[str, ...]  # joints a goal of this task may name
+    goal_frames: str  # when its goals apply: last | first_and_last | any
+    path_joint: str | None
+    summary: str
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> TaskInfo:
+        return cls(d["name"], tuple(d.get("key_joints", ())), tuple(d.get("goal_joints", ())),
+                   d.get("goal_frames", "last"), d.get("path_joint"),
+                   d.get("summary", ""))  # fmt: skip
+
+
+@dataclass(frozen=True)
 class Event:
     """One Server-Sent Event: `event` name, `id` (resume point) and JSON `data`."""
 
@@ -160,6 +182,7 @@ class GoalMotionClient:
     ) -> None:
         self.http = httpx.Client(base_url=base_url.rstrip("/"), timeout=timeout,
                                  transport=transport, headers=headers)  # fmt: skip
+        self._catalog: dict[str, Any] | None = None
 
     def __enter__(self) -> GoalMotionClient:
         return self
@@ -184,6 +207,21 @@ class GoalMotionClient:
 
     def _json(self, method: str, url: str, **kw: Any) -> Any:
         return self._check(self.http.request(method, url, **kw)).json()
+
+    # ------------------------------------------------------------------ tasks
+    def _task_catalog(self) -> dict[str, Any]:
+        if self._catalog is None:  # the task table is fixed for a running service
+            self._catalog = self._json("GET", "/v1/tasks")
+        return self._catalog
+
+    def tasks(self) -> list[TaskInfo]:
+        """The tasks a job may name, with their key joints and goal joints."""
+        return [TaskInfo.from_json(t) for t in self._task_catalog().get("tasks", [])]
+
+    def stage_spans(self) -> dict[str, tuple[float, float]]:
+        """The share [start, end] of a job's progress each sampler stage covers."""
+        spans = self._task_catalog().get("stage_spans", {})
+        return {k: (float(v[0]), float(v[1])) for k, v in spans.items()}
 
     # ------------------------------------------------------------------ scenes
     def upload_scene(

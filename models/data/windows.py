@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from models.data.build import MotionData
+from models.data.support import grounded_window
 from models.kinematics import canonicalize, fk
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.skeleton import MIRROR, shape_vector
@@ -28,12 +29,16 @@ _REFLECT = torch.diag(torch.tensor([-1.0, 1.0, 1.0]))
 
 
 def window_index(data: MotionData, split: str, length: int = WINDOW_FRAMES,
-                 stride: int = WINDOW_STRIDE) -> np.ndarray:  # fmt: skip
-    """(W, 2) array of (clip, start frame) for every window of a split."""
+                 stride: int = WINDOW_STRIDE, grounded: bool = False) -> np.ndarray:  # fmt: skip
+    """(W, 2) array of (clip, start frame) for every window of a split; `grounded` keeps only
+    the windows with a foot on the floor in nearly every frame (`models.data.support`)."""
     rows = []
     for c in data.clip_indices(split):
-        n = int(data.lengths[c])
-        rows += [(c, s) for s in range(0, n - length + 1, stride)]
+        n, s0 = int(data.lengths[c]), int(data.starts[c])
+        for s in range(0, n - length + 1, stride):
+            if grounded and not grounded_window(data.positions[s0 + s : s0 + s + length]):
+                continue
+            rows.append((c, s))
     return np.array(rows, dtype=np.int64).reshape(-1, 2)
 
 
@@ -76,9 +81,11 @@ class WindowSampler:
     stride: int = WINDOW_STRIDE
     mirror_prob: float = 0.5
     yaw_jitter_deg: float = 0.0
+    grounded: bool = False
 
     def __post_init__(self) -> None:
-        self.index = window_index(self.data, self.split, self.length, self.stride)
+        self.index = window_index(self.data, self.split, self.length, self.stride,
+                                  self.grounded)  # fmt: skip
 
     def __len__(self) -> int:
         return len(self.index)

@@ -1,1 +1,25 @@
-"""Diffusion building blocks: the noise schedule and one sampler per module."""
+"""Diffusion building blocks: the noise schedule, one sampler per module and `make_scheduler`,
+the one way callers build a sampler (`Scheduler` in `models.diffusion.scheduler`)."""
+
+from __future__ import annotations
+
+from models.diffusion.ddim import DDIMScheduler
+from models.diffusion.ddpm import DDPMScheduler
+from models.diffusion.schedule import NoiseSchedule
+from models.diffusion.scheduler import Scheduler
+
+SCHEDULER_KINDS = ("ddim", "ddpm")
+
+
+def make_scheduler(kind: str, schedule: NoiseSchedule, steps: int, eta: float = 0.0
+                   ) -> Scheduler:  # fmt: skip
+    """A sampler over `steps` evenly spaced timesteps of `schedule`: "ddim" (eta: its noise
+    scale, 0 = deterministic) or "ddpm" (respaced when steps < T; eta is not used)."""
+    if kind == "ddim":
+        return DDIMScheduler(schedule, steps, eta=eta)
+    if kind == "ddpm":
+        return DDPMScheduler(schedule, steps)
+    raise ValueError(f"unknown sampler {kind!r} ({' | '.join(SCHEDULER_KINDS)})")
+
+
+__all__ = ["SCHEDULER_KINDS", "Scheduler", "make_scheduler"]

@@ -1,9 +1,8 @@
 """CPU kernel choice for sampling.
 
 The denoisers' convolutions are small (batch 1-4, 32-128 channels, 30-120 frames), and at these
-sizes ATen's native Conv1d kernels beat oneDNN's (mkldnn) on the machines this runs on: one
-guided Stage 1 step (forward + backward, batch 4, 2 threads) took 67 ms instead of 75 ms.
-The result is the same convolution (float rounding aside).
+sizes ATen's native Conv1d kernels beat oneDNN's (mkldnn) on the CPUs this runs on. The
+result is the same convolution (float rounding aside).
 """
 
 from __future__ import annotations

@@ -13,25 +13,19 @@ from dataclasses import dataclass
 import torch
 
 from models.diffusion.schedule import NoiseSchedule
+from models.diffusion.scheduler import Scheduler, StepOutput
 
 
 @dataclass
-class DDIMStepOutput:
-    prev_sample: torch.Tensor
-    pred_x0: torch.Tensor
+class DDIMStepOutput(StepOutput):
     sigma: torch.Tensor  # the step's noise scale (scalar tensor)
 
 
-class DDIMScheduler:
+class DDIMScheduler(Scheduler):
     def __init__(self, schedule: NoiseSchedule, num_inference_steps: int = 50,
                  eta: float = 0.0) -> None:  # fmt: skip
-        if not 1 <= num_inference_steps <= schedule.num_steps:
-            raise ValueError(f"num_inference_steps must be in 1..{schedule.num_steps}")
-        self.schedule = schedule
+        super().__init__(schedule, num_inference_steps)
         self.eta = eta
-        # evenly spaced, from the noisiest step down to 0
-        steps = torch.linspace(schedule.num_steps - 1, 0, num_inference_steps)
-        self.timesteps = [round(float(t)) for t in steps]
 
     def prev_timestep(self, t: int) -> int:
         i = self.timesteps.index(t)
@@ -50,4 +44,4 @@ class DDIMScheduler:
         if t_prev >= 0 and self.eta > 0:
             prev = prev + sigma.to(x_t.dtype) * torch.randn(x_t.shape, generator=generator,
                                                             dtype=x_t.dtype)  # fmt: skip
-        return DDIMStepOutput(prev, pred_x0, sigma)
+        return DDIMStepOutput(prev_sample=prev, pred_x0=pred_x0, sigma=sigma)

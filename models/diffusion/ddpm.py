@@ -17,24 +17,19 @@ from dataclasses import dataclass
 import torch
 
 from models.diffusion.schedule import NoiseSchedule
+from models.diffusion.scheduler import Scheduler, StepOutput
 
 
 @dataclass
-class DDPMStepOutput:
-    prev_sample: torch.Tensor  # x_{t-1}
+class DDPMStepOutput(StepOutput):
     mean: torch.Tensor  # posterior mean (guidance may shift it)
     variance: torch.Tensor  # posterior variance beta_tilde_t (scalar tensor)
-    pred_x0: torch.Tensor
 
 
-class DDPMScheduler:
+class DDPMScheduler(Scheduler):
     def __init__(self, schedule: NoiseSchedule, num_inference_steps: int | None = None) -> None:
-        self.schedule = schedule
         n = schedule.num_steps if num_inference_steps is None else num_inference_steps
-        if not 1 <= n <= schedule.num_steps:
-            raise ValueError(f"num_inference_steps must be in 1..{schedule.num_steps}")
-        steps = torch.linspace(schedule.num_steps - 1, 0, n)
-        self.timesteps = [round(float(t)) for t in steps]
+        super().__init__(schedule, n)
         self._prev = {t: (self.timesteps[i + 1] if i + 1 < n else -1)
                       for i, t in enumerate(self.timesteps)}  # fmt: skip
 
@@ -58,4 +53,4 @@ class DDPMScheduler:
             prev = mean + var.sqrt() * noise
         else:
             prev = mean
-        return DDPMStepOutput(prev, mean, var, pred_x0)
+        return DDPMStepOutput(prev_sample=prev, pred_x0=pred_x0, mean=mean, variance=var)

@@ -5,13 +5,15 @@ The basis is fixed and seeded: `n` points uniform in a ball of radius `radius` (
 normal sample, radius r * u^(1/3)). It is placed at `n_samples` points spaced evenly by arc length
 along the path (both ends included), and each basis point gets its exact distance to the nearest
 scene surface (libigl AABB tree over the scene triangles, built on first use; with an implicit
-floor the floor plane counts as a surface). Features have shape [n_samples, n_basis], meters,
+floor the floor plane counts as a surface, and so does an open mesh floor's plane beyond the
+mesh's bounds). Features have shape [n_samples, n_basis], meters,
 float32, row i for the i-th placement, column j for basis point j.
 """
 
 import igl
 import numpy as np
 
+from models.scene.grid import OpenFloor
 from models.scene.walkable import Floor
 
 
@@ -40,11 +42,13 @@ def resample_polyline(points: np.ndarray, n: int) -> np.ndarray:
 class BpsEncoder:
     """Distances from a basis placed along a path to the nearest scene surface."""
 
-    def __init__(self, basis: np.ndarray, vertices: np.ndarray, faces: np.ndarray, floor: Floor):
+    def __init__(self, basis: np.ndarray, vertices: np.ndarray, faces: np.ndarray, floor: Floor,
+                 open_floor: OpenFloor | None = None):  # fmt: skip
         self.basis = np.asarray(basis, dtype=np.float64)
         self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         self.floor = floor
+        self.open_floor = open_floor
         self._tree: igl.AABB | None = None
 
     def distances(self, points: np.ndarray) -> np.ndarray:
@@ -56,6 +60,9 @@ class BpsEncoder:
         d = np.sqrt(d2)
         if self.floor.kind == "implicit":
             d = np.minimum(d, np.abs(q[:, 1] - self.floor.y))
+        elif self.open_floor is not None:  # a mesh floor continues beyond the mesh's bounds
+            off = self.open_floor.off_mesh(q[:, 0], q[:, 2])
+            d = np.where(off, np.minimum(d, np.abs(q[:, 1] - self.floor.y)), d)
         return d.reshape(points.shape[:-1])
 
     def features(self, path: np.ndarray, n_samples: int) -> np.ndarray:

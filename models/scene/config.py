@@ -90,6 +90,12 @@ class SceneConfig(BaseModel):
         1.5, description="Extra horizontal border around free-standing objects (implicit floor) "
         "so that a character can stand next to them."
     )
+    open_floor_extent_m: float = Field(
+        20.0, description="A scene without a room shell stands on an open floor: free floor "
+        "continues this far (horizontally) beyond the SDF grid, so starts and paths may lie "
+        "there; farther is `outside_scene`. 20 m covers the longest request (12 s at 1.5 m/s "
+        "plus arm reach), so the duration check (`too_far`) is what refuses far starts."
+    )
     body_height_m: float = Field(1.8, description="Top of the body capsule above the floor.")
     step_height_m: float = Field(0.15, description="Obstacles lower than this can be stepped on.")
     body_radius_m: float = Field(0.25, description="Default character (capsule) radius.")

@@ -6,9 +6,15 @@ box: f(p) = f(c) + sign(f(c)) * |p - c| with c the nearest box point, so free sp
 and grows away from the scene, a solid border (the outside of a room shell) stays solid, and the
 gradient points away from / into the box as it should.
 
+Open floor: a scene that is not a room shell stands on an open floor plane (`OpenFloor`). Where
+(x, z) lies outside the mesh's horizontal bounds (the grid's border and everything beyond it),
+the field is additionally bounded above by the height above that plane: f(p) = min(f, y -
+floor), so free space beyond the grid stays free up to the floor and below it is solid, as
+inside the grid of a scene on an implicit floor (whose grid holds the same half-space).
+
 The torch query is a custom autograd function: one gather of the 8 corner values gives both the
 trilinear value and its exact (piecewise-linear-cell) gradient, which backward only scales;
-about 3x cheaper than `grid_sample` forward + backward. It is first-order only
+cheaper than `grid_sample` forward + backward. It is first-order only
 (double backward raises).
 """
 
@@ -41,14 +47,30 @@ class GridSpec:
         return np.all((p >= np.asarray(self.origin) - 1e-9) & (p <= self.upper + 1e-9), axis=-1)
 
 
+@dataclass(frozen=True)
+class OpenFloor:
+    """The floor plane y a scene stands on, continuing beyond the mesh: outside the mesh's
+    horizontal bounds (x in lo[0]..hi[0], z in lo[1]..hi[1]) the SDF is at most y_p - y."""
+
+    y: float
+    lo: tuple[float, float]  # (x, z) of the mesh bounds
+    hi: tuple[float, float]
+
+    def off_mesh(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return (x < self.lo[0]) | (x > self.hi[0]) | (z < self.lo[1]) | (z > self.hi[1])
+
+
 class SdfGrid:
     """Signed distance field on a regular grid (meters; negative inside obstacles)."""
 
-    def __init__(self, values: np.ndarray, spec: GridSpec) -> None:
+    def __init__(
+        self, values: np.ndarray, spec: GridSpec, open_floor: OpenFloor | None = None
+    ) -> None:
         if values.shape != tuple(spec.shape):
             raise ValueError(f"grid values {values.shape} do not match spec {spec.shape}")
         self.values = values  # float16 memmap on load; float32 during a build
         self.spec = spec
+        self.open_floor = open_floor
         self._torch: dict[torch.device, tuple[torch.Tensor, ...]] = {}
 
     # ---------------------------------------------------------------- numpy
@@ -69,6 +91,10 @@ class SdfGrid:
             out += w * v[i0[:, 0] + c[0], i0[:, 1] + c[1], i0[:, 2] + c[2]]
         d_out = np.linalg.norm((u - uc) * h, axis=1)
         out += np.where(out >= 0, 1.0, -1.0) * d_out
+        of = self.open_floor
+        if of is not None:
+            off = of.off_mesh(flat[:, 0], flat[:, 2])
+            out = np.where(off, np.minimum(out, flat[:, 1] - of.y), out)
         return out.astype(np.float32).reshape(p.shape[:-1])
 
     # ---------------------------------------------------------------- torch
@@ -80,25 +106,30 @@ class SdfGrid:
             offsets = (torch.tensor(_CORNERS, dtype=torch.long) * strides).sum(1)[None]
             shape_f = torch.tensor(self.spec.shape, dtype=torch.float32)
             origin = torch.tensor(self.spec.origin, dtype=torch.float32)
+            of = self.open_floor
+            floor = None if of is None else torch.tensor(
+                [of.y, of.lo[0], of.lo[1], of.hi[0], of.hi[1]], dtype=torch.float32
+            )
             self._torch[device] = tuple(
-                t.to(device) for t in (vol.reshape(-1), strides, offsets, shape_f, origin)
+                None if t is None else t.to(device)
+                for t in (vol.reshape(-1), strides, offsets, shape_f, origin, floor)
             )
         return self._torch[device]
 
     def query(self, points: torch.Tensor) -> torch.Tensor:
         """Differentiable SDF at points [..., 3] (torch, any float dtype, any device; the grid
         is copied to that device once); returns [...] in the points' dtype."""
-        flat, strides, offsets, shape_f, origin = self._tensors(points.device)
+        flat, strides, offsets, shape_f, origin, floor = self._tensors(points.device)
         p = points.reshape(-1, 3)
         out = _TrilinearSdf.apply(
-            p, flat, strides, offsets, shape_f, origin, 1.0 / self.spec.voxel
+            p, flat, strides, offsets, shape_f, origin, 1.0 / self.spec.voxel, floor
         )
         return out.reshape(points.shape[:-1])
 
 
 class _TrilinearSdf(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, p, flat, strides, offsets, shape_f, origin, inv_h):
+    def forward(ctx, p, flat, strides, offsets, shape_f, origin, inv_h, floor):
         dtype = p.dtype
         pf = p.detach().to(torch.float32)
         u = (pf - origin) * inv_h
@@ -126,6 +157,13 @@ class _TrilinearSdf(torch.autograd.Function):
         sign = torch.where(val >= 0, 1.0, -1.0)
         val = val + sign * d_out
         grad = grad + (sign / d_out.clamp(min=1e-12))[:, None] * delta
+        if floor is not None:  # open floor: at most the height above it, off the mesh
+            x, y, z = pf.unbind(-1)
+            plane = y - floor[0]
+            off = (x < floor[1]) | (z < floor[2]) | (x > floor[3]) | (z > floor[4])
+            use = off & (plane < val)
+            val = torch.where(use, plane, val)
+            grad = torch.where(use[:, None], grad.new_tensor([0.0, 1.0, 0.0]), grad)
         ctx.save_for_backward(grad.to(dtype))
         return val.to(dtype)
 
@@ -133,4 +171,4 @@ class _TrilinearSdf(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, grad_out):
         (grad,) = ctx.saved_tensors
-        return grad_out[:, None] * grad, None, None, None, None, None, None
+        return grad_out[:, None] * grad, None, None, None, None, None, None, None

@@ -110,6 +110,27 @@ def astar(free: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]) -> tu
     return out[::-1], expanded
 
 
+OPEN_FLOOR_MARGIN_M = 1.0
+"""Beyond the grid (open floor), the planners' lattices are padded to cover the start and the
+goal plus this much: room for a standing spot within reach of the goal and a detour."""
+
+
+class _Nodes:
+    """The 3D A* lattice: the SDF at nodes `node_voxel` apart, node (i, j, k) at `origin +
+    node_voxel * ((i, j, k) - offset)`, with its free-space components per clearance."""
+
+    def __init__(self, values: np.ndarray, offset: tuple[int, int, int]) -> None:
+        self.values, self.offset = values, np.asarray(offset)
+        self._labels: dict[float, np.ndarray] = {}
+
+    def free(self, clearance: float) -> tuple[np.ndarray, np.ndarray]:
+        if clearance not in self._labels:
+            free = self.values >= clearance
+            self._labels[clearance] = ndimage.label(free, structure=np.ones((3, 3, 3)))[0]
+        labels = self._labels[clearance]
+        return labels > 0, labels
+
+
 class PathPlanner:
     """End-effector (3D) and root (2D) suggestive paths in one scene."""
 
@@ -117,25 +138,101 @@ class PathPlanner:
         self.grid, self.floor, self.config = grid, floor, config
         self.stride = max(1, round(config.path_voxel_m / grid.spec.voxel))
         self.node_voxel = self.stride * grid.spec.voxel
-        self._nodes = np.asarray(
+        values = np.asarray(
             grid.values[:: self.stride, :: self.stride, :: self.stride], dtype=np.float32
         )
-        self._labels: dict[float, np.ndarray] = {}
+        of = grid.open_floor
+        if of is not None:  # the node values are `grid.sample`'s, open-floor bound included
+            x, y, z = (grid.spec.origin[d] + self.node_voxel * np.arange(values.shape[d])
+                       for d in range(3))  # fmt: skip
+            off = of.off_mesh(x[:, None], z[None])[:, None, :]
+            values = np.where(off, np.minimum(values, (y - of.y)[None, :, None]), values)
+            values = values.astype(np.float32)
+        self._nodes = _Nodes(values, (0, 0, 0))
+        self._padded: tuple[tuple, _Nodes] | None = None  # the last padded lattice
+
+    @property
+    def extent(self) -> float:
+        """How far (m, horizontally) the scene reaches beyond the grid: the open floor's."""
+        return self.config.open_floor_extent_m if self.grid.open_floor is not None else 0.0
+
+    def in_scene(self, p: np.ndarray) -> bool:
+        """Within the grid, or (open floor) within the grid's height and the open floor's
+        extent beyond it."""
+        spec = self.grid.spec
+        if spec.contains(p):
+            return True
+        lo, hi = np.asarray(spec.origin), spec.upper
+        if not (lo[1] - 1e-9 <= p[1] <= hi[1] + 1e-9):
+            return False
+        d = np.maximum(np.maximum(lo - p, p - hi), 0.0)[[0, 2]]
+        return bool(np.hypot(*d) <= self.extent + 1e-9)
 
     # ------------------------------------------------------------------ 3D
     def _free(self, clearance: float) -> tuple[np.ndarray, np.ndarray]:
-        if clearance not in self._labels:
-            free = self._nodes >= clearance
-            self._labels[clearance] = ndimage.label(free, structure=np.ones((3, 3, 3)))[0]
-        labels = self._labels[clearance]
-        return labels > 0, labels
+        return self._nodes.free(clearance)
 
-    def _node_pos(self, idx: np.ndarray) -> np.ndarray:
-        return np.asarray(self.grid.spec.origin) + self.node_voxel * np.asarray(idx)
+    def _lattice(self, points: np.ndarray) -> _Nodes:
+        """The grid's node lattice, padded with open-floor nodes (the SDF sampled there, which
+        extends the grid as `SdfGrid.sample` does) if `points` plus the margin leave it."""
+        base = self._nodes
+        if self.grid.open_floor is None:
+            return base
+        nv, origin = self.node_voxel, np.asarray(self.grid.spec.origin)
+        n = np.asarray(base.values.shape)
+        u = (np.asarray(points, dtype=np.float64).reshape(-1, 3) - origin) / nv
+        m = (OPEN_FLOOR_MARGIN_M + self.config.attach_radius_m) / nv
+        lim = self.extent / nv
+        need_lo = np.clip(np.ceil(m - u.min(0)), 0, np.ceil(lim)).astype(np.int64)
+        need_hi = np.clip(np.ceil(u.max(0) + m - (n - 1)), 0, np.ceil(lim)).astype(np.int64)
+        need_lo[1] = need_hi[1] = 0  # the open floor is padded horizontally only
+        if not (need_lo.any() or need_hi.any()):
+            return base
+        key = (tuple(need_lo), tuple(need_hi))
+        if self._padded is not None and self._padded[0] == key:
+            return self._padded[1]
+        shape = n + need_lo + need_hi
+        x0, z0 = int(need_lo[0]), int(need_lo[2])
+        values = np.empty(tuple(shape), dtype=np.float32)
+        values[x0 : x0 + n[0], :, z0 : z0 + n[2]] = base.values
+        pad = np.ones((shape[0], shape[2]), dtype=bool)
+        pad[x0 : x0 + n[0], z0 : z0 + n[2]] = False
+        ip, kp = np.nonzero(pad)
+        x, z = origin[0] + nv * (ip - x0), origin[2] + nv * (kp - z0)
+        values[ip, :, kp] = self._open_columns(x, z, origin[1] + nv * np.arange(shape[1]))
+        nodes = _Nodes(values, (int(x0), 0, int(z0)))
+        self._padded = (key, nodes)
+        return nodes
 
-    def _attach(self, p: np.ndarray, free: np.ndarray) -> tuple[int, ...] | None:
+    def _open_columns(self, x: np.ndarray, z: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """`grid.sample` at the points (x[c], ys[j], z[c]) [C, J] with ys within the grid's
+        height: the stored field at the nearest point c of the grid box (one trilinear lookup
+        per distinct c, i.e. per column of the box's border) plus the distance to it, at most
+        the height above the open floor off the mesh."""
+        spec, of = self.grid.spec, self.grid.open_floor
+        lo, hi = np.asarray(spec.origin), spec.upper
+        cx, cz = np.clip(x, lo[0], hi[0]), np.clip(z, lo[2], hi[2])
+        cols, inv = np.unique(np.stack([cx, cz], 1), axis=0, return_inverse=True)
+        pts = np.empty((len(cols), len(ys), 3))
+        pts[..., 0], pts[..., 1], pts[..., 2] = cols[:, :1], ys[None], cols[:, 1:]
+        raw = SdfGrid(self.grid.values, spec).sample(pts)[inv.reshape(-1)]  # [C, J]
+        d = np.hypot(x - cx, z - cz)[:, None]
+        out = raw + np.where(raw >= 0, 1.0, -1.0) * d
+        if of is not None:
+            plane = (ys - of.y)[None]
+            out = np.where(of.off_mesh(x, z)[:, None], np.minimum(out, plane), out)
+        return out.astype(np.float32)
+
+    def _node_pos(self, idx: np.ndarray, nodes: _Nodes | None = None) -> np.ndarray:
+        offset = 0 if nodes is None else nodes.offset
+        return np.asarray(self.grid.spec.origin) + self.node_voxel * (np.asarray(idx) - offset)
+
+    def _attach(
+        self, p: np.ndarray, free: np.ndarray, nodes: _Nodes | None = None
+    ) -> tuple[int, ...] | None:
         """Nearest free node within the attach radius of point p."""
-        u = (p - np.asarray(self.grid.spec.origin)) / self.node_voxel
+        offset = np.zeros(3) if nodes is None else nodes.offset
+        u = (p - np.asarray(self.grid.spec.origin)) / self.node_voxel + offset
         r = math.ceil(self.config.attach_radius_m / self.node_voxel) + 1
         lo = np.maximum(np.floor(u).astype(int) - r, 0)
         hi = np.minimum(np.floor(u).astype(int) + r + 2, free.shape)
@@ -143,7 +240,7 @@ class PathPlanner:
         cand = np.argwhere(win) + lo
         if len(cand) == 0:
             return None
-        dist = np.linalg.norm(self._node_pos(cand) - p, axis=1)
+        dist = np.linalg.norm(self._node_pos(cand, nodes) - p, axis=1)
         best = int(np.argmin(dist))
         if dist[best] > self.config.attach_radius_m + self.node_voxel:
             return None
@@ -164,11 +261,11 @@ class PathPlanner:
         t0 = time.perf_counter()
         clearance = self.config.clearance_m if clearance is None else clearance
         start, goal = np.asarray(start, np.float64), np.asarray(goal, np.float64)
-        cfg, spec = self.config, self.grid.spec
+        cfg = self.config
         g_txt = "goal ({:.2f}, {:.2f}, {:.2f})".format(*goal)
-        if not spec.contains(goal):
+        if not self.in_scene(goal):
             raise Unreachable(f"{g_txt} is outside the scene", reason="outside_scene")
-        if not spec.contains(start):
+        if not self.in_scene(start):
             raise InvalidStart("end-effector start is outside the scene", reason="outside_scene")
         depth = -float(self.grid.sample(goal[None])[0])
         if depth > cfg.goal_tolerance_m:
@@ -182,15 +279,16 @@ class PathPlanner:
                 f"for a {body_height_m:.2f} m body is {reach:.2f} m",
                 reason="too_high",
             )
-        free, labels = self._free(clearance)
-        a_goal = self._attach(goal, free)
+        nodes = self._lattice(np.stack([start, goal]))
+        free, labels = nodes.free(clearance)
+        a_goal = self._attach(goal, free, nodes)
         if a_goal is None:
             raise Unreachable(
                 f"{g_txt} is enclosed: no free space with {clearance:.2f} m clearance within "
                 f"{cfg.attach_radius_m:.2f} m of it",
                 reason="enclosed",
             )
-        a_start = self._attach(start, free)
+        a_start = self._attach(start, free, nodes)
         if a_start is None:
             raise InvalidStart(
                 "end-effector start has no free space around it", reason="inside_obstacle"
@@ -200,10 +298,10 @@ class PathPlanner:
                 f"{g_txt} is enclosed: its free space is not connected to the start's",
                 reason="enclosed",
             )
-        nodes, expanded = astar(free, a_start, a_goal)
-        if not nodes:
+        nodes_path, expanded = astar(free, a_start, a_goal)
+        if not nodes_path:
             raise Unreachable(f"no free-space path to {g_txt}", reason="no_path")
-        poly = np.vstack([start, self._node_pos(np.array(nodes)), goal])
+        poly = np.vstack([start, self._node_pos(np.array(nodes_path), nodes), goal])
         ok = self._segment_ok_3d(clearance, start, goal)
         poly = _smooth(_shortcut(poly, ok), ok, cfg.smoothing_iterations)
         dense = resample_polyline(poly, max(64, 4 * len(poly)))
@@ -215,7 +313,8 @@ class PathPlanner:
             min_clearance_m=float(sdf.min()),
             expanded=expanded,
             seconds=time.perf_counter() - t0,
-            info={"node_voxel_m": self.node_voxel, "clearance_m": clearance},
+            info={"node_voxel_m": self.node_voxel, "clearance_m": clearance,
+                  "lattice": list(free.shape)},  # fmt: skip
         )
 
     def _segment_ok_3d(self, clearance: float, start: np.ndarray, goal: np.ndarray):
@@ -243,6 +342,7 @@ class PathPlanner:
         t0 = time.perf_counter()
         start = walk.validate_start(start)
         s = self.stride
+        walk = walk.extended([start[[0, 2]], np.asarray(goal)[[0, 2]]], OPEN_FLOOR_MARGIN_M, s)
         free = walk.walkable[::s, ::s]
         labels = ndimage.label(free, structure=np.ones((3, 3)))[0]
         cell = walk.cell(start[0], start[2])

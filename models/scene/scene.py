@@ -9,9 +9,22 @@ import trimesh
 
 from models.scene.bps import BpsEncoder
 from models.scene.config import SceneConfig
-from models.scene.grid import GridSpec, SdfGrid
+from models.scene.grid import GridSpec, OpenFloor, SdfGrid
 from models.scene.path import PathPlanner, SuggestivePath
 from models.scene.walkable import Floor, WalkableMap
+
+
+def open_floor(meta: dict) -> OpenFloor | None:
+    """The open floor a scene stands on, or None for a room shell (outside it is solid).
+
+    Every scene without an enclosure part (a room shell, see `parts.py`) stands on an open
+    floor: furniture on an implicit floor, or a mesh floor with no shell around it; the floor
+    plane continues beyond the mesh's bounds (see `grid.py`)."""
+    if meta.get("parts", {}).get("enclosure", 0) > 0:
+        return None
+    lo, hi = meta["bounds"]
+    return OpenFloor(float(meta["floor"]["y"]), (float(lo[0]), float(lo[2])),
+                     (float(hi[0]), float(hi[2])))  # fmt: skip
 
 
 class Scene:
@@ -22,8 +35,9 @@ class Scene:
         self.key: str = meta["key"]
         g = meta["grid"]
         self.spec = GridSpec(tuple(g["origin"]), float(g["voxel"]), tuple(g["shape"]))
-        self.grid = SdfGrid(arrays["sdf"], self.spec)
         self.floor = Floor(**meta["floor"])
+        self.open_floor = open_floor(meta)
+        self.grid = SdfGrid(arrays["sdf"], self.spec, self.open_floor)
         self.bps_basis: np.ndarray = arrays["bps_basis"]
         self._walk: dict[float, WalkableMap] = {}
 
@@ -79,7 +93,7 @@ class Scene:
 
     @cached_property
     def bps(self) -> BpsEncoder:
-        return BpsEncoder(self.bps_basis, self.vertices, self.faces, self.floor)
+        return BpsEncoder(self.bps_basis, self.vertices, self.faces, self.floor, self.open_floor)
 
     def bps_features(self, path: np.ndarray, n_samples: int | None = None) -> np.ndarray:
         """[n_samples, n_basis] distances (m) from the basis placed along `path` to the scene."""

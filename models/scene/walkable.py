@@ -15,6 +15,10 @@ floor under it and the capsule fits: min over the axis of the SDF >= r (the dist
 segment to the obstacles is the minimum of the distance field along it). Obstacles lower than the
 step height (rugs, thresholds) are stepped over. One floor level: multi-storey scenes (stairs,
 ramps of the recast meshes) are walkable only at the detected floor level.
+
+Open floor: a scene that is not a room shell stands on a floor that continues beyond the mesh
+(`grid.OpenFloor`); the walkable map treats the lattice's surroundings, up to
+`open_floor_extent_m`, as free floor (see `WalkableMap`).
 """
 
 from dataclasses import dataclass
@@ -59,7 +63,14 @@ def detect_floor(vertices: np.ndarray, parts: Parts, config: SceneConfig) -> Flo
 
 
 class WalkableMap:
-    """Walkable cells on the grid's (x, z) lattice for a capsule of radius `radius`."""
+    """Walkable cells on the grid's (x, z) lattice for a capsule of radius `radius`.
+
+    On an open floor (`grid.open_floor`, every scene but a room shell) the floor continues
+    beyond the lattice for `open_floor_extent_m`: there a start is on free floor, the capsule
+    clearance is extended like the SDF (the border's value plus the distance to the lattice, at
+    most the capsule's bottom height above the floor), and `extended` pads the map with such
+    cells so that the root path can be planned there.
+    """
 
     def __init__(self, grid: SdfGrid, floor: Floor, radius: float, config: SceneConfig) -> None:
         self.grid, self.floor, self.radius, self.config = grid, floor, radius, config
@@ -82,55 +93,124 @@ class WalkableMap:
             at = self._plane(xx, zz, floor.y)
             below = self._plane(xx, zz, floor.y - h)
             self.support = (np.abs(at) <= 1.5 * h) | (below < 0)
+            if grid.open_floor is not None:  # the floor plane continues beyond the mesh
+                self.support |= grid.open_floor.off_mesh(xx, zz)
         self.walkable = self.support & (self.clearance >= radius)
         self.xs, self.zs = xs, zs
+        self.voxel = h
+        self.lo_y = lo_y
+        self.extent = config.open_floor_extent_m if grid.open_floor is not None else 0.0
+        self._base = self  # the grid's own lattice (`extended` copies point back to it)
 
     def _plane(self, xx: np.ndarray, zz: np.ndarray, y: float) -> np.ndarray:
         pts = np.stack([xx, np.full_like(xx, y), zz], axis=-1)
         return self.grid.sample(pts)
 
+    @property
+    def open(self) -> bool:
+        return self.grid.open_floor is not None
+
+    def beyond(self, x, z) -> np.ndarray:
+        """Horizontal distance (m) from (x, z) to the grid's lattice (0 on it)."""
+        b = self._base
+        x, z = np.asarray(x, dtype=np.float64), np.asarray(z, dtype=np.float64)
+        dx = np.maximum(np.maximum(b.xs[0] - x, x - b.xs[-1]), 0.0)
+        dz = np.maximum(np.maximum(b.zs[0] - z, z - b.zs[-1]), 0.0)
+        return np.hypot(dx, dz)
+
+    def in_scene(self, x, z) -> np.ndarray:
+        """Whether (x, z) is on the lattice or within the open floor's extent beyond it."""
+        return self.beyond(x, z) <= self.extent + 1e-9
+
     def cell(self, x: float, z: float) -> tuple[int, int] | None:
-        """Nearest lattice cell of (x, z), or None outside the grid."""
-        spec = self.grid.spec
-        i = round((x - spec.origin[0]) / spec.voxel)
-        k = round((z - spec.origin[2]) / spec.voxel)
-        if 0 <= i < spec.shape[0] and 0 <= k < spec.shape[2]:
+        """Nearest lattice cell of (x, z), or None outside the lattice."""
+        i = round((x - self.xs[0]) / self.voxel)
+        k = round((z - self.zs[0]) / self.voxel)
+        if 0 <= i < len(self.xs) and 0 <= k < len(self.zs):
             return i, k
         return None
 
-    def clearance_at(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Bilinear capsule clearance at (x, z) (meters; outside the lattice: -inf)."""
-        h = self.grid.spec.voxel
-        u = (np.asarray(x, dtype=np.float64) - self.xs[0]) / h
-        v = (np.asarray(z, dtype=np.float64) - self.zs[0]) / h
+    def _bilinear(self, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bilinear clearance at (x, z) clamped onto this lattice, and whether it was on it."""
+        h = self.voxel
+        u, v = (x - self.xs[0]) / h, (z - self.zs[0]) / h
         nx, nz = self.clearance.shape
         inside = (u >= 0) & (u <= nx - 1) & (v >= 0) & (v <= nz - 1)
+        u, v = np.clip(u, 0, nx - 1), np.clip(v, 0, nz - 1)
         i = np.clip(np.floor(u), 0, nx - 2).astype(np.int64)
         k = np.clip(np.floor(v), 0, nz - 2).astype(np.int64)
-        fu, fv = np.clip(u - i, 0, 1), np.clip(v - k, 0, 1)
+        fu, fv = u - i, v - k
         c = self.clearance
         out = (c[i, k] * (1 - fu) * (1 - fv) + c[i + 1, k] * fu * (1 - fv)
                + c[i, k + 1] * (1 - fu) * fv + c[i + 1, k + 1] * fu * fv)
-        return np.where(inside, out, -np.inf)
+        return out, inside
+
+    def clearance_at(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Bilinear capsule clearance at (x, z) (meters). Beyond the lattice: on an open floor
+        within its extent, the grid border's value extended like the SDF; elsewhere -inf."""
+        x, z = np.asarray(x, dtype=np.float64), np.asarray(z, dtype=np.float64)
+        out, inside = self._bilinear(x, z)
+        if not self.open:
+            return np.where(inside, out, -np.inf)
+        base = self._base
+        m, _ = base._bilinear(x, z)
+        d = base.beyond(x, z)
+        ext = np.minimum(m + np.where(m >= 0, 1.0, -1.0) * d, self.lo_y - self.floor.y)
+        ext = np.where(d <= self.extent + 1e-9, ext, -np.inf)
+        return np.where(inside, out, ext)
+
+    def extended(self, points, margin: float, align: int = 1) -> "WalkableMap":
+        """This map padded with open-floor cells to cover the (x, z) `points` plus `margin`
+        (within the open floor's extent); pads are multiples of `align` cells, so that a
+        subsampled lattice keeps its nodes. Itself if nothing is missing or the floor is not
+        open."""
+        base = self._base
+        if not self.open:
+            return self
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        first = np.array([base.xs[0], base.zs[0]])
+        last = np.array([base.xs[-1], base.zs[-1]])
+        lo = np.maximum(pts.min(0) - margin, first - self.extent)
+        hi = np.minimum(pts.max(0) + margin, last + self.extent)
+        h = self.voxel
+        n_lo = np.maximum(np.ceil((first - lo) / h - 1e-9), 0).astype(np.int64)
+        n_hi = np.maximum(np.ceil((hi - last) / h - 1e-9), 0).astype(np.int64)
+        n_lo, n_hi = -(-n_lo // align) * align, -(-n_hi // align) * align
+        if not (n_lo.any() or n_hi.any()):
+            return base
+        nx, nz = base.clearance.shape
+        xs = base.xs[0] + h * np.arange(-n_lo[0], nx + n_hi[0])
+        zs = base.zs[0] + h * np.arange(-n_lo[1], nz + n_hi[1])
+        xx, zz = np.meshgrid(xs, zs, indexing="ij")
+        clearance = base.clearance_at(xx, zz).astype(np.float32)  # the pads
+        support = np.ones(clearance.shape, dtype=bool)
+        core = np.s_[n_lo[0] : n_lo[0] + nx, n_lo[1] : n_lo[1] + nz]
+        clearance[core], support[core] = base.clearance, base.support
+        out = object.__new__(WalkableMap)
+        out.__dict__.update(base.__dict__)
+        out.xs, out.zs, out.clearance, out.support = xs, zs, clearance, support
+        out.walkable = support & (clearance >= self.radius)
+        return out
 
     def validate_start(self, position: tuple[float, ...]) -> np.ndarray:
         """Resolve a start (x, z) or (x, y, z) to a floor position, or raise `InvalidStart`.
 
         y may be omitted (the floor height is used); a given y must be within the step height of
-        the floor.
+        the floor. On an open floor, a start beyond the grid (within the open floor's extent)
+        stands on free floor.
         """
         x, z = float(position[0]), float(position[-1])
         y = float(position[1]) if len(position) == 3 else self.floor.y
         where = f"start ({x:.2f}, {z:.2f})"
-        cell = self.cell(x, z)
-        if cell is None:
+        if not self.in_scene(x, z):
             raise InvalidStart(f"{where} is outside the scene", reason="outside_scene")
         if abs(y - self.floor.y) > self.config.step_height_m:
             raise InvalidStart(
                 f"{where} has y = {y:.2f} m but the floor is at y = {self.floor.y:.2f} m",
                 reason="no_floor",
             )
-        if not self.support[cell]:
+        cell = self.cell(x, z)  # None: beyond the lattice, on the open floor
+        if cell is not None and not self.support[cell]:
             raise InvalidStart(f"{where} has no floor under it", reason="no_floor")
         clearance = float(self.clearance_at(np.array([x]), np.array([z]))[0])
         if clearance < 0:

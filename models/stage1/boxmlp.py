@@ -17,7 +17,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from models.body import BodyBoxes, BodyModel, unit_box_points
+from models.body.boxes import BodyBoxes, unit_box_points
+from models.body.model import BodyModel
 from models.data.build import MotionData
 from models.data.windows import mirror
 from models.diffusion.activations import Mish

@@ -19,20 +19,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from models.body import BodyModel
+from models.body.model import BodyModel
 from models.data.build import MotionData
-from models.data.windows import WindowSampler
+from models.data.windows import WINDOW_STRIDE, WindowSampler
 from models.environment import BoxEnvironment, Frame
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
 from models.scene.config import SceneConfig
 from models.stage1.clutter import ClutterConfig, generate_clutter
-from models.stage1.keyjoints import ALL_KEY_JOINTS, key_joint_features
+from models.stage1.keyjoints import key_joint_features
 from models.stage1.pathfeatures import path_condition, scene_basis
+from models.tasks import ALL_KEY_JOINTS, GOAL_JOINT
 
 EPISODE_VERSION = "1"
 MAX_BOXES = 48
-GOAL_JOINT = {"reach": "right_wrist"}
 
 
 @dataclass
@@ -74,8 +74,9 @@ class Episodes:
 _STATE: dict = {}
 
 
-def _init(data: MotionData, body: BodyModel, split: str) -> None:
+def _init(data: MotionData, body: BodyModel, split: str, windows: dict) -> None:
     _STATE["data"], _STATE["body"], _STATE["split"] = data, body, split
+    _STATE["windows"] = windows
     _STATE["samples"] = body.sample_surface_points(384, seed=7)
     torch.set_num_threads(1)
 
@@ -90,7 +91,8 @@ def _build_chunk(args) -> list[dict]:
         sel = np.flatnonzero(mirror_flags == mirrored)
         if len(sel) == 0:
             continue
-        sampler = WindowSampler(data, _STATE["split"], mirror_prob=1.0 if mirrored else 0.0)
+        sampler = WindowSampler(data, _STATE["split"], mirror_prob=1.0 if mirrored else 0.0,
+                                **_STATE["windows"])  # fmt: skip
         b = sampler.batch(rows[sel])
         rot = sixd_to_matrix(b["rot6d"])
         pos, grot = fk(rot, b["root"], b["offsets"][:, None])
@@ -133,17 +135,22 @@ def _build_chunk(args) -> list[dict]:
 def build_episodes(data: MotionData, body: BodyModel, split: str, task: str,
                    types: tuple[str, ...], draws: int, mirror: bool, seed: int,
                    cache_dir: Path, limit: int | None = None, workers: int = 2,
-                   every: int = 3) -> Episodes:  # fmt: skip
+                   every: int = 3, stride: int = WINDOW_STRIDE,
+                   grounded: bool = False) -> Episodes:  # fmt: skip
     """Episodes for every window of `split` (x2 mirrored if `mirror`, x `draws` clutter draws);
-    `limit` keeps the first episodes of a seeded shuffle."""
+    `limit` keeps the first episodes of a seeded shuffle; `stride` and `grounded` choose the
+    windows (`models.data.windows.window_index`)."""
     spec = {"v": EPISODE_VERSION, "data": data.key, "split": split, "task": task,
             "types": list(types), "draws": draws, "mirror": mirror, "seed": seed,
             "limit": limit, "every": every}  # fmt: skip
+    windows = {"stride": stride, "grounded": grounded}
+    if windows != {"stride": WINDOW_STRIDE, "grounded": False}:  # older caches stay valid
+        spec["windows"] = windows
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
     path = cache_dir / "stage1" / f"episodes-{split}-{key}.npz"
     if path.exists():
         return Episodes.load(path)
-    index = WindowSampler(data, split, mirror_prob=0.0).index
+    index = WindowSampler(data, split, mirror_prob=0.0, **windows).index
     rows = np.arange(len(index))
     rows = np.repeat(rows, draws * (2 if mirror else 1))
     flags = np.tile(np.repeat([False, True] if mirror else [False], draws), len(index))
@@ -160,11 +167,11 @@ def build_episodes(data: MotionData, body: BodyModel, split: str, task: str,
     if workers > 1:
         ctx = get_context("fork")
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
-                                 initargs=(data, body, split)) as pool:  # fmt: skip
+                                 initargs=(data, body, split, windows)) as pool:  # fmt: skip
             for off, part in zip(offsets, pool.map(_build_chunk, chunks), strict=True):
                 results += [dict(r, i=r["i"] + off) for r in part]
     else:
-        _init(data, body, split)
+        _init(data, body, split, windows)
         for off, ch in zip(offsets, chunks, strict=True):
             results += [dict(r, i=r["i"] + off) for r in _build_chunk(ch)]
     results.sort(key=lambda r: r["i"])

@@ -4,11 +4,15 @@ estimate's key-joint features (B, N, K, 9) in the canonical frame.
   L_start = sum_k || x_0[0, k] - s_k ||^2                        (eq. 1: the start state)
   L_goal  = sum_g || p_{j_g}(f_g) - g ||^2                        (eq. 2: any joint, any frame)
   L_coll  = mean_f sum_{b, p} relu(m - SDF(T(box_{f,b}(p))))^2    (eq. 3, smoothed)
+  L_grnd  = sum_f relu(y_pelvis(f) - y_max)^2                     (ours: no levitation)
 
 The paper's collision term counts points inside obstacles with an indicator, which has no
 gradient; here each point sampled in the two body boxes (predicted by the box MLP from the key
 joints) pays the squared penetration depth beyond a margin m, which is C^1 and zero when the
-boxes are clear. SDF is the scene's (world), T maps canonical points to the world.
+boxes are clear. SDF is the scene's (world), T maps canonical points to the world. The
+grounding term keeps the pelvis key joint at most `ground_rise_m` above its standing height at
+the start (y_max): the body stands on the floor of the canonical frame and reaches a high goal
+with its arm, not by rising into the air.
 Every weight and schedule is in `GuidanceConfig`.
 """
 
@@ -18,53 +22,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from pydantic import BaseModel, Field
 
-from models.body import BodyBoxes, box_points, unit_box_grid
+from models.body.boxes import BodyBoxes, box_points, unit_box_grid
 from models.environment import Environment, Frame
+from models.request import GuidanceConfig
 from models.stage1.boxmlp import BoxMLP
 
 # points per box axis where box penetration is measured (report, ranking, benchmarks)
 REPORT_BOX_GRID = 3
-
-
-class GuidanceConfig(BaseModel):
-    """Guidance weights and schedules (defaults are the benchmarked configuration)."""
-
-    w_start: float = Field(1.0, description="Weight of the start term (eq. 1).")
-    w_goal: float = Field(4.0, description="Weight of the goal term (eq. 2).")
-    w_collision: float = Field(20.0, description="Weight of the collision term (eq. 3).")
-    collision: bool = Field(True, description="Use the collision term at all.")
-    margin_m: float = Field(0.01, description="Penetration margin m of the collision term.")
-    box_grid: int = Field(3, description="Points per box axis (3 -> 27 points per box).")
-    scale: float = Field(0.5, description="Step size of the x_0 correction (normalized units).")
-    max_step: float = Field(0.5, description="Clip on the x_0 correction's per-entry size.")
-    through_denoiser: bool = Field(
-        True, description="Guidance gradient through the denoiser (d L / d x_t, the "
-        "paper's); off: d L / d x_0 on the estimate itself (no backward pass).",
-    )  # fmt: skip
-    guide_after: float = Field(
-        0.0, description="Fraction of the denoising steps run before guidance starts."
-    )
-    refine_steps: int = Field(
-        10, description="Gradient steps on the final x_0 (no network), with smoothness."
-    )
-    refine_lr: float = Field(0.02, description="Step size (m) of the final refinement.")
-    smooth_sigma: float = Field(
-        2.5, ge=0.0, le=10.0, description="Gaussian low-pass (frames) of the final x_0 before "
-        "the refinement (0: off)."
-    )
-    w_smooth: float = Field(50.0, description="Acceleration penalty of the refinement.")
-    impute: bool = Field(True, description="Overwrite the start frame of x_0 with the start.")
-    condition_on_goals: bool = Field(
-        True, description="Also give the goals to the denoiser's inpainting condition."
-    )
-    collision_frame_stride: int = Field(
-        2, ge=1, description="Guide the collision term on every k-th frame."
-    )
-    rank_w_penetration: float = Field(
-        2.0, description="Best-of-N score: goal error (m) + this x max penetration (m)."
-    )
 
 
 @dataclass
@@ -85,6 +50,8 @@ class Objective:
     shape: torch.Tensor  # (10,)
     start: torch.Tensor | None  # (K, 9) canonical
     goals: list[Goal]
+    pelvis: int | None = None  # index of the pelvis among the key joints, if it is one
+    pelvis_max_y: float | None = None  # canonical; None: no grounding term
     unit: torch.Tensor = field(init=False)
 
     def __post_init__(self) -> None:
@@ -106,7 +73,7 @@ class Objective:
         """Per-sample losses (B,) for features (B, N, K, 9)."""
         b = feats.shape[0]
         zero = feats.new_zeros(b)
-        out = {"start": zero, "goal": zero, "collision": zero}
+        out = {"start": zero, "goal": zero, "collision": zero, "ground": zero}
         if self.start is not None:
             out["start"] = (feats[:, 0] - self.start).square().sum((-1, -2))
         if self.goals:
@@ -117,13 +84,28 @@ class Objective:
             d = self.box_sdf(feats, self.config.collision_frame_stride)
             pen = (self.config.margin_m - d).clamp_min(0).square()
             out["collision"] = pen.sum((2, 3)).mean(1)  # summed over box points, per frame
+        if self.grounded:
+            rise = feats[:, :, self.pelvis, 1] - self.pelvis_max_y
+            out["ground"] = rise.clamp_min(0).square().sum(-1)
+        return out
+
+    @property
+    def grounded(self) -> bool:
+        return self.pelvis is not None and self.pelvis_max_y is not None
+
+    def clamp_ground(self, feats: torch.Tensor) -> torch.Tensor:
+        """The pelvis key joint held at or below y_max (after sampling, a hard bound)."""
+        if not self.grounded:
+            return feats
+        out = feats.clone()
+        out[:, :, self.pelvis, 1] = out[:, :, self.pelvis, 1].clamp_max(self.pelvis_max_y)
         return out
 
     def total(self, feats: torch.Tensor) -> torch.Tensor:
         c = self.config
         ls = self.losses(feats)
         return (c.w_start * ls["start"] + c.w_goal * ls["goal"]
-                + c.w_collision * ls["collision"])  # fmt: skip
+                + c.w_collision * ls["collision"] + c.w_ground * ls["ground"])  # fmt: skip
 
     @torch.no_grad()
     def report(self, feats: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -13,14 +13,6 @@ from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import JOINT_INDEX
 
-TASK_KEY_JOINTS: dict[str, tuple[str, ...]] = {
-    "reach": ("pelvis", "right_wrist"),
-    "climb": ("left_wrist", "right_wrist", "left_foot", "right_foot"),
-    "contact": ("left_wrist", "right_wrist", "left_foot", "right_foot"),
-    "sit": ("pelvis", "left_wrist", "right_wrist"),
-}
-ALL_KEY_JOINTS: tuple[str, ...] = ("pelvis", "left_wrist", "right_wrist", "left_foot",
-                                   "right_foot")  # fmt: skip
 FEATURES_PER_JOINT = 9
 
 

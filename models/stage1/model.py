@@ -21,7 +21,8 @@ from torch import nn
 from models.diffusion.controlnet import ControlBranch
 from models.diffusion.unet1d import UNet1d
 from models.skeleton import SHAPE_DIM
-from models.stage1.keyjoints import FEATURES_PER_JOINT, TASK_KEY_JOINTS
+from models.stage1.keyjoints import FEATURES_PER_JOINT
+from models.tasks import TASK_KEY_JOINTS
 
 
 @dataclass(frozen=True)

@@ -22,12 +22,12 @@ from dataclasses import dataclass
 
 import torch
 
+from models.diffusion import make_scheduler
 from models.diffusion.cpu import native_convolutions
-from models.diffusion.ddim import DDIMScheduler
-from models.diffusion.ddpm import DDPMScheduler
 from models.diffusion.schedule import cosine_schedule
+from models.request import GuidanceConfig
 from models.rotations import matrix_to_6d, sixd_to_matrix
-from models.stage1.guidance import GuidanceConfig, Objective
+from models.stage1.guidance import Objective
 from models.stage1.model import KeyJointDenoiser
 from models.temporal import gaussian_smooth
 
@@ -53,13 +53,6 @@ class Stage1Sampler:
                 p.requires_grad_(False)
         self.schedule = cosine_schedule(model.config.diffusion_steps)
 
-    def scheduler(self, kind: str, steps: int):
-        if kind == "ddim":
-            return DDIMScheduler(self.schedule, steps, eta=0.0)
-        if kind == "ddpm":
-            return DDPMScheduler(self.schedule, steps)
-        raise ValueError(f"unknown sampler {kind!r} (ddim | ddpm)")
-
     def known(self, objective: Objective, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Given entries as normalized (1, C, N) values and mask."""
         k = len(self.model.config.joints)
@@ -81,7 +74,7 @@ class Stage1Sampler:
         cfg: GuidanceConfig = objective.config
         m = self.model
         gen = torch.Generator().manual_seed(seed)
-        sched = self.scheduler(kind, steps)
+        sched = make_scheduler(kind, self.schedule, steps)
         c = m.config.channels
         known, mask = self.known(objective, n_frames)
         known, mask = known.expand(n_samples, -1, -1), mask.expand(n_samples, -1, -1)
@@ -117,7 +110,7 @@ class Stage1Sampler:
             if progress is not None:
                 progress(i + 1, len(timesteps))
         feats = smooth(m.denormalize(x0), cfg.smooth_sigma, objective.start is not None)
-        feats = self.refine(objective, feats, mask)
+        feats = objective.clamp_ground(self.refine(objective, feats, mask))
         report = objective.report(feats)
         score = report["goal_error_m"] + cfg.rank_w_penetration * report["max_penetration_m"]
         order = torch.argsort(score).tolist()

@@ -7,6 +7,7 @@ with p = 0.8, one extra goal (a random key joint's xyz at a random frame: interm
 with p = 0.3, and the suggestive-path branch is switched off with p = 0.25 (so the same
 weights serve the "w/o feature" ablation, and requests that switch the feature off). The path
 hint is jittered by N(0, 2 cm) per point so the model does not trust it blindly.
+Windows: grounded ones only (see TRAIN_STRIDE).
 """
 
 from __future__ import annotations
@@ -17,17 +18,21 @@ from pathlib import Path
 
 import torch
 
-from models.body import BodyModel
+from models.body.model import BodyModel
 from models.data.build import MotionData
 from models.diffusion.schedule import cosine_schedule
 from models.stage1.boxmlp import train_box_mlp
 from models.stage1.clutter import TRAIN_TYPES
 from models.stage1.episodes import GOAL_JOINT, build_episodes
-from models.stage1.keyjoints import ALL_KEY_JOINTS
 from models.stage1.model import KeyJointDenoiser, Stage1Config
+from models.tasks import ALL_KEY_JOINTS
 from models.training import CHECKPOINT_DIR, loss_png, save_checkpoint, train_loop
 
 P_START, P_GOAL, P_EXTRA, P_NO_PATH = 0.9, 0.8, 0.3, 0.25
+# Training windows: every 5th frame, grounded only (a foot on the floor in >= 95% of frames,
+# `models.data.support`): the playground climbs and "uneven terrain" walks stand on geometry
+# the data does not have, and a model trained on them over a flat floor learns to float.
+TRAIN_STRIDE = 5
 
 
 def goal_masks(b: int, n: int, joints: tuple[str, ...], goal_joint: str,
@@ -49,12 +54,14 @@ def goal_masks(b: int, n: int, joints: tuple[str, ...], goal_joint: str,
 
 def train_stage1(data: MotionData, body: BodyModel, cache_dir: Path, task: str = "reach",
                  max_minutes: float = 70.0, max_steps: int = 30000, batch: int = 32,
-                 seed: int = 0, out: Path | None = None, log=print) -> dict:  # fmt: skip
+                 seed: int = 0, out: Path | None = None, log=print,
+                 stride: int = TRAIN_STRIDE, grounded: bool = True) -> dict:  # fmt: skip
     torch.manual_seed(seed)
     cfg = Stage1Config(task=task)
     t0 = time.perf_counter()
     ep = build_episodes(data, body, "train", task, TRAIN_TYPES, draws=2, mirror=True,
-                        seed=0, cache_dir=cache_dir)  # fmt: skip
+                        seed=0, cache_dir=cache_dir, stride=stride,
+                        grounded=grounded)  # fmt: skip
     log(f"episodes: {len(ep)} in {time.perf_counter() - t0:.1f} s, "
         f"planned {ep.planned.mean():.2%}")  # fmt: skip
     sel = [ALL_KEY_JOINTS.index(j) for j in cfg.joints]
@@ -93,6 +100,7 @@ def train_stage1(data: MotionData, body: BodyModel, cache_dir: Path, task: str =
         "task": task, "data_key": data.key, "episodes": len(ep), "steps": history[-1]["step"],
         "train_seconds": history[-1]["seconds"], "final_loss": history[-1]["loss"],
         "batch": batch, "seed": seed, "loss_png": png.name,
+        "windows": {"stride": stride, "grounded": grounded},
         "parameters": sum(p.numel() for p in model.parameters()),
         "box_mlp": boxes["metrics"],
     }  # fmt: skip

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import torch
 
-from models.body import BodyModel, SurfaceSamples
+from models.body.model import BodyModel, SurfaceSamples
 from models.environment import Environment, Frame
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
@@ -46,7 +46,7 @@ class CollisionConfig:
     w_smooth: float = 1.0
     points: int = 128  # surface samples used
     # on the last step: ~6 cm apart (1.8 m^2 / 512), so that a forearm or shin cannot cross
-    # a 10 cm slab between two samples unseen (pipeline success 0.90 with 256, 0.94 with 512)
+    # a 10 cm slab between two samples unseen
     final_points: int = 512
     floor_band_m: float = 0.03
     # a sample whose SDF is its height above the floor (to this) is nearest to the floor

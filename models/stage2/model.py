@@ -21,7 +21,8 @@ from torch import nn
 from models.diffusion.controlnet import ControlBranch
 from models.diffusion.unet1d import UNet1d
 from models.skeleton import SHAPE_DIM
-from models.stage1.keyjoints import ALL_KEY_JOINTS, FEATURES_PER_JOINT
+from models.stage1.keyjoints import FEATURES_PER_JOINT
+from models.tasks import ALL_KEY_JOINTS
 
 N_JOINTS = 22
 ROT_CH = N_JOINTS * 6

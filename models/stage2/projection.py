@@ -7,11 +7,17 @@ changed (the pelvis key joint goes into the root channels by imputation, not by 
 
 Feet: every foot joint (ankles, toes) not itself a key joint gets a target on every frame,
 solved on its leg chain: its own position, except that (foot lock) within a segment of frames
-whose predicted contact is > 0.5 (majority-voted over 5 frames) an ankle is held at its
-horizontal position at the segment's first frame, and (floor) no joint goes below its
-clearance above the canonical floor y = 0 (`FLOOR_CLEARANCE_M`); the target trajectory is
-low-passed in time (`target_sigma`) so that it never jumps where a segment starts or ends. A
-model without contact channels has no foot lock.
+whose predicted contact is > 0.5 (majority-voted over 5 frames), whose sole is on the floor
+(`lock_height`), that moves slower than `lock_speed` and has not drifted from its anchor by
+more than `lock_drift` (the model's contact channel may call a whole walk planted) an ankle
+is held at its horizontal position at the segment's first frame, (floor) no joint goes below
+its clearance above the canonical floor y = 0 (`clearance`: the joint's height above the mesh's
+sole in a planted foot, so that no foot vertex sinks), and (support) in every frame the lower
+foot stands on the floor: where both feet are above it, the lower one's targets come down by
+its height (a reach never jumps; Stage 1 keeps the pelvis low enough for the leg to reach). The
+target trajectory is low-passed in time (`target_sigma`) so that it never jumps where a segment
+starts or ends, and the floor and support are applied again after it. A model without contact
+channels has no foot lock.
 """
 
 from __future__ import annotations
@@ -26,8 +32,9 @@ from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import FEET, JOINT_INDEX
 from models.temporal import gaussian_smooth, median_filter_bool
 
-# lowest height of each foot joint (ankles, toes) above the floor
-FLOOR_CLEARANCE_M = (0.04, 0.04, 0.0, 0.0)
+# height of each foot joint (left/right ankle, left/right toe) above the sole of a planted foot,
+# for the default 1.70 m body (the pipeline measures it on the skinned mesh of each request)
+FLOOR_CLEARANCE_M = (0.075, 0.08, 0.02, 0.025)
 
 
 @dataclass(frozen=True)
@@ -36,7 +43,13 @@ class ProjectionConfig:
     final_iters: int = 8  # on the last one (its x_0 is the output: the key joints end exact)
     foot_lock: bool = True  # hold predicted-planted ankles in place
     floor: bool = True  # no foot joint below the floor (y = 0 canonical)
+    support: bool = True  # the lower foot on the floor in every frame
+    clearance: tuple[float, float, float, float] = FLOOR_CLEARANCE_M  # FEET order
     contact_threshold: float = 0.5
+    lock_height: float = 0.05  # a foot locks only with its sole this close to the floor (m)
+    lock_speed: float = 1.0  # and only while slower than this (m/s, horizontal)
+    lock_drift: float = 0.30  # and within this of its anchor (m, horizontal)
+    fps: float = 30.0
     from_step: float = 0.5  # fraction of the denoising steps run before projecting
     target_sigma: float = 2.0  # low-pass (frames) of the foot targets
     damping: float = 1e-3  # DLS damping (m^2) of the key-joint targets
@@ -66,18 +79,45 @@ def foot_targets(cur: torch.Tensor, feet: list[int], contacts: torch.Tensor | No
         ch = [FEET.index(f) for f in feet]
         ankle = torch.tensor([f in FEET[:2] for f in feet])  # the toes follow the ankle
         on = median_filter_bool(contacts[..., ch] > cfg.contact_threshold) & ankle
+        low = torch.tensor([cfg.clearance[FEET.index(f)] for f in feet])
+        on = on & (cur[..., 1] - low < cfg.lock_height)  # a planted foot is on the floor
+        step = torch.diff(cur[..., [0, 2]], dim=1, prepend=cur[:, :1, :, [0, 2]])
+        speed = gaussian_smooth(step.norm(dim=-1), 1.0) * cfg.fps
+        on = on & (speed < cfg.lock_speed)  # a swinging foot is not planted, whatever it says
+        for _ in range(2):  # nor one far from its anchor (the anchor would be out of reach)
+            drift = (cur - foot_anchors(cur, on))[..., [0, 2]].norm(dim=-1)
+            on = on & (drift < cfg.lock_drift)
         tgt = torch.where(on[..., None], foot_anchors(cur, on), tgt)
         for t, toe in enumerate(feet):  # a toe moves with its ankle
             k = FEET.index(toe)
             if k >= 2 and FEET[k - 2] in feet:
                 a = feet.index(FEET[k - 2])
                 tgt[:, :, t] = cur[:, :, t] + tgt[:, :, a] - cur[:, :, a]
-    low = torch.tensor([FLOOR_CLEARANCE_M[FEET.index(f)] for f in feet])
-    if cfg.floor:
-        tgt[..., 1] = torch.maximum(tgt[..., 1], low)
+    low = torch.tensor([cfg.clearance[FEET.index(f)] for f in feet])
+    tgt = _on_floor(tgt, feet, low, cfg)
     tgt = gaussian_smooth(tgt, cfg.target_sigma)
+    return _on_floor(tgt, feet, low, cfg)
+
+
+def _on_floor(tgt: torch.Tensor, feet: list[int], low: torch.Tensor,
+              cfg: ProjectionConfig) -> torch.Tensor:  # fmt: skip
+    """Floor: every foot joint at least its clearance up. Support: per frame, the foot whose
+    sole is lower comes down onto the floor (both of its joints by the same amount)."""
+    tgt = tgt.clone()
     if cfg.floor:
         tgt[..., 1] = torch.maximum(tgt[..., 1], low)
+    if not cfg.support:
+        return tgt
+    sole = tgt[..., 1] - low  # (S, N, F) each joint's sole height
+    sides = [[i for i, f in enumerate(feet) if FEET.index(f) % 2 == side] for side in (0, 1)]
+    if not all(sides):
+        return tgt
+    per_side = torch.stack([sole[..., ids].min(-1).values for ids in sides], -1)  # (S, N, 2)
+    lift, lower = per_side.min(-1)  # (S, N)
+    drop = lift.clamp_min(0.0)
+    for side, ids in enumerate(sides):
+        on = (lower == side).to(tgt.dtype) * drop
+        tgt[..., ids, 1] = tgt[..., ids, 1] - on[..., None]
     return tgt
 
 

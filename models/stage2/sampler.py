@@ -21,15 +21,15 @@ from dataclasses import dataclass
 
 import torch
 
+from models.diffusion import make_scheduler
 from models.diffusion.cpu import native_convolutions
-from models.diffusion.ddim import DDIMScheduler
-from models.diffusion.ddpm import DDPMScheduler
 from models.diffusion.schedule import cosine_schedule
 from models.stage1.guidance import Objective
-from models.stage1.keyjoints import ALL_KEY_JOINTS, features_from_motion
+from models.stage1.keyjoints import features_from_motion
 from models.stage2.collision import BodyCollision
 from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, split_motion
 from models.stage2.projection import ProjectionConfig, project
+from models.tasks import ALL_KEY_JOINTS
 
 Progress = Callable[[int, int], None]
 PELVIS = ALL_KEY_JOINTS.index("pelvis")
@@ -63,10 +63,7 @@ class Stage2Sampler:
         the start pose (local 6D (22, 6), root (3,)), imputed into frame 0 of every x_0."""
         m = self.model
         gen = torch.Generator().manual_seed(seed)
-        if kind == "ddim":
-            sched = DDIMScheduler(self.schedule, steps, eta=0.0)
-        else:
-            sched = DDPMScheduler(self.schedule, steps)
+        sched = make_scheduler(kind, self.schedule, steps)
         pad = (-n_frames) % (2 ** (m.unet.levels - 1))
         n = n_frames + pad
         shp = shape.expand(n_samples, -1)

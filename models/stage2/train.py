@@ -8,8 +8,7 @@ with p = 0.15: the base then learns the unconditional prior used by the single-s
 
 Loss: x_0 MSE on normalized features + lambda_fk * mean squared FK joint-position error (m^2,
 divided by (10 cm)^2) + lambda_key * the same error on the given key joints only, which is
-what makes FK of the output land on the key joints (lambda_key was added for the resumed run:
-the first run, without it, tracked the wrist only to ~20 cm).
+what makes FK of the output land on the key joints.
 """
 
 from __future__ import annotations
@@ -24,8 +23,9 @@ from models.data.windows import WindowSampler, feature_stats
 from models.diffusion.schedule import cosine_schedule
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
-from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, joint_ids, key_joint_features
+from models.stage1.keyjoints import joint_ids, key_joint_features
 from models.stage2.model import MotionDenoiser, Stage2Config, motion_tensor, split_motion
+from models.tasks import ALL_KEY_JOINTS, TASK_KEY_JOINTS
 from models.training import (
     CHECKPOINT_DIR,
     load_checkpoint,

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import anyio
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter
 from fastapi.responses import Response
 
 from service import problems
-from service.context import ServiceContext, get_ctx
+from service.context import Ctx
 from service.metrics import render_metrics
 from service.problems import ProblemError
 from service.schemas import Health, Readiness
@@ -22,7 +22,7 @@ async def healthz():
 
 @router.get("/readyz", operation_id="readyz", response_model=Readiness, summary="Readiness",
             responses=problems.responses(503))
-async def readyz(ctx: ServiceContext = Depends(get_ctx)):
+async def readyz(ctx: Ctx):
     try:
         await ctx.aredis.ping()
     except Exception as e:
@@ -39,6 +39,6 @@ async def readyz(ctx: ServiceContext = Depends(get_ctx)):
             response_class=Response, responses={200: {
                 "description": "Prometheus text exposition format.",
                 "content": {"text/plain": {"schema": {"type": "string"}}}}})
-async def metrics(ctx: ServiceContext = Depends(get_ctx)):
+async def metrics(ctx: Ctx):
     body, ctype = await render_metrics(ctx)
     return Response(body, media_type=ctype)

@@ -13,6 +13,7 @@ import re
 import uuid
 from collections.abc import AsyncIterable
 from datetime import UTC, datetime
+from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import anyio
 from fastapi import APIRouter, Depends, Header
@@ -21,25 +22,31 @@ from fastapi.sse import EventSourceResponse, ServerSentEvent
 from rq import Retry
 from rq.job import Callback
 
-from models.pipeline import JobRequest, PipelineError
-from service import problems
-from service.context import ServiceContext, get_ctx
-from service.problems import ProblemError
-from service.routes.scenes import load_scene_record
-from service.schemas import JobResource
-from service.state import (
+from jobs.records import STAGE_SPAN, fraction, request_cancel
+from jobs.state import (
     TERMINAL,
     decode_record,
     encode_fields,
     event_fields,
     now,
     request_hash,
+    text,
 )
-from worker.jobs import fraction, request_cancel
+from models.request import JobRequest, PipelineError
+from service import problems
+from service.context import Ctx, ServiceContext
+from service.problems import ProblemError
+from service.scenes import load_scene_record
+from service.schemas import JobResource
+
+if TYPE_CHECKING:
+    from models.scene.scene import Scene
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 STREAM_ID = re.compile(r"^\d+-\d+$")
+# the RQ functions (by name: the API does not import worker/)
+RUN_JOB, ON_JOB_FAILURE = "worker.jobs.run_job", "worker.jobs.on_job_failure"
 
 JOB_LINK = {"GetJob": {"operationId": "get_job", "parameters": {"job_id": "$response.body#/id"},
                        "description": "The job's status, progress, metrics and result links."},
@@ -70,7 +77,7 @@ def job_resource(rec: dict) -> dict:
         stage, frac = "queued", 0.0
     elif status == "succeeded":
         stage, frac = "done", 1.0
-    elif stage in ("stage1", "stage2", "metrics"):
+    elif stage in STAGE_SPAN:
         frac = fraction(stage, step, total)
     else:
         stage, frac = ("done" if stage == "done" else "queued"), 0.0
@@ -99,11 +106,19 @@ async def load_job(ctx: ServiceContext, job_id: str) -> dict:
     raise ProblemError(404, "job_not_found", f"no job {job_id}")
 
 
-async def existing_job(job_id: str, ctx: ServiceContext = Depends(get_ctx)) -> dict:
+async def existing_job(job_id: str, ctx: Ctx) -> dict[str, Any]:
     return await load_job(ctx, job_id)
 
 
-async def _validated_scene(ctx: ServiceContext, req: JobRequest):
+ExistingJob = Annotated[dict[str, Any], Depends(existing_job)]  # its record; 404 / 410 if none
+
+IdempotencyKey = Annotated[str | None, Header(
+    alias="Idempotency-Key", min_length=1, max_length=255,
+    description="Retrying a POST with the same key returns the job the first one created "
+    "(for `idempotency_ttl_s`); the same key with a different body is a 422.")]
+
+
+async def _validated_scene(ctx: ServiceContext, req: JobRequest) -> Scene:
     if not req.scene_id:
         raise ProblemError(422, "validation_error", "scene_id is required: upload a scene with "
                            "POST /v1/scenes and pass its id", field="scene_id")
@@ -140,13 +155,7 @@ def _replay(rec: dict) -> JSONResponse:
         **problems.responses(409, 410, 422, 503),
     },
 )
-async def create_job(
-    body: JobRequest, ctx: ServiceContext = Depends(get_ctx),
-    idempotency_key: str | None = Header(
-        None, alias="Idempotency-Key", min_length=1, max_length=255,
-        description="Retrying a POST with the same key returns the job the first one created "
-        "(for `idempotency_ttl_s`); the same key with a different body is a 422."),
-):
+async def create_job(body: JobRequest, ctx: Ctx, idempotency_key: IdempotencyKey = None):
     s, r = ctx.settings, ctx.aredis
     payload = body.model_dump(mode="json")
     digest = request_hash(payload)
@@ -154,7 +163,7 @@ async def create_job(
     if ikey:
         seen = await r.get(ikey)
         if seen is not None:
-            return await _idempotent(ctx, seen.decode(), digest)
+            return await _idempotent(ctx, text(seen), digest)
 
     scene = await _validated_scene(ctx, body)
     pipe = await ctx.pipeline()
@@ -168,7 +177,7 @@ async def create_job(
                            "later", headers={"Retry-After": "10"})
     job_id = uuid.uuid4().hex
     if ikey and not await r.set(ikey, f"{job_id}:{digest}", nx=True, ex=s.idempotency_ttl_s):
-        return await _idempotent(ctx, (await r.get(ikey) or b"").decode(), digest)
+        return await _idempotent(ctx, text(await r.get(ikey) or b""), digest)
 
     t = now()
     rec = {"id": job_id, "status": "queued", "created_at": t, "scene_id": body.scene_id,
@@ -183,10 +192,10 @@ async def create_job(
         p.set(ctx.keys.gone(job_id), "1", ex=s.result_ttl_s * 2 + s.tombstone_ttl_s)
         await p.execute()
     await anyio.to_thread.run_sync(lambda: ctx.jobs_queue.enqueue_call(
-        "worker.jobs.run_job", args=(job_id,), job_id=job_id, timeout=s.job_timeout_s,
+        RUN_JOB, args=(job_id,), job_id=job_id, timeout=s.job_timeout_s,
         result_ttl=600, failure_ttl=s.result_ttl_s,
         retry=Retry(max=s.job_retries) if s.job_retries > 0 else None,
-        on_failure=Callback("worker.jobs.on_job_failure")))
+        on_failure=Callback(ON_JOB_FAILURE)))
     return JSONResponse(job_resource(rec), status_code=202,
                         headers={"Location": f"/v1/jobs/{job_id}"})
 
@@ -205,7 +214,7 @@ async def _idempotent(ctx: ServiceContext, seen: str, digest: str) -> JSONRespon
     response_model_exclude_none=True, summary="Job status, progress, metrics, links",
     responses=problems.responses(404, 410),
 )
-async def get_job(rec: dict = Depends(existing_job)):
+async def get_job(rec: ExistingJob):
     return JSONResponse(job_resource(rec))
 
 
@@ -214,8 +223,7 @@ async def get_job(rec: dict = Depends(existing_job)):
     response_model_exclude_none=True, summary="Cancel a job",
     responses=problems.responses(404, 409, 410),
 )
-async def cancel_job(job_id: str, ctx: ServiceContext = Depends(get_ctx),
-                     _: dict = Depends(existing_job)):
+async def cancel_job(job_id: str, ctx: Ctx, _: ExistingJob):
     """A queued job is canceled at once; a running one stops within one sampler step
     (`cancel_requested` is true until then). Canceling a canceled job is a no-op."""
     before = await anyio.to_thread.run_sync(
@@ -228,8 +236,8 @@ async def cancel_job(job_id: str, ctx: ServiceContext = Depends(get_ctx),
 
 
 async def _cursor(
-    last_event_id: str | None = Header(
-        None, alias="Last-Event-ID", description="Resume after this event id (stream id)."),
+    last_event_id: Annotated[str | None, Header(
+        alias="Last-Event-ID", description="Resume after this event id (stream id).")] = None,
 ) -> str:
     """Checked before the stream starts, so a bad id is a plain 422."""
     if last_event_id is not None and not STREAM_ID.match(last_event_id.strip()):
@@ -244,8 +252,7 @@ async def _cursor(
     responses=problems.responses(404, 410, 422),
 )
 async def job_events(
-    job_id: str, ctx: ServiceContext = Depends(get_ctx), _: dict = Depends(existing_job),
-    cursor: str = Depends(_cursor),
+    job_id: str, ctx: Ctx, _: ExistingJob, cursor: Annotated[str, Depends(_cursor)],
 ) -> AsyncIterable[ServerSentEvent]:
     """Events: `queued`, `started`, `progress` (every sampler step: stage, step, total,
     fraction), `preview` (Stage 1 key joints, world positions), `cancel_requested`,
@@ -255,10 +262,12 @@ async def job_events(
     key = ctx.keys.events(job_id)
     block_ms = max(1, int(ctx.settings.sse_heartbeat_s * 1000))
     while True:
-        got = await ctx.aredis.xread({key: cursor}, count=200, block=block_ms)
+        # RESP2 without decode_responses: [[stream, [(id, {field: value}), ...]]], all bytes
+        got = cast("list[tuple[bytes, list[tuple[bytes, dict[bytes, bytes]]]]]",
+                   await ctx.aredis.xread({key: cursor}, count=200, block=block_ms))
         if not got:
             status = await ctx.aredis.hget(ctx.keys.job(job_id), "status")
-            if status is None or status.decode() in TERMINAL:
+            if status is None or text(status) in TERMINAL:
                 return
             yield ServerSentEvent(comment="heartbeat")
             continue

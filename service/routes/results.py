@@ -9,20 +9,22 @@ from __future__ import annotations
 
 import importlib
 import json
+from typing import Annotated, cast
 
 import anyio
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
+from jobs.state import decode_motion_bytes
+from models.request import Motion
 from service import problems
-from service.context import ServiceContext, get_ctx
+from service.context import Ctx, ServiceContext
 from service.problems import ProblemError
-from service.routes.jobs import existing_job
-from service.state import decode_motion_bytes
+from service.routes.jobs import ExistingJob
 
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
 
-SampleQuery = Query(0, ge=0, le=7, description="Sample index, 0 = best.")
+SampleIndex = Annotated[int, Query(ge=0, le=7, description="Sample index, 0 = best.")]
 
 
 async def _motion_bytes(ctx: ServiceContext, rec: dict, sample: int) -> bytes:
@@ -38,7 +40,7 @@ async def _motion_bytes(ctx: ServiceContext, rec: dict, sample: int) -> bytes:
     blob = await ctx.aredis.get(ctx.keys.result(job_id, sample))
     if blob is None:
         raise ProblemError(410, "job_expired", f"the results of job {job_id} have expired")
-    return decode_motion_bytes(blob)
+    return decode_motion_bytes(cast(bytes, blob))  # no decode_responses: bytes
 
 
 def _writer(module: str, name: str, what: str):
@@ -50,14 +52,13 @@ def _writer(module: str, name: str, what: str):
 
 
 MOTION_JSON_RESPONSES = {200: {"description": "The motion (DESIGN.md motion JSON).",
-                               "content": {"application/json": {"schema": {"type": "object"}}}},
+                               "model": Motion},
                          **problems.responses(404, 409, 410, 422)}
 
 
 @router.get("/{job_id}/motion.json", operation_id="get_motion_json", summary="Motion JSON",
             response_class=Response, responses=MOTION_JSON_RESPONSES)
-async def motion_json(rec: dict = Depends(existing_job), sample: int = SampleQuery,
-                      ctx: ServiceContext = Depends(get_ctx)):
+async def motion_json(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
     body = await _motion_bytes(ctx, rec, sample)
     return Response(body, media_type="application/json")
 
@@ -66,8 +67,7 @@ async def motion_json(rec: dict = Depends(existing_job), sample: int = SampleQue
             response_class=Response, responses={
                 200: {"description": "BVH text.", "content": {"text/plain": {}}},
                 **problems.responses(404, 409, 410, 422)})
-async def motion_bvh(rec: dict = Depends(existing_job), sample: int = SampleQuery,
-                     ctx: ServiceContext = Depends(get_ctx)):
+async def motion_bvh(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
     body = await _motion_bytes(ctx, rec, sample)
     to_bvh = _writer("models.export", "motion_to_bvh", "BVH")
     text = await anyio.to_thread.run_sync(lambda: to_bvh(json.loads(body)))
@@ -81,10 +81,9 @@ async def motion_bvh(rec: dict = Depends(existing_job), sample: int = SampleQuer
                       "content": {"model/gltf-binary": {}}},
                 **problems.responses(404, 409, 410, 422)})
 async def motion_glb(
-    rec: dict = Depends(existing_job), sample: int = SampleQuery,
-    include_scene: bool = Query(False, description="Embed the scene mesh."),
-    markers: bool = Query(True, description="Goal spheres and key-joint paths."),
-    ctx: ServiceContext = Depends(get_ctx),
+    rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0,
+    include_scene: Annotated[bool, Query(description="Embed the scene mesh.")] = False,
+    markers: Annotated[bool, Query(description="Goal spheres and key-joint paths.")] = True,
 ):
     body = await _motion_bytes(ctx, rec, sample)
     to_glb = _writer("models.gltf", "motion_to_glb", "glTF")

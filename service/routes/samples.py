@@ -12,19 +12,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import anyio
-from fastapi import APIRouter, Depends
-from fastapi.responses import JSONResponse, Response
+from fastapi import APIRouter
+from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
-from models.scene.errors import SceneError
-from models.scene.ingest import ingest
+from jobs.scenes import load_staged_mesh
 from service import problems
-from service.context import ServiceContext, get_ctx
+from service.context import Ctx
 from service.problems import ProblemError
-from service.routes.scenes import SCENE_ID, load_scene_record, scene_resource
+from service.scenes import SCENE_ID, ingest_mesh, load_scene_record, register_scene
 from service.schemas import SceneResource
-from service.state import encode_fields, now
-from worker.jobs import load_staged_mesh, stage_mesh
 
 router = APIRouter(tags=["scenes"])
 GLB_MEDIA_TYPE = "model/gltf-binary"
@@ -87,7 +84,7 @@ def _path(sample: Sample):
     "/v1/sample-scenes", operation_id="list_sample_scenes", response_model=list[SampleScene],
     summary="Sample scenes shipped with the server",
 )
-async def list_sample_scenes(ctx: ServiceContext = Depends(get_ctx)):
+async def list_sample_scenes(ctx: Ctx):
     """The meshes in the shared scenes folder that `POST /v1/sample-scenes/{name}` turns into
     scene resources. Only those whose file exists on this server are listed."""
     out = []
@@ -107,40 +104,17 @@ async def list_sample_scenes(ctx: ServiceContext = Depends(get_ctx)):
                      "model": SceneResource},
                **problems.responses(404, 422)},
 )  # fmt: skip
-async def use_sample_scene(name: str, ctx: ServiceContext = Depends(get_ctx)):
+async def use_sample_scene(name: str, ctx: Ctx):
     """Ingest a sample scene as if its file had been uploaded: 201 with a `processing` scene
     (a worker builds it), or 200 with the existing resource."""
     sample = BY_NAME.get(name)
     path = _path(sample) if sample else None
-    if sample is None or not path.exists():
+    if sample is None or path is None or not path.exists():
         raise ProblemError(404, "sample_scene_not_found",
                            f"no sample scene {name!r}; GET /v1/sample-scenes lists them",
                            field="scene")  # fmt: skip
-    try:
-        mesh = await anyio.to_thread.run_sync(ingest, path, ctx.scenes.cache.config,
-                                              sample.up_axis, 1.0)  # fmt: skip
-    except SceneError as e:
-        raise ProblemError(e.status, e.code, e.detail, field="scene") from None
-    scene_id = mesh.key
-    key = ctx.keys.scene(scene_id)
-    headers = {"Location": f"/v1/scenes/{scene_id}"}
-    existing = await load_scene_record(ctx, scene_id)
-    if existing and existing.get("status") in ("processing", "ready"):
-        return JSONResponse(scene_resource(scene_id, existing), status_code=200, headers=headers)
-    if not await ctx.aredis.hsetnx(key, "status", "processing") and not existing:
-        rec = await load_scene_record(ctx, scene_id)  # a concurrent request won
-        return JSONResponse(scene_resource(scene_id, rec or {}), status_code=200, headers=headers)
-    source = {**mesh.source, "sample": name}
-    rec = {"status": "processing", "created_at": now(), "source": source,
-           "triangles": len(mesh.faces), "bounds": mesh.bounds.tolist()}  # fmt: skip
-    await ctx.aredis.hdel(key, "error")
-    await ctx.aredis.hset(key, mapping=encode_fields(rec))
-    await anyio.to_thread.run_sync(stage_mesh, ctx.store, mesh)
-    s = ctx.settings
-    await anyio.to_thread.run_sync(lambda: ctx.scenes_queue.enqueue_call(
-        "worker.jobs.build_scene", args=(scene_id,), job_id=f"scene-{scene_id}",
-        timeout=s.job_timeout_s, result_ttl=60, failure_ttl=24 * 3600))  # fmt: skip
-    return JSONResponse(scene_resource(scene_id, rec), status_code=201, headers=headers)
+    mesh = await ingest_mesh(ctx, path, sample.up_axis, 1.0, field="scene")
+    return await register_scene(ctx, mesh, source={**mesh.source, "sample": name})
 
 
 @router.get(
@@ -150,7 +124,7 @@ async def use_sample_scene(name: str, ctx: ServiceContext = Depends(get_ctx)):
     responses={200: {"content": {GLB_MEDIA_TYPE: {}}, "description": "Binary glTF 2.0."},
                **problems.responses(404)},
 )  # fmt: skip
-async def get_scene_mesh(scene_id: str, ctx: ServiceContext = Depends(get_ctx)):
+async def get_scene_mesh(scene_id: str, ctx: Ctx):
     """Geometry after ingest (meters, +Y up; decimated to at most 60,000 triangles), for
     display and picking. Available while the scene is still `processing`."""
     rec = await load_scene_record(ctx, scene_id) if SCENE_ID.match(scene_id) else None

@@ -1,5 +1,6 @@
 """A stand-in for `models.pipeline.Pipeline` with the same interface (`validate`, `generate`,
-`tasks`, `versions`), for client tests on machines without trained checkpoints.
+`tasks`, `versions`: a `jobs.runtime.MotionPipeline`), for client tests on machines without
+trained checkpoints.
 
 It makes a real, skinnable motion analytically (no learning): the body walks from the start to
 a stand point in front of the goal while turning to face it, then swings its straight right
@@ -17,24 +18,17 @@ import time
 import numpy as np
 import torch
 
-from models.body import load_body
+from models.body.model import load_body
 from models.environment import SceneEnvironment
 from models.kinematics import fk
-from models.pipeline import (
-    ARM_REACH_M,
-    FPS,
-    MAX_WALK_SPEED,
-    GenerateResult,
-    JobCanceled,
-    PipelineError,
-    ProgressEvent,
-)
+from models.pipeline import ARM_REACH_M, MAX_WALK_SPEED, GenerateResult, ProgressEvent
+from models.request import FPS, JobCanceled, PipelineError
 from models.retarget import swing_rotation
 from models.rotations import axis_angle_to_matrix, matrix_to_6d
 from models.scene.errors import SceneError
 from models.settings import get_settings
 from models.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
-from models.stage1.keyjoints import TASK_KEY_JOINTS
+from models.tasks import TASK_KEY_JOINTS
 
 RS, RE, RW = (JOINT_INDEX[n] for n in ("right_shoulder", "right_elbow", "right_wrist"))
 LS, SP = JOINT_INDEX["left_shoulder"], JOINT_INDEX["spine1"]

@@ -135,3 +135,14 @@ def test_example_script(service_url, tmp_path):
     assert (out / "motion.glb").stat().st_size > 100_000
     assert (out / "motion.bvh").read_text().startswith("HIERARCHY")
     assert "dist_to_goal_m" in proc.stdout
+
+
+def test_tasks_and_stage_spans_are_the_services(client):
+    from jobs.records import STAGE_SPAN
+    from models.tasks import TASKS
+
+    tasks = {t.name: t for t in client.tasks()}
+    assert list(tasks) == list(TASKS)
+    assert tasks["reach"].goal_joints == TASKS["reach"].goal_joints == ("right_wrist",)
+    assert tasks["climb"].key_joints == TASKS["climb"].key_joints
+    assert client.stage_spans() == STAGE_SPAN

@@ -1,4 +1,4 @@
-"""Tests of the skinned body model (models/body.py) on the shipped CC0 body data."""
+"""Tests of the skinned body model (models/body/) on the shipped CC0 body data."""
 
 from __future__ import annotations
 
@@ -17,18 +17,16 @@ BODY_DIR = get_settings().body_dir
 if not (BODY_DIR / "3dobjs" / "base.obj").exists():
     pytest.skip(f"body data not found in {BODY_DIR}", allow_module_level=True)
 
-from models.body import (  # noqa: E402
-    BONE_TO_JOINT,
+from models.body.boxes import (  # noqa: E402
     LOWER,
     UPPER,
     BodyBoxes,
-    BodyModel,
     box_signed_distance,
-    load_body,
     points_in_boxes,
-    rest_positions_torch,
     sample_box_points,
 )
+from models.body.model import BodyModel, load_body, rest_positions_torch  # noqa: E402
+from models.body.rig import BONE_TO_JOINT  # noqa: E402
 
 J = JOINT_INDEX
 

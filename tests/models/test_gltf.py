@@ -19,7 +19,7 @@ BODY_DIR = get_settings().body_dir
 if not (BODY_DIR / "3dobjs" / "base.obj").exists():
     pytest.skip(f"body data not found in {BODY_DIR}", allow_module_level=True)
 
-from models.body import load_body  # noqa: E402
+from models.body.model import load_body  # noqa: E402
 from models.gltf import decimate, motion_offsets, motion_to_glb, scene_to_glb  # noqa: E402
 
 RW = JOINT_INDEX["right_wrist"]

@@ -2,7 +2,7 @@
 
 import torch
 
-from models.body import load_body
+from models.body.model import load_body
 from models.ik import chain, solve_ik
 from models.kinematics import fk
 from models.settings import get_settings

@@ -10,7 +10,8 @@ from models.bvh import read_bvh
 from models.environment import BoxEnvironment
 from models.export import motion_to_bvh
 from models.kinematics import fk
-from models.pipeline import JobCanceled, JobRequest, Pipeline, PipelineError
+from models.pipeline import Pipeline
+from models.request import JobCanceled, JobRequest, PipelineError
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX, PARENTS
 

@@ -7,7 +7,6 @@ and the stub pipeline (tests/service/stub_pipeline.py) for queue mechanics.
 from __future__ import annotations
 
 import os
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -17,6 +16,7 @@ import redis
 
 from service.backend import RedisBackend
 from service.settings import ServiceSettings
+from worker.worker import WorkerThreads
 
 REDIS_DB = int(os.environ.get("GOALMOTION_TEST_REDIS_DB", "9"))
 REDIS_URL = os.environ.get("GOALMOTION_TEST_REDIS_URL", f"redis://127.0.0.1:6379/{REDIS_DB}")
@@ -76,27 +76,17 @@ class ThreadedRedisBackend(RedisBackend):
 
     def __init__(self, url: str, workers: int = 1) -> None:
         super().__init__(url)
-        self.n_workers, self.workers, self.threads = workers, [], []
+        self.n_workers = workers
+        self.threads: WorkerThreads | None = None
 
     def start(self, settings: ServiceSettings) -> None:
-        from worker import jobs
-        from worker.worker import ThreadWorker
-
-        jobs.configure(settings)
-        for i in range(self.n_workers):
-            conn = redis.Redis.from_url(self.url)
-            w = ThreadWorker.for_settings(settings, conn, name=f"t-{uuid.uuid4().hex[:8]}-{i}")
-            t = threading.Thread(target=w.work, kwargs={"logging_level": "WARNING"},
-                                 daemon=True)
-            self.workers.append(w)
-            self.threads.append(t)
-            t.start()
+        self.threads = WorkerThreads(settings, lambda: redis.Redis.from_url(self.url),
+                                     self.n_workers, prefix=f"t-{uuid.uuid4().hex[:8]}")
+        self.threads.start()
 
     def stop(self) -> None:
-        for w in self.workers:
-            w.stop()
-        for t in self.threads:
-            t.join(timeout=5)
+        if self.threads is not None:
+            self.threads.stop(timeout=5)
         super().stop()
 
 

@@ -9,24 +9,23 @@ from __future__ import annotations
 
 import os
 import time
+from typing import ClassVar
 
 import numpy as np
 
 from models.environment import SceneEnvironment
-from models.pipeline import (
-    GenerateResult,
-    JobCanceled,
-    JobRequest,
-    PipelineError,
-    ProgressEvent,
-)
+from models.pipeline import GenerateResult, ProgressEvent
+from models.request import JobCanceled, JobRequest, PipelineError
 from models.scene.errors import InvalidStart, Unreachable
 from models.skeleton import JOINT_NAMES, PARENTS, canonical_directions
-from models.stage1.keyjoints import TASK_KEY_JOINTS
+from models.tasks import TASK_KEY_JOINTS
 
 
 class StubPipeline:
+    """A `jobs.runtime.MotionPipeline`."""
+
     tasks = ("reach",)
+    versions: ClassVar[dict[str, str]] = {"stub": "1"}
 
     def validate(self, scene, req: JobRequest):
         env = SceneEnvironment(scene)
@@ -88,7 +87,7 @@ def _motion(req: JobRequest, start: np.ndarray, sample: int) -> dict:
         "key_joints": {goal.joint: pos[:, 21].round(4).tolist()},
         "metrics": {"dist_to_goal_m": [0.01 * (sample + 1)], "max_penetration_m": 0.0,
                     "collision_frame_ratio": 0.0, "foot_skating_ratio": 0.0},
-        "seed": req.seed + sample, "model_versions": {"stub": "1"},
+        "seed": req.seed + sample, "model_versions": dict(StubPipeline.versions),
     }
 
 

@@ -5,57 +5,23 @@ JSON + BVH, readiness, metrics. The real sampler when its checkpoints are presen
 from __future__ import annotations
 
 import json
-import os
-import socket
-import subprocess
-import sys
 import time
 
 import httpx
 import pytest
 
-from models.settings import PROJECT_ROOT
 from tests.service.conftest import STUB, job_body
 from tests.service.test_e2e_real import REAL, real_pipeline_available
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
-def embedded_url(tmp_path):
-    port = _free_port()
-    env = {k: v for k, v in os.environ.items() if k not in ("REDIS_URL", "GOALMOTION_REDIS_URL")}
-    env |= {"GOALMOTION_PIPELINE_LOADER": REAL if real_pipeline_available() else STUB,
-            "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path / "cache"),
-            "GOALMOTION_SSE_HEARTBEAT_S": "1", "PYTHONPATH": str(PROJECT_ROOT)}
-    log = (tmp_path / "serve.log").open("w")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "models.cli", "serve", "--port", str(port), "--log-level",
-         "warning"], env=env, cwd=PROJECT_ROOT, stdout=log, stderr=log)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        t0 = time.monotonic()
-        while True:
-            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
-            try:
-                if httpx.get(url + "/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() - t0 < 90, (tmp_path / "serve.log").read_text()
-            time.sleep(0.2)
+def embedded_url(goalmotion, tmp_path):
+    env = {"GOALMOTION_PIPELINE_LOADER": REAL if real_pipeline_available() else STUB,
+           "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path / "cache"),
+           "GOALMOTION_SSE_HEARTBEAT_S": "1"}
+    with goalmotion.serve("--log-level", "warning", env=env, ready="/readyz",
+                          log=tmp_path / "serve.log") as url:
         yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
 
 
 def test_embedded_serve_end_to_end(embedded_url, room_file):

@@ -95,8 +95,8 @@ def test_unknown_scene_ids_are_404(make_client):
 
 
 def test_a_failed_build_shows_on_the_scene_and_refuses_jobs(make_client, tmp_path):
+    from jobs.scenes import mesh_blob_key
     from tests.service.conftest import job_body
-    from worker.jobs import mesh_blob_key
 
     client = make_client(workers=0)
     cube = tmp_path / "crate.obj"

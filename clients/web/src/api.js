@@ -40,6 +40,7 @@ async function request(method, url, { json, form, signal } = {}) {
 }
 
 export const api = {
+  tasks: async () => (await request("GET", "/v1/tasks")).body,
   sampleScenes: async () => (await request("GET", "/v1/sample-scenes")).body,
   useSampleScene: async (name) =>
     (await request("POST", `/v1/sample-scenes/${encodeURIComponent(name)}`)).body,
@@ -62,6 +63,32 @@ export const api = {
   motionJson: async (id, sample = 0) => (await request("GET", api.motionUrl(id, "json", sample))).body,
   eventsUrl: (id) => `/v1/jobs/${encodeURIComponent(id)}/events`,
 };
+
+// The service's task table and progress stages (GET /v1/tasks) in the shapes the page uses:
+// `tasks` as served, `goals` (task -> the joints its goals may name), `joints` (every key joint,
+// in table order) and `spans` (stage -> [start, end] of the overall progress).
+export function taskCatalog(body) {
+  const tasks = Array.isArray(body?.tasks) ? body.tasks : [];
+  return {
+    tasks,
+    goals: Object.fromEntries(tasks.map((t) => [t.name, t.goal_joints || []])),
+    joints: [...new Set(tasks.flatMap((t) => t.key_joints || []))],
+    spans: body?.stage_spans || {},
+  };
+}
+
+// The overall fraction (0..1) of a progress event or a job's `progress`: its own `fraction`,
+// else step / total placed in its stage's span; null when neither says.
+export function progressFraction(data, spans) {
+  if (typeof data.fraction === "number") return data.fraction;
+  if (typeof data.progress === "number") return data.progress;
+  const span = spans?.[data.stage];
+  if (span && data.total) {
+    const [a, b] = span;
+    return a + ((b - a) * (data.step || 0)) / data.total;
+  }
+  return null;
+}
 
 // Where in the form an API error belongs: problem `field` / `errors[].loc` -> a UI key
 // (`scene`, `task`, `start`, `goals.<i>`, `frames`, `samples`, `seed`, `body`, `general`).

@@ -1,19 +1,15 @@
 // goalmotion web client: pick / upload a scene, place start and goals, submit a job, follow
 // its progress (SSE), then play the motion (motion.glb) in the scene.
 import "./style.css";
-import { api, ApiError, errorTargets } from "./api.js";
+import { api, ApiError, errorTargets, progressFraction, taskCatalog } from "./api.js";
 import { Viewer, jointColor } from "./viewer.js";
 
 const FPS = 30;
-const TASK_GOALS = {
-  reach: ["right_wrist"],
-  sit: ["pelvis", "left_wrist", "right_wrist"],
-  climb: ["left_wrist", "right_wrist", "left_foot", "right_foot"],
-  contact: ["left_wrist", "right_wrist", "left_foot", "right_foot"],
-};
 // A goal placed by clicking a surface sits this far off it (joint centre, not skin surface).
 const SURFACE_OFFSET = { pelvis: 0.1, left_wrist: 0.04, right_wrist: 0.04, left_foot: 0.05, right_foot: 0.05 };
-const STAGE_SPAN = { validate: [0, 0.05], stage1: [0.05, 0.5], stage2: [0.5, 0.9], metrics: [0.9, 1] };
+// The tasks, their goal joints and the progress stages: the service's (GET /v1/tasks).
+let catalog = taskCatalog(null);
+const goalJoints = (task) => catalog.goals[task] || [];
 const TERMINAL = new Set(["succeeded", "failed", "canceled"]);
 
 const $ = (sel) => document.querySelector(sel);
@@ -59,6 +55,28 @@ function showError(err, fallback = "general") {
     el.textContent = detail;
     el.closest(".field, li")?.classList.add("invalid");
   }
+}
+
+// ------------------------------------------------------------------ tasks
+async function loadTasks() {
+  try {
+    catalog = taskCatalog(await api.tasks());
+  } catch (err) {
+    showError(err, "task");
+    return;
+  }
+  const select = $("#task");
+  select.innerHTML = "";
+  for (const t of catalog.tasks) {
+    const opt = document.createElement("option");
+    opt.value = t.name;
+    opt.textContent = `${t.name} — ${t.summary.replace(/\.$/, "")}`;
+    select.append(opt);
+  }
+  if (!catalog.goals[state.task] && catalog.tasks.length) state.task = catalog.tasks[0].name;
+  select.value = state.task;
+  renderLegend();
+  renderPlacement();
 }
 
 // ------------------------------------------------------------------ scenes
@@ -184,7 +202,7 @@ function setActive(what) {
 function renderPlacement() {
   const tools = $("#place-tools");
   tools.innerHTML = "";
-  const items = ["start", ...TASK_GOALS[state.task]];
+  const items = ["start", ...goalJoints(state.task)];
   for (const item of items) {
     const b = document.createElement("button");
     b.type = "button";
@@ -237,9 +255,9 @@ function renderPlacement() {
 
 $("#task").addEventListener("change", (e) => {
   state.task = e.target.value;
-  const allowed = TASK_GOALS[state.task];
+  const allowed = goalJoints(state.task);
   state.goals = state.goals.filter((g) => allowed.includes(g.joint));
-  if (state.active !== "start" && !allowed.includes(state.active)) state.active = allowed[0];
+  if (state.active !== "start" && !allowed.includes(state.active)) state.active = allowed[0] ?? "start";
   clearErrors("task");
   renderPlacement();
 });
@@ -262,7 +280,7 @@ function placeGoal(joint, position) {
   if (existing) existing.position = position;
   else state.goals.push({ joint, position, frame: null });
   // next unplaced goal joint, if any
-  const next = TASK_GOALS[state.task].find((j) => !state.goals.some((g) => g.joint === j));
+  const next = goalJoints(state.task).find((j) => !state.goals.some((g) => g.joint === j));
   if (next) state.active = next;
   clearErrors("goals");
   renderPlacement();
@@ -319,7 +337,7 @@ canvas.addEventListener("pointerup", (e) => {
   drag = null;
   viewer.controls.enabled = true;
   if (wasDrag) {
-    if (wasDrag.kind === "start" && state.active === "start") state.active = TASK_GOALS[state.task][0];
+    if (wasDrag.kind === "start" && state.active === "start") state.active = goalJoints(state.task)[0] ?? "start";
     renderPlacement();
     return;
   }
@@ -368,7 +386,7 @@ function localChecks() {
     ok = false;
   }
   if (!state.goals.length) {
-    showError({ detail: `Click a surface to place the ${pretty(TASK_GOALS[state.task][0])} goal.` }, "goals");
+    showError({ detail: `Click a surface to place the ${pretty(goalJoints(state.task)[0] ?? "goal")} goal.` }, "goals");
     ok = false;
   }
   return ok;
@@ -416,11 +434,7 @@ function handleEvent(type, data) {
     state.previewMs = performance.now() - state.submittedAt;
   }
   const stage = data.stage;
-  let frac = typeof data.fraction === "number" ? data.fraction : typeof data.progress === "number" ? data.progress : null;
-  if (frac === null && stage && STAGE_SPAN[stage] && data.total) {
-    const [a, b] = STAGE_SPAN[stage];
-    frac = a + ((b - a) * (data.step || 0)) / data.total;
-  }
+  const frac = progressFraction(data, catalog.spans);
   if (frac !== null) {
     const label = stage ? `${stage === "stage1" ? "Stage 1: key joints" : stage === "stage2" ? "Stage 2: full body" : stage} · ${Math.round(frac * 100)}%` : `${Math.round(frac * 100)}%`;
     setProgress(frac, label);
@@ -599,9 +613,12 @@ viewer.onFrame = (t, duration) => {
 };
 
 // ------------------------------------------------------------------ legend + debug hook
-$("#legend").innerHTML = [["start", "#2a7fff"], ...["pelvis", "right_wrist", "left_wrist", "right_foot", "left_foot"].map((j) => [pretty(j), `#${jointColor(j).toString(16).padStart(6, "0")}`])]
-  .map(([n, c]) => `<span><i style="background:${c}"></i>${n}</span>`)
-  .join("");
+function renderLegend() {
+  $("#legend").innerHTML = [["start", "#2a7fff"], ...catalog.joints.map((j) => [pretty(j), `#${jointColor(j).toString(16).padStart(6, "0")}`])]
+    .map(([n, c]) => `<span><i style="background:${c}"></i>${n}</span>`)
+    .join("");
+}
+renderLegend();
 
 // A small hook for tests and the curious (window.__goalmotion).
 window.__goalmotion = {
@@ -635,5 +652,6 @@ window.__goalmotion = {
   },
 };
 
-loadSampleList();
 renderPlacement();
+// the task table first, so the form is complete by the time a scene can be picked
+loadTasks().finally(loadSampleList);

@@ -1,7 +1,7 @@
 // Unit tests of the web client's API helpers (node --test; no browser needed).
 import assert from "node:assert/strict";
 import { test } from "node:test";
-import { ApiError, errorTargets } from "../src/api.js";
+import { ApiError, errorTargets, progressFraction, taskCatalog } from "../src/api.js";
 
 const err = (problem) => new ApiError(422, problem);
 
@@ -33,4 +33,28 @@ test("ApiError carries the problem's words", () => {
   assert.equal(e.message, "goals[0]: the goal is 9.1 m from the start");
   assert.equal(e.code, "too_far");
   assert.equal(e.status, 422);
+});
+
+test("the task catalog (GET /v1/tasks) gives each task's goal joints, every key joint and the spans", () => {
+  const c = taskCatalog({
+    tasks: [
+      { name: "reach", key_joints: ["pelvis", "right_wrist"], goal_joints: ["right_wrist"], summary: "x" },
+      { name: "sit", key_joints: ["pelvis", "left_wrist", "right_wrist"], goal_joints: ["pelvis", "left_wrist"], summary: "y" },
+    ],
+    stage_spans: { stage1: [0, 0.35], stage2: [0.35, 0.95], metrics: [0.95, 1] },
+  });
+  assert.deepEqual(c.goals, { reach: ["right_wrist"], sit: ["pelvis", "left_wrist"] });
+  assert.deepEqual(c.joints, ["pelvis", "right_wrist", "left_wrist"]);
+  assert.deepEqual(c.spans.stage2, [0.35, 0.95]);
+  const empty = taskCatalog(null);
+  assert.deepEqual([empty.tasks, empty.goals, empty.joints, empty.spans], [[], {}, [], {}]);
+});
+
+test("a progress fraction is the event's own, else the step placed in its stage's span", () => {
+  const spans = { stage1: [0, 0.35], stage2: [0.35, 0.95] };
+  assert.equal(progressFraction({ stage: "stage2", step: 1, total: 4, fraction: 0.5 }, spans), 0.5);
+  assert.equal(progressFraction({ stage: "stage2", step: 3, total: 4 }, spans), 0.35 + 0.6 * 0.75);
+  assert.equal(progressFraction({ stage: "stage1", step: 0, total: 10 }, spans), 0);
+  assert.equal(progressFraction({ stage: "validate", step: 1, total: 2 }, spans), null);
+  assert.equal(progressFraction({ status: "queued" }, spans), null);
 });

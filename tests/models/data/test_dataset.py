@@ -7,8 +7,8 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from cli.app import app
 from models.bvh import read_bvh
-from models.cli import app
 from models.data.agreement import compare_files
 from models.data.build import paired_takes
 from models.data.clips import fk_numpy, load_clip, resample

@@ -3,9 +3,11 @@
 import pytest
 import torch
 
+from models.diffusion import make_scheduler
 from models.diffusion.ddim import DDIMScheduler
 from models.diffusion.ddpm import DDPMScheduler
 from models.diffusion.schedule import cosine_schedule
+from models.diffusion.scheduler import Scheduler
 
 
 def test_cosine_schedule_is_monotone_and_ends_near_pure_noise():
@@ -90,3 +92,14 @@ def test_respaced_ddpm_uses_the_respaced_betas_and_lands_on_x0():
     for t in sched.timesteps:
         x = sched.step(target, t, x, g).prev_sample
     assert torch.allclose(x, target, atol=1e-9)  # the last step (to t = -1) is noise-free
+
+
+def test_make_scheduler_builds_both_kinds_and_rejects_unknown_ones():
+    s = cosine_schedule(100)
+    ddim = make_scheduler("ddim", s, 10)
+    assert isinstance(ddim, DDIMScheduler) and ddim.eta == 0.0 and len(ddim.timesteps) == 10
+    ddpm = make_scheduler("ddpm", s, 20)
+    assert isinstance(ddpm, DDPMScheduler) and isinstance(ddpm, Scheduler)
+    assert ddpm.timesteps == DDPMScheduler(s, 20).timesteps
+    with pytest.raises(ValueError, match="unknown sampler"):
+        make_scheduler("euler", s, 10)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from cli.scene import app
 from models.scene.cache import SceneCache
-from models.scene.cli import app
 from models.scene.config import SceneConfig
 from models.settings import get_settings
 

@@ -5,9 +5,10 @@ import pytest
 import torch
 
 from models.environment import BoxEnvironment, Frame, box_sdf_numpy, box_sdf_torch
+from models.request import GuidanceConfig
 from models.stage1.boxmlp import BoxMLP, box_iou
 from models.stage1.clutter import NOVEL_TYPES, TRAIN_TYPES, generate_clutter, make_object
-from models.stage1.guidance import Goal, GuidanceConfig, Objective
+from models.stage1.guidance import Goal, Objective
 
 
 def test_box_sdf_is_exact_for_an_axis_aligned_and_a_rotated_box():
@@ -49,7 +50,7 @@ def test_every_clutter_type_stands_on_the_floor(kind):
 
 
 def test_box_iou_of_identical_and_disjoint_boxes():
-    from models.body import BodyBoxes
+    from models.body.boxes import BodyBoxes
 
     c = torch.zeros(1, 2, 3)
     h = torch.ones(1, 2, 3) * 0.2

@@ -5,9 +5,10 @@ import pytest
 import torch
 
 from models.environment import BoxEnvironment, Frame
+from models.request import GuidanceConfig
 from models.settings import get_settings
 from models.stage1.checkpoint import load_stage1, stage1_path
-from models.stage1.guidance import Goal, GuidanceConfig, Objective
+from models.stage1.guidance import Goal, Objective
 from models.stage1.sampler import Stage1Sampler
 
 
@@ -23,7 +24,7 @@ def _start(sampler) -> torch.Tensor:
 
     pipe = Pipeline.load(threads=2)
     off = pipe.body.offsets_for_height(1.70)
-    from models.pipeline import BodySpec, GoalSpec, JobRequest, StartSpec
+    from models.request import BodySpec, GoalSpec, JobRequest, StartSpec
 
     req = JobRequest(start=StartSpec(position=[0, 0]), goals=[GoalSpec(joint="right_wrist",
                      position=[0.3, 1.0, 0.6])], body=BodySpec())  # fmt: skip

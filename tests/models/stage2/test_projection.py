@@ -4,7 +4,7 @@ collision push."""
 import numpy as np
 import torch
 
-from models.body import load_body
+from models.body.model import load_body
 from models.environment import BoxEnvironment, Frame
 from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix

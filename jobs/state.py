@@ -26,7 +26,14 @@ import json
 import time
 import zlib
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from redis.typing import EncodableT, FieldT
+
+    # what HSET mapping= / XADD fields take (redis-py's key type is the whole FieldT union,
+    # and Mapping is invariant in its key, so a dict[str, str] does not pass)
+    RedisFields = dict[FieldT, EncodableT]
 
 JOB_STATES = ("queued", "running", "succeeded", "failed", "canceled")
 TERMINAL = frozenset({"succeeded", "failed", "canceled"})
@@ -77,9 +84,9 @@ class Keys:
 
 
 # ------------------------------------------------------------------------------ encoding
-def encode_fields(fields: dict[str, Any]) -> dict[str, str]:
+def encode_fields(fields: dict[str, Any]) -> RedisFields:
     """Hash fields as strings: JSON for structured ones, repr-free str for scalars."""
-    out = {}
+    out: RedisFields = {}
     for k, v in fields.items():
         if v is None:
             continue
@@ -112,6 +119,12 @@ def decode_record(raw: dict) -> dict[str, Any]:
     return out
 
 
+def text(value: bytes | str) -> str:
+    """A Redis reply as str. The clients are made without `decode_responses`, so replies are
+    bytes; redis-py types them `bytes | str`."""
+    return value.decode() if isinstance(value, bytes) else value
+
+
 def encode_motion(motion: dict) -> bytes:
     return zlib.compress(json.dumps(motion, separators=(",", ":")).encode(), 3)
 
@@ -125,7 +138,7 @@ def request_hash(body: dict) -> str:
         .hexdigest()
 
 
-def event_fields(event: str, data: dict) -> dict[str, str]:
+def event_fields(event: str, data: dict) -> RedisFields:
     return {"event": event, "data": json.dumps(data, separators=(",", ":"))}
 
 

@@ -11,14 +11,18 @@ import contextlib
 import logging
 import os
 import sys
+from typing import TypeVar
 
 import typer
 
+from jobs.settings import JobSettings
 from service.settings import ServiceSettings
 
+S = TypeVar("S", bound=JobSettings)
 
-def _settings(**overrides) -> ServiceSettings:
-    s = ServiceSettings()
+
+def _settings(cls: type[S], **overrides) -> S:
+    s = cls()
     updates = {k: v for k, v in overrides.items() if v is not None}
     return s.model_copy(update=updates) if updates else s
 
@@ -37,7 +41,7 @@ def serve(
     from service.app import create_app
     from service.backend import backend_for
 
-    settings = _settings(host=host, port=port)
+    settings = _settings(ServiceSettings, host=host, port=port)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     mode = f"Redis at {settings.redis_url}" if settings.redis_url else \
         f"embedded (in-process Redis, {workers} worker thread(s); set REDIS_URL for real Redis)"
@@ -59,11 +63,11 @@ def worker(
     """Run an RQ worker on REDIS_URL: scene builds first, then motion jobs."""
     import redis
 
+    from jobs.runtime import get_pipeline
     from worker import jobs
-    from worker.runtime import get_pipeline
     from worker.worker import GoalmotionWorker
 
-    settings = _settings(torch_threads=torch_threads)
+    settings = _settings(JobSettings, torch_threads=torch_threads)  # the worker's settings
     if not settings.redis_url:
         print("goalmotion worker: set REDIS_URL (e.g. redis://127.0.0.1:6379/0); without it "
               "`goalmotion serve` runs its own worker thread", file=sys.stderr)
@@ -84,7 +88,7 @@ def worker(
 
 
 def main() -> None:
-    """`python -m service.cli serve|worker`: the same commands without the rest of the CLI's
+    """`python -m cli.serve serve|worker`: the same commands without the rest of the CLI's
     imports (what tests and process managers that start many workers use)."""
     app = typer.Typer(no_args_is_help=True, add_completion=False)
     app.command("serve")(serve)

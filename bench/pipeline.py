@@ -23,6 +23,7 @@ import time
 import numpy as np
 import torch
 
+from bench.stage1 import test_episodes
 from models.body import BodyModel
 from models.data.build import MotionData
 from models.data.windows import WindowSampler
@@ -34,12 +35,13 @@ from models.metrics import (
     mean_acceleration,
     penetration_per_frame,
 )
-from models.pipeline import JobRequest, Pipeline, Prepared
+from models.pipeline import Pipeline, Prepared
+from models.request import GuidanceConfig, JobRequest
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX, shape_vector
-from models.stage1.bench import test_episodes
-from models.stage1.guidance import Goal, GuidanceConfig, Objective
-from models.stage1.keyjoints import TASK_KEY_JOINTS, key_joint_features
+from models.stage1.guidance import Goal, Objective
+from models.stage1.keyjoints import key_joint_features
+from models.tasks import TASK_KEY_JOINTS
 
 WRIST = JOINT_INDEX["right_wrist"]
 

@@ -41,7 +41,8 @@ def generate(
 ) -> None:
     """Synthesize a motion in a scene; prints its metrics and per-stage seconds."""
     from models.export import motion_to_bvh
-    from models.pipeline import JobRequest, Pipeline, PipelineError
+    from models.pipeline import Pipeline
+    from models.request import JobRequest, PipelineError
     from models.scene.cache import SceneCache
     from models.scene.config import SceneConfig
     from models.scene.errors import SceneError

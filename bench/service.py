@@ -106,7 +106,7 @@ class Deployment:
 
     def _spawn(self, args: list[str], name: str) -> subprocess.Popen:
         out = (self.tmp / f"{name}.log").open("w")
-        p = subprocess.Popen([sys.executable, "-m", "service.cli", *args], env=self.env,
+        p = subprocess.Popen([sys.executable, "-m", "cli.serve", *args], env=self.env,
                              cwd=PROJECT_ROOT, stdout=out, stderr=out)
         self.procs.append(p)
         return p

@@ -2,12 +2,12 @@
 
 import typer
 
-from models.bench_cli import app as bench_app
-from models.data.cli import app as data_app
-from models.generate_cli import generate
-from models.scene.cli import app as scene_app
-from models.train_cli import app as train_app
-from service.cli import serve, worker
+from cli.bench import app as bench_app
+from cli.data import app as data_app
+from cli.generate import generate
+from cli.scene import app as scene_app
+from cli.serve import serve, worker
+from cli.train import app as train_app
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Goal-driven motion synthesis.")
 app.add_typer(data_app, name="data", help="Build and describe the motion dataset.")

@@ -23,12 +23,13 @@ from models.body import BodyModel
 from models.data.build import MotionData
 from models.environment import Frame
 from models.metrics import mean_acceleration
+from models.request import GuidanceConfig
 from models.stage1.checkpoint import load_stage1, stage1_path
 from models.stage1.clutter import NOVEL_TYPES, TRAIN_TYPES
 from models.stage1.episodes import GOAL_JOINT, Episodes, build_episodes
-from models.stage1.guidance import Goal, GuidanceConfig, Objective
-from models.stage1.keyjoints import ALL_KEY_JOINTS
+from models.stage1.guidance import Goal, Objective
 from models.stage1.sampler import Stage1Sampler
+from models.tasks import ALL_KEY_JOINTS
 
 SUCCESS_GOAL_M = 0.10
 SUCCESS_PEN_M = 0.04
@@ -136,7 +137,7 @@ def _row(set_name: str, config: str, res: dict, secs: list[float]) -> dict:
 def episode_figure(data: MotionData, body: BodyModel, cache_dir, path, task: str = "reach",
                    picks: tuple[tuple[str, int], ...] = (("seen", 0), ("seen", 3), ("novel", 1))):
     """Top and side views of a few test episodes with a guided Stage 1 sample each."""
-    from models.stage1.figure import plot_episodes
+    from bench.stage1_figure import plot_episodes
 
     model, box = load_stage1(stage1_path(task))
     sampler = Stage1Sampler(model, box)

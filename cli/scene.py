@@ -8,15 +8,16 @@ import json
 import sys
 from contextlib import nullcontext
 from pathlib import Path
+from typing import Annotated
 
 import typer
 from rich.console import Console
 
-from models.scene.bench import markdown_table, run_bench
+from bench.scene import markdown_table, run_bench
+from bench.scene_render import render_scene_png
 from models.scene.cache import SceneCache
 from models.scene.config import SceneConfig
 from models.scene.errors import SceneError
-from models.scene.render import render_scene_png
 from models.settings import get_settings
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help=__doc__)
@@ -38,7 +39,8 @@ def _emit(obj: dict, as_json: bool) -> None:
 
 @app.command()
 def ingest(
-    paths: list[Path] = typer.Argument(..., help="Mesh file(s) or a zip; several files merge."),
+    paths: Annotated[list[Path], typer.Argument(
+        help="Mesh file(s) or a zip; several files merge.")],
     up_axis: str = typer.Option("y", "--up-axis", help="'y' or 'z' (Z-up is rotated to +Y)."),
     scale: float = typer.Option(1.0, "--scale", help="Multiply coordinates to get meters."),
     voxel: float = typer.Option(None, "--voxel", help="SDF voxel size in meters."),
@@ -73,7 +75,8 @@ def ingest(
 
 @app.command()
 def bench(
-    only: list[str] = typer.Option(None, "--only", help="Run meshes whose name contains this."),
+    only: Annotated[list[str] | None, typer.Option(
+        "--only", help="Run meshes whose name contains this.")] = None,
     voxel: float = typer.Option(None, "--voxel", help="SDF voxel size in meters."),
     png: bool = typer.Option(True, "--png/--no-png", help="Write one PNG per mesh."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),

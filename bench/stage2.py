@@ -24,10 +24,11 @@ from models.kinematics import fk
 from models.metrics import foot_skating_ratio, mean_acceleration
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX
-from models.stage1.keyjoints import ALL_KEY_JOINTS, TASK_KEY_JOINTS, key_joint_features
+from models.stage1.keyjoints import key_joint_features
 from models.stage2.checkpoint import load_stage2
 from models.stage2.projection import ProjectionConfig
 from models.stage2.sampler import Stage2Sampler
+from models.tasks import ALL_KEY_JOINTS, TASK_KEY_JOINTS
 
 
 def test_windows(data: MotionData, n: int) -> dict:

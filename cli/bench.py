@@ -1,4 +1,4 @@
-"""`goalmotion bench stage1 | stage2 | pipeline | service`: measured figures (`--json`)."""
+"""`goalmotion bench stage1 | stage2 | pipeline | real | service`: measured figures (`--json`)."""
 
 from __future__ import annotations
 
@@ -34,14 +34,14 @@ def stage1(
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Key-joint evaluation on held-out takes with procedural clutter."""
+    from bench.stage1 import run_bench
     from models.body import load_body
     from models.data.build import build
-    from models.stage1.bench import run_bench
 
     s = get_settings()
     data, body = build(s.mocap_dir, s.cache_dir), load_body(s.body_dir)
     if figure:
-        from models.stage1.bench import episode_figure
+        from bench.stage1 import episode_figure
 
         png = s.artifacts_dir / "stage1_episodes.png"
         _log(f"figure: {episode_figure(data, body, s.cache_dir, png)}")
@@ -64,8 +64,8 @@ def stage2(
 ) -> None:
     """Stage 2 alone on captured key joints: tracking, MJPE, foot skating, with/without the
     key-joint projection."""
+    from bench.stage2 import ablation_figure, run_bench
     from models.data.build import build
-    from models.stage2.bench import ablation_figure, run_bench
     from models.stage2.checkpoint import stage2_path
 
     s = get_settings()
@@ -90,9 +90,9 @@ def pipeline(
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Two-stage pipeline vs the captured motion and the single-stage baseline."""
+    from bench.pipeline import run_bench
     from models.body import load_body
     from models.data.build import build
-    from models.pipeline_bench import run_bench
 
     s = get_settings()
     res = run_bench(build(s.mocap_dir, s.cache_dir), load_body(s.body_dir), s.cache_dir,
@@ -111,9 +111,33 @@ def service(
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Service: submit-to-start latency, status polls under load, jobs/min with 1 and 2 workers."""
-    from service.bench import run_service_bench
+    from bench.service import run_service_bench
 
     res = run_service_bench(jobs=jobs, pollers=pollers, poll_seconds=poll_seconds,
                             torch_threads=torch_threads, pipeline_loader=pipeline_loader,
                             redis_url=redis_url, log=_log)  # fmt: skip
     _print(res, as_json)
+
+
+@app.command("real")
+def real(
+    only: Annotated[list[str] | None, typer.Option(
+        help="Only these meshes (bench/real_episodes.py MESHES names); repeatable.")] = None,
+    seed: int = 0,
+    threads: Annotated[int, typer.Option(help="torch threads of the service's worker.")] = 2,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Reach on the real meshes of shared/data/scenes through the service (upload -> job ->
+    glb), measured on the skinned glb against the exact scene; prints the README table."""
+    from bench.real import MESHES, run_real_bench, table
+
+    names = {m.name for m in MESHES}
+    for name in only or []:
+        if name not in names:
+            raise typer.BadParameter(f"{name!r}: one of {', '.join(sorted(names))}",
+                                     param_hint="--only")
+    res = run_real_bench(seed=seed, only=tuple(only or ()), threads=threads, log=_log)
+    if as_json:
+        print(json.dumps(res))
+    else:
+        print(table(res))

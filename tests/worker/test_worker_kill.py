@@ -8,19 +8,16 @@ to the end (attempts 2). Uses the stub pipeline so that the job is long enough t
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
-import sys
 import time
 
-from models.settings import PROJECT_ROOT
 from tests.service.conftest import STUB, job_body, read_sse, upload, wait_job, wait_ready
 
 
-def _worker(settings, name: str, log) -> subprocess.Popen:
+def _worker(goalmotion, settings, name: str, log) -> subprocess.Popen:
     env = {
-        **os.environ, "REDIS_URL": settings.redis_url, "PYTHONPATH": str(PROJECT_ROOT),
+        "REDIS_URL": settings.redis_url,
         "GOALMOTION_KEY_PREFIX": settings.key_prefix,
         "GOALMOTION_QUEUE_NAME": settings.queue_name,
         "GOALMOTION_SCENE_CACHE_DIR": str(settings.scene_cache_dir),
@@ -28,24 +25,21 @@ def _worker(settings, name: str, log) -> subprocess.Popen:
         "GOALMOTION_HEARTBEAT_S": "1", "GOALMOTION_HEARTBEAT_GRACE_S": "2",
         "GOALMOTION_MAINTENANCE_INTERVAL_S": "1", "GOALMOTION_WORKER_TTL_S": "16",
     }
-    cmd = [sys.executable, "-m", "service.cli", "worker", "--name", name, "--log-level",
-           "WARNING"]
-    return subprocess.Popen(cmd, env=env, cwd=PROJECT_ROOT, stdout=log, stderr=log)
+    return goalmotion.start("worker", "--name", name, "--log-level", "WARNING", env=env, log=log)
 
 
-def test_killed_workers_job_is_retried_on_another(make_client, room_file, tmp_path):
+def test_killed_workers_job_is_retried_on_another(goalmotion, make_client, room_file, tmp_path):
     client = make_client(workers=0)
     s = client.settings
     names = (f"{s.queue_name}-a", f"{s.queue_name}-b", f"{s.queue_name}-c")
-    log = (tmp_path / "workers.log").open("w")
-    procs = {n: _worker(s, n, log) for n in names}
+    log = tmp_path / "workers.log"
+    procs = {n: _worker(goalmotion, s, n, log) for n in names}
     try:
         t0 = time.monotonic()
         while client.get("/readyz").status_code != 200 or \
                 client.get("/readyz").json()["workers"] < 3:
-            assert time.monotonic() - t0 < 60, (tmp_path / "workers.log").read_text()
-            assert all(p.poll() is None for p in procs.values()), \
-                (tmp_path / "workers.log").read_text()
+            assert time.monotonic() - t0 < 60, log.read_text()
+            assert all(p.poll() is None for p in procs.values()), log.read_text()
             time.sleep(0.2)
         path, up = room_file
         scene_id = upload(client, path, up).json()["id"]
@@ -96,8 +90,4 @@ def test_killed_workers_job_is_retried_on_another(make_client, room_file, tmp_pa
             if p.poll() is None:
                 p.terminate()
         for p in procs.values():
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        log.close()
+            goalmotion.stop(p, timeout=10)

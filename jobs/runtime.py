@@ -1,6 +1,10 @@
 """Per-process singletons: the pipeline (checkpoints loaded once per process) and an LRU of
-loaded scenes. Used by the worker's job functions and by the API's job validation; in the
-embedded mode both run in one process and share them.
+loaded scenes. The worker's job functions generate with them, the API validates jobs with them;
+in the embedded mode both run in one process and share them.
+
+`MotionPipeline` is what both need from a pipeline: `models.pipeline.Pipeline` implements it,
+and so do the test stubs (`tests/service/stub_pipeline.py`, `tests/clients/stub_pipeline.py`)
+that `pipeline_loader` can point at.
 """
 
 from __future__ import annotations
@@ -10,17 +14,51 @@ import logging
 import threading
 import time
 from collections import OrderedDict
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from models.scene.cache import SceneCache
 from models.scene.scene import Scene
 from models.scene.store import LocalBlobStore
-from service.settings import ServiceSettings
+
+if TYPE_CHECKING:
+    from jobs.settings import JobSettings
+    from models.pipeline import GenerateResult, ProgressEvent
+    from models.request import JobRequest
 
 log = logging.getLogger(__name__)
 
+
+@runtime_checkable
+class MotionPipeline(Protocol):
+    """A loaded motion pipeline, as the service and the workers call it."""
+
+    @property
+    def tasks(self) -> Sequence[str]:
+        """The tasks it has models for (`models.tasks.TASKS` names)."""
+        ...
+
+    @property
+    def versions(self) -> Mapping[str, Any]:
+        """Checkpoint names and commits (a motion's `model_versions`)."""
+        ...
+
+    def validate(self, scene: Scene, req: JobRequest) -> object:
+        """Raise `PipelineError` (field and reason) for a request it would refuse."""
+        ...
+
+    def generate(
+        self, scene: Scene, req: JobRequest,
+        progress: Callable[[ProgressEvent], None] | None = None,
+        cancel: Callable[[], bool] | None = None,
+    ) -> GenerateResult:
+        """The motions, best first; `progress` per sampler step, `JobCanceled` once `cancel()`
+        says so."""
+        ...
+
+
 _lock = threading.Lock()
-_pipelines: dict[tuple[str, int], Any] = {}
+_pipelines: dict[tuple[str, int], MotionPipeline] = {}
 
 
 def import_string(path: str) -> Any:
@@ -32,7 +70,7 @@ def import_string(path: str) -> Any:
     return obj
 
 
-def get_pipeline(settings: ServiceSettings) -> Any:
+def get_pipeline(settings: JobSettings) -> MotionPipeline:
     """The process's pipeline, loaded on first use (thread-safe; later calls are a dict hit)."""
     key = (settings.pipeline_loader, settings.torch_threads)
     pipe = _pipelines.get(key)
@@ -48,11 +86,11 @@ def get_pipeline(settings: ServiceSettings) -> Any:
         return _pipelines[key]
 
 
-def pipeline_loaded(settings: ServiceSettings) -> bool:
+def pipeline_loaded(settings: JobSettings) -> bool:
     return (settings.pipeline_loader, settings.torch_threads) in _pipelines
 
 
-def make_scene_cache(settings: ServiceSettings) -> SceneCache:
+def make_scene_cache(settings: JobSettings) -> SceneCache:
     config = settings.scene_config()
     store = LocalBlobStore(settings.scene_root(), config.cache_budget_bytes)
     return SceneCache(store, config)

@@ -19,10 +19,10 @@ import numpy as np
 import torch
 from scipy import ndimage
 
+from bench.scene_render import render_scene_png
 from models.scene.cache import SceneCache
 from models.scene.config import SceneConfig
 from models.scene.errors import SceneError
-from models.scene.render import render_scene_png
 from models.scene.scene import Scene
 
 

@@ -1,0 +1,234 @@
+"""The real-scene reach set: seeded episodes on the meshes of shared/data/scenes.
+
+Per mesh, feasible episodes: a goal on a horizontal top (a hand 5-10 cm above it, found by a
+ray cast straight down) or on a vertical front (5-10 cm in front of it, a horizontal ray cast at
+the mesh), 0.45-1.85 m above the floor, with at least `GOAL_CLEARANCE_M` of free space around it
+and a standing spot on free floor within arm's reach; a start on free floor 1-4 m from the goal
+(a clear column of body radius), facing any direction. Free space is judged by the exact signed
+distance (`models.skinned_metrics.exact_sdf`), not by the planner the episodes test. Plus
+infeasible episodes that must be refused with their code: a goal inside an obstacle, one above
+reach, a start inside furniture and a goal too far for the duration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from models.environment import SceneEnvironment
+from models.scene.scene import Scene
+from models.skinned_metrics import exact_sdf
+
+GOAL_HEIGHTS_M = (0.45, 1.85)
+START_DISTANCE_M = (1.0, 4.0)
+GOAL_CLEARANCE_M = 0.04
+BODY_RADIUS_M = 0.25
+STAND_REACH_M = 0.55  # a standing spot this close (horizontally) to the goal
+
+
+@dataclass(frozen=True)
+class RealMesh:
+    name: str
+    files: tuple[str, ...]  # relative to shared/data/scenes; the first is the mesh
+    up_axis: str = "y"
+    episodes: int = 10
+    infeasible: tuple[str, ...] = ()  # kinds from INFEASIBLE
+
+
+MESHES = (
+    RealMesh("adept_kitchen", ("adept_kitchen/adept_kitchen_assembled_visual_yup.glb",),
+             episodes=12, infeasible=("inside_obstacle", "too_far")),
+    RealMesh("furnished_living_room",
+             ("drake_furnished_living_room_composite/furnished_living_room_geometry_yup.glb",),
+             episodes=12, infeasible=("start_inside",)),
+    RealMesh("wooden_bookshelf", ("polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn_1k.gltf",
+                                  "polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn.bin"),
+             episodes=10),
+    RealMesh("wooden_table", ("polyhaven_wooden_table_02/wooden_table_02_1k.gltf",
+                              "polyhaven_wooden_table_02/wooden_table_02.bin"), episodes=10),
+    RealMesh("habitat_fridge", ("habitat_fridge/fridge_assembled_closed_yup.glb",), episodes=10,
+             infeasible=("inside_obstacle",)),
+    RealMesh("painted_cabinet", ("polyhaven_painted_wooden_cabinet/painted_wooden_cabinet_1k.gltf",
+                                 "polyhaven_painted_wooden_cabinet/painted_wooden_cabinet.bin"),
+             episodes=8),
+    RealMesh("painted_cabinet_02",
+             ("polyhaven_painted_wooden_cabinet_02/painted_wooden_cabinet_02_1k.gltf",
+              "polyhaven_painted_wooden_cabinet_02/painted_wooden_cabinet_02.bin"),
+             episodes=8, infeasible=("above_reach",)),
+)
+# infeasible kind -> the refusal code the service must answer with
+INFEASIBLE = {"inside_obstacle": "inside_obstacle", "above_reach": "too_high",
+              "start_inside": "inside_obstacle", "too_far": "too_far"}  # fmt: skip
+
+
+@dataclass
+class Episode:
+    mesh: str
+    index: int
+    kind: str  # top | front | an INFEASIBLE kind
+    start: list[float]  # [x, z]
+    facing_deg: float
+    goal: list[float]
+    frames: int = 120
+    expect: str | None = None  # refusal code, None: feasible
+    info: dict = field(default_factory=dict)
+
+    def request(self, scene_id: str, seed: int = 0) -> dict:
+        return {"scene_id": scene_id, "task": "reach",
+                "start": {"position": self.start, "facing_deg": self.facing_deg},
+                "goals": [{"joint": "right_wrist", "position": self.goal}],
+                "frames": self.frames, "seed": seed}  # fmt: skip
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _free(env: SceneEnvironment, pts: np.ndarray) -> np.ndarray:
+    return exact_sdf(env, np.asarray(pts, dtype=np.float64).reshape(-1, 3))
+
+
+def _columns_free(env: SceneEnvironment, xz: np.ndarray, floor: float,
+                  radius: float = BODY_RADIUS_M) -> np.ndarray:  # fmt: skip
+    """(C,) for candidate floor spots xz (C, 2): a clear standing column, the exact SDF >=
+    radius from 0.3 m up to 1.7 m (the floor itself is not an obstacle there)."""
+    ys = floor + np.linspace(0.3, 1.7, 8)
+    c = len(xz)
+    pts = np.stack([np.repeat(xz[:, 0], 8), np.tile(ys, c), np.repeat(xz[:, 1], 8)], -1)
+    return (_free(env, pts).reshape(c, 8) >= radius).all(1)
+
+
+def _ring(center: np.ndarray, r: tuple[float, float], n: int,
+          rng: np.random.Generator) -> np.ndarray:  # fmt: skip
+    a, d = rng.uniform(0, 2 * np.pi, n), rng.uniform(*r, n)
+    return np.stack([center[0] + d * np.cos(a), center[2] + d * np.sin(a)], -1)
+
+
+def _standing_spot(env: SceneEnvironment, goal: np.ndarray, floor: float,
+                   rng: np.random.Generator) -> bool:  # fmt: skip
+    return bool(_columns_free(env, _ring(goal, (0.25, STAND_REACH_M), 40, rng), floor,
+                              0.18).any())  # fmt: skip
+
+
+def _top_goal(scene: Scene, rng: np.random.Generator) -> np.ndarray | None:
+    lo, hi = np.asarray(scene.meta["bounds"])
+    floor = scene.floor.y
+    x, z = rng.uniform(lo[0], hi[0]), rng.uniform(lo[2], hi[2])
+    origin = np.array([[x, floor + GOAL_HEIGHTS_M[1] - 0.05, z]])
+    locs, _, tri = scene.mesh.ray.intersects_location(origin, np.array([[0.0, -1.0, 0.0]]))
+    if len(locs) == 0:
+        return None
+    k = int(np.argmax(locs[:, 1]))  # the highest surface under the ray, below the cap
+    if scene.mesh.face_normals[tri[k]][1] < 0.9:
+        return None
+    return locs[k] + np.array([0.0, rng.uniform(0.05, 0.10), 0.0])
+
+
+def _front_goal(scene: Scene, rng: np.random.Generator) -> np.ndarray | None:
+    lo, hi = np.asarray(scene.meta["bounds"])
+    c = 0.5 * (lo + hi)
+    y = scene.floor.y + rng.uniform(*GOAL_HEIGHTS_M)
+    a = rng.uniform(0, 2 * np.pi)
+    d = np.array([math.cos(a), 0.0, math.sin(a)])
+    side = np.array([-d[2], 0.0, d[0]])
+    span = 0.5 * float(np.linalg.norm((hi - lo)[[0, 2]]))
+    origin = c - d * (span + 1.0) + side * rng.uniform(-0.6, 0.6) * span
+    origin[1] = y
+    locs, _, tri = scene.mesh.ray.intersects_location(origin[None], d[None])
+    if len(locs) == 0:
+        return None
+    k = int(np.argmin(np.linalg.norm(locs - origin, axis=1)))  # the first surface hit
+    n = scene.mesh.face_normals[tri[k]]
+    if abs(n[1]) > 0.3:
+        return None
+    n_h = np.array([n[0], 0.0, n[2]]) / max(1e-9, math.hypot(n[0], n[2]))
+    if n_h @ d > 0:  # a face seen from behind: the outward normal points away from the ray
+        n_h = -n_h
+    return locs[k] + n_h * rng.uniform(0.05, 0.10)
+
+
+def _start_for(env: SceneEnvironment, goal: np.ndarray, floor: float,
+               rng: np.random.Generator) -> tuple[list[float], float] | None:  # fmt: skip
+    cand = _ring(goal, START_DISTANCE_M, 60, rng)
+    ok = np.flatnonzero(_columns_free(env, cand, floor))
+    if len(ok) == 0:
+        return None
+    x, z = cand[ok[0]]
+    return [round(float(x), 3), round(float(z), 3)], round(float(rng.uniform(-180, 180)), 1)
+
+
+def feasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode]:
+    env = SceneEnvironment(scene)
+    rng = np.random.default_rng(seed)
+    floor = scene.floor.y
+    out: list[Episode] = []
+    tries = 0
+    while len(out) < mesh.episodes and tries < 4000:
+        tries += 1
+        kind = "top" if len(out) % 2 == 0 else "front"
+        goal = _top_goal(scene, rng) if kind == "top" else _front_goal(scene, rng)
+        if goal is None:
+            continue
+        h = goal[1] - floor
+        if not GOAL_HEIGHTS_M[0] <= h <= GOAL_HEIGHTS_M[1]:
+            continue
+        if _free(env, goal[None])[0] < GOAL_CLEARANCE_M or not _standing_spot(env, goal, floor,
+                                                                             rng):  # fmt: skip
+            continue
+        start = _start_for(env, goal, floor, rng)
+        if start is None:
+            continue
+        goal_r = [round(float(v), 4) for v in goal]
+        out.append(Episode(mesh.name, len(out), kind, start[0], start[1], goal_r,
+                           info={"height_m": round(float(h), 3)}))
+    return out
+
+
+def infeasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode]:
+    env = SceneEnvironment(scene)
+    rng = np.random.default_rng(seed + 1)
+    lo, hi = np.asarray(scene.meta["bounds"])
+    floor = scene.floor.y
+    out: list[Episode] = []
+    for kind in mesh.infeasible:
+        ep = None
+        for _ in range(2000):
+            if kind in ("inside_obstacle", "start_inside"):
+                p = rng.uniform(lo, hi)
+                p[1] = floor + rng.uniform(0.5, 1.2)
+                if _free(env, p[None])[0] > -0.05:  # well inside
+                    continue
+                if kind == "inside_obstacle":
+                    s = _start_for(env, p, floor, rng)
+                    if s is not None:
+                        ep = Episode(mesh.name, 100 + len(out), kind, s[0], s[1],
+                                     p.round(4).tolist())  # fmt: skip
+                else:
+                    g = _top_goal(scene, rng)
+                    if g is not None and GOAL_HEIGHTS_M[0] <= g[1] - floor <= GOAL_HEIGHTS_M[1]:
+                        ep = Episode(mesh.name, 100 + len(out), kind,
+                                     [round(float(p[0]), 3), round(float(p[2]), 3)], 0.0,
+                                     g.round(4).tolist())  # fmt: skip
+            elif kind == "above_reach":
+                x, z = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[2] + hi[2])
+                g = np.array([x, hi[1] + 0.08, z])
+                s = _start_for(env, g, floor, rng)
+                if s is not None:
+                    ep = Episode(mesh.name, 100 + len(out), kind, s[0], s[1], g.round(4).tolist())
+            elif kind == "too_far":
+                g = _top_goal(scene, rng)
+                if g is None or not GOAL_HEIGHTS_M[0] <= g[1] - floor <= GOAL_HEIGHTS_M[1]:
+                    continue
+                a = rng.uniform(0, 2 * np.pi)
+                x, z = g[0] + 3.5 * math.cos(a), g[2] + 3.5 * math.sin(a)
+                if _columns_free(env, np.array([[x, z]]), floor)[0]:
+                    ep = Episode(mesh.name, 100 + len(out), kind,
+                                 [round(float(x), 3), round(float(z), 3)], 0.0,
+                                 g.round(4).tolist(), frames=30)  # fmt: skip
+            if ep is not None:
+                break
+        if ep is not None:
+            ep.expect = INFEASIBLE[kind]
+            out.append(ep)
+    return out

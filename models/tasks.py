@@ -1,0 +1,61 @@
+"""The task table (shared/DESIGN.md): for every task its key joints, the joints a request may
+put goals on, and when its goals apply. One table for the pipeline, the episodes, the service's
+validation and the clients (`GET /v1/tasks`). Importable without torch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+GoalFrames = Literal["last", "first_and_last", "any"]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    name: str
+    key_joints: tuple[str, ...]  # Stage 1's key joints, in feature order
+    goal_joints: tuple[str, ...]  # joints a goal may name
+    goal_frames: GoalFrames  # when the task's goals apply
+    path_joint: str | None  # the joint whose suggestive path (A*) conditions Stage 1
+    summary: str
+
+    def as_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "key_joints": list(self.key_joints),
+            "goal_joints": list(self.goal_joints),
+            "goal_frames": self.goal_frames,
+            "path_joint": self.path_joint,
+            "summary": self.summary,
+        }
+
+
+_LIMBS = ("left_wrist", "right_wrist", "left_foot", "right_foot")
+
+TASKS: dict[str, TaskSpec] = {
+    "reach": TaskSpec(
+        "reach", ("pelvis", "right_wrist"), ("right_wrist",), "last", "right_wrist",
+        "Walk to and put the right hand on a point.",
+    ),
+    "climb": TaskSpec(
+        "climb", _LIMBS, _LIMBS, "first_and_last", None,
+        "Both hands and both feet on holds at the first and the last frame.",
+    ),
+    "contact": TaskSpec(
+        "contact", _LIMBS, _LIMBS, "any", None,
+        "Hands and feet on given points at given frames.",
+    ),
+    "sit": TaskSpec(
+        "sit", ("pelvis", "left_wrist", "right_wrist"), ("pelvis", "left_wrist", "right_wrist"),
+        "last", None, "Pelvis on a seat point, hands on given points, at the last frame.",
+    ),
+}  # fmt: skip
+
+TaskName = Literal["reach", "climb", "contact", "sit"]
+TASK_KEY_JOINTS: dict[str, tuple[str, ...]] = {n: t.key_joints for n, t in TASKS.items()}
+# the joint whose last-frame goal defines a task's main goal (reachability, ranking, episodes)
+GOAL_JOINT: dict[str, str] = {n: t.path_joint for n, t in TASKS.items() if t.path_joint}
+# the union of every task's key joints: Stage 2's conditioning channels, in this order
+ALL_KEY_JOINTS: tuple[str, ...] = ("pelvis", "left_wrist", "right_wrist", "left_foot",
+                                   "right_foot")  # fmt: skip

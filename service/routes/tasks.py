@@ -1,0 +1,24 @@
+"""/v1/tasks: the task table (`models.tasks.TASKS`: key joints, goal joints, when goals apply)
+and the progress span of each sampler stage, so that clients draw their forms and progress
+bars from what the service does instead of their own copies."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from jobs.records import STAGE_SPAN
+from models.tasks import TASKS
+from service.schemas import TaskCatalog, TaskInfo
+
+router = APIRouter(tags=["jobs"])
+
+CATALOG = TaskCatalog(tasks=[TaskInfo.model_validate(t.as_dict()) for t in TASKS.values()],
+                      stage_spans=dict(STAGE_SPAN))
+
+
+@router.get("/v1/tasks", operation_id="list_tasks", response_model=TaskCatalog,
+            summary="Tasks, their joints, and the progress stages")
+async def list_tasks() -> TaskCatalog:
+    """Every task a job may name, with the joints its goals may use and when they apply, and
+    the span of overall progress each sampler stage covers."""
+    return CATALOG

@@ -1,0 +1,101 @@
+"""Scene resources on the API side: the record a client reads, and `register_scene`, the one
+way an ingested mesh becomes a scene (an upload, `POST /v1/scenes`, or a sample scene,
+`POST /v1/sample-scenes/{name}`): an existing scene is returned as it is (200); a new one gets
+a `processing` record, its canonical mesh is staged in the blob store and a build is queued
+for a worker (201).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import anyio
+from fastapi.responses import JSONResponse
+
+from jobs.scenes import mesh_blob_key, scene_summary, write_mesh
+from jobs.state import decode_record, encode_fields, now
+from models.scene.errors import SceneError
+from models.scene.ingest import SceneMesh, ingest
+from models.scene.store import BlobStore
+from service.context import ServiceContext
+from service.problems import ProblemError
+from service.schemas import SceneResource, iso
+
+SCENE_ID = re.compile(r"^[0-9a-f]{64}$")
+BUILD_SCENE = "worker.jobs.build_scene"  # the RQ function (by name: no import of worker/)
+
+
+def scene_resource(scene_id: str, rec: dict) -> dict:
+    out = {"id": scene_id, "status": rec.get("status", "processing"),
+           "created_at": iso(rec.get("created_at")), "links": {"self": f"/v1/scenes/{scene_id}"}}
+    for k in ("source", "triangles", "bounds", "floor", "grid", "error"):
+        if rec.get(k) is not None:
+            out[k] = rec[k]
+    return SceneResource.model_validate(out).model_dump(mode="json", exclude_none=True)
+
+
+async def load_scene_record(ctx: ServiceContext, scene_id: str) -> dict | None:
+    """The scene's record; a scene that is in the cache without one (built by `goalmotion
+    scene ingest`) gets a `ready` record made from its metadata."""
+    if not SCENE_ID.match(scene_id):
+        return None
+    rec = decode_record(await ctx.aredis.hgetall(ctx.keys.scene(scene_id)))
+    if rec:
+        return rec
+    scene = await anyio.to_thread.run_sync(ctx.scenes.get, scene_id)
+    if scene is None:
+        return None
+    rec = {"status": "ready", "created_at": now(), **scene_summary(scene)}
+    await ctx.aredis.hset(ctx.keys.scene(scene_id), mapping=encode_fields(rec))
+    return rec
+
+
+async def ingest_mesh(ctx: ServiceContext, path: Path, up_axis: str, scale: float,
+                      field: str) -> SceneMesh:
+    """Parse, weld and hash a mesh file (the cheap part of ingest); a refused mesh is a
+    problem on `field`."""
+    try:
+        return await anyio.to_thread.run_sync(ingest, path, ctx.scenes.cache.config, up_axis,
+                                              scale)
+    except SceneError as e:
+        raise ProblemError(e.status, e.code, e.detail, field=field) from None
+
+
+def stage_mesh(store: BlobStore, mesh: SceneMesh) -> None:
+    """Write a canonical mesh to the blob store for the worker's `build_scene`."""
+    key = mesh_blob_key(mesh.key)
+    staged = store.staging_path(key)
+    try:
+        with open(staged, "wb") as f:
+            write_mesh(f, mesh)
+        store.put(key, staged)
+    finally:
+        staged.unlink(missing_ok=True)
+
+
+async def register_scene(ctx: ServiceContext, mesh: SceneMesh,
+                         source: dict[str, Any] | None = None) -> JSONResponse:
+    """The scene resource of an ingested mesh: 200 with the scene that has its content
+    address, or 201 with a new `processing` one whose build is queued. `source` replaces the
+    mesh's own source description in the record."""
+    scene_id = mesh.key
+    key = ctx.keys.scene(scene_id)
+    headers = {"Location": f"/v1/scenes/{scene_id}"}
+    existing = await load_scene_record(ctx, scene_id)
+    if existing and existing.get("status") in ("processing", "ready"):
+        return JSONResponse(scene_resource(scene_id, existing), status_code=200, headers=headers)
+    if not await ctx.aredis.hsetnx(key, "status", "processing") and not existing:
+        rec = await load_scene_record(ctx, scene_id)  # a concurrent request won
+        return JSONResponse(scene_resource(scene_id, rec or {}), status_code=200, headers=headers)
+    rec = {"status": "processing", "created_at": now(), "source": source or mesh.source,
+           "triangles": len(mesh.faces), "bounds": mesh.bounds.round(5).tolist()}
+    await ctx.aredis.hdel(key, "error")
+    await ctx.aredis.hset(key, mapping=encode_fields(rec))
+    await anyio.to_thread.run_sync(stage_mesh, ctx.store, mesh)
+    s = ctx.settings
+    await anyio.to_thread.run_sync(lambda: ctx.scenes_queue.enqueue_call(
+        BUILD_SCENE, args=(scene_id,), job_id=f"scene-{scene_id}", timeout=s.job_timeout_s,
+        result_ttl=60, failure_ttl=24 * 3600))
+    return JSONResponse(scene_resource(scene_id, rec), status_code=201, headers=headers)

@@ -1,0 +1,63 @@
+"""Imports point down only: cli/ and bench/ over service/ and worker/, which meet in jobs/,
+all over models/. `models` imports none of the others; `jobs` imports neither side; `worker`
+never imports `service`; `service` imports `worker` only in its embedded backend (the worker
+threads of `goalmotion serve` without Redis); nothing below cli/ and bench/ imports them. The
+request schema and the task table import without torch (the API validates requests with them).
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+
+from models.settings import PROJECT_ROOT
+
+UPPER = {"cli", "bench"}
+
+
+def _imports(package: str) -> dict[str, set[str]]:
+    out = {}
+    for path in sorted((PROJECT_ROOT / package).rglob("*.py")):
+        names = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+        out[str(path.relative_to(PROJECT_ROOT))] = names
+    return out
+
+
+def test_imports_point_one_way():
+    for path, names in _imports("models").items():
+        assert not names & {"service", "worker", "jobs", *UPPER}, path
+    for path, names in _imports("jobs").items():
+        assert not names & {"service", "worker", *UPPER}, path
+    for path, names in _imports("worker").items():
+        assert not names & {"service", *UPPER}, path
+    service = _imports("service")
+    for path, names in service.items():
+        assert not names & UPPER, path
+    assert {p for p, names in service.items() if "worker" in names} == {"service/backend.py"}
+
+
+def test_the_request_schema_and_task_table_import_without_torch():
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'torch' or name.startswith('torch.'):\n"
+        "            raise ImportError('torch is blocked')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "from models.request import JobRequest, Motion\n"
+        "from models.tasks import TASKS\n"
+        "JobRequest.model_validate({'start': {'position': [0, 0]},\n"
+        "    'goals': [{'joint': 'right_wrist', 'position': [0, 1, 1]}]})\n"
+        "assert 'torch' not in sys.modules\n"
+        "print(len(TASKS))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=PROJECT_ROOT, capture_output=True,
+                         text=True, timeout=60)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "4"
