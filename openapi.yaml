@@ -18,9 +18,11 @@ paths:
       tags:
       - scenes
       summary: Upload a scene mesh
-      description: 'Multipart upload: the mesh in `file`, optional `up_axis` (`y` | `z`) and `scale`.
+      description: 'Multipart upload: the mesh in `file` (repeated for a glTF''s .bin and textures),
 
-        The scene id is the content address of the canonical geometry.'
+        optional `up_axis` (`y` | `z`) and `scale`. The scene id is the content address of the
+
+        canonical geometry (the same files, sent as parts or in a zip, give the same id).'
       operationId: create_scene
       requestBody:
         content:
@@ -28,10 +30,17 @@ paths:
             schema:
               properties:
                 file:
-                  type: string
-                  format: binary
-                  description: 'The mesh: .obj .ply .stl .glb .gltf, or a .zip (glTF with its .bin and
-                    textures, or several meshes that form one scene).'
+                  items:
+                    type: string
+                    format: binary
+                  type: array
+                  minItems: 1
+                  description: 'The mesh: .obj .ply .stl .glb .gltf, or a .zip; repeat the field for the
+                    files a mesh references (a .gltf''s .bin buffers and its textures: `-F file=@x.gltf
+                    -F file=@x.bin`). Referenced files are found by their path relative to the mesh, else
+                    by base name; textures may be left out (materials are not used), buffers may not.
+                    Every mesh file (or zip) of one upload is part of the one scene, like the meshes in
+                    a zip.'
                 up_axis:
                   type: string
                   enum:
@@ -659,6 +668,66 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+  /v1/jobs/{job_id}/motion.npz:
+    get:
+      tags:
+      - results
+      summary: Motion as AMASS-style npz
+      operationId: get_motion_npz
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      - name: sample
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 7
+          minimum: 0
+          description: Sample index, 0 = best.
+          default: 0
+          title: Sample
+        description: Sample index, 0 = best.
+      responses:
+        '200':
+          description: 'numpy .npz in the AMASS / SMPL style: `poses` (F, 66) local axis-angle of the
+            22 joints (joint 0 global), `root_orient`, `pose_body`, `trans` (F, 3) the pelvis (m, Y-up),
+            `mocap_framerate`, `up_axis`, `joint_names`, `parents`, `offsets` (our rest offsets, m); no
+            `betas` (the body is not SMPL).'
+          content:
+            application/octet-stream:
+              schema:
+                type: string
+                format: binary
+        '404':
+          description: No such resource.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflict with the resource's state (e.g. results of a job that has not succeeded,
+            a scene that is still processing).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: 'Gone: the job finished longer ago than the result TTL.'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: 'The request is not valid: the detail names the field and the reason.'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
   /healthz:
     get:
       tags:
@@ -872,6 +941,14 @@ components:
             start''s pelvis plus `ground_rise_m` (the body reaches up with its arm and on its toes; it
             does not levitate).'
           default: 50.0
+        ground_drop_m:
+          type: number
+          maximum: 1.5
+          minimum: 0.0
+          title: Ground Drop M
+          description: How far the pelvis may sink below its standing height (a crouch; lower is a kneel,
+            with a knee through the floor on the way).
+          default: 0.35
         ground_rise_m:
           type: number
           maximum: 0.5
@@ -934,6 +1011,12 @@ components:
           - type: 'null'
           title: Motion Glb
           description: Best motion as glTF binary (succeeded).
+        motion_npz:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Motion Npz
+          description: Best motion as AMASS-style npz (succeeded).
       type: object
       required:
       - self

@@ -37,10 +37,15 @@ class Glb:
         width = _WIDTH[acc["type"]]
         start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
         stride = view.get("byteStride", dtype.itemsize * width)
-        raw = np.frombuffer(self.bin, np.uint8, count=stride * (acc["count"] - 1)
-                            + dtype.itemsize * width, offset=start)  # fmt: skip
-        rows = np.lib.stride_tricks.as_strided(raw, (acc["count"], dtype.itemsize * width),
-                                               (stride, 1))  # fmt: skip
+        raw = np.frombuffer(
+            self.bin,
+            np.uint8,
+            count=stride * (acc["count"] - 1) + dtype.itemsize * width,
+            offset=start,
+        )
+        rows = np.lib.stride_tricks.as_strided(
+            raw, (acc["count"], dtype.itemsize * width), (stride, 1)
+        )
         return np.ascontiguousarray(rows).view(dtype).reshape(acc["count"], width)
 
 
@@ -58,8 +63,13 @@ def skinned_vertices(data: bytes, mesh_name: str | None = None) -> np.ndarray:
     g = Glb(data)
     doc = g.doc
     nodes = doc["nodes"]
-    mesh_node = next(n for n in nodes if "skin" in n and "mesh" in n and (
-        mesh_name is None or doc["meshes"][n["mesh"]].get("name") == mesh_name))
+    mesh_node = next(
+        n
+        for n in nodes
+        if "skin" in n
+        and "mesh" in n
+        and (mesh_name is None or doc["meshes"][n["mesh"]].get("name") == mesh_name)
+    )
     skin = doc["skins"][mesh_node["skin"]]
     prim = doc["meshes"][mesh_node["mesh"]]["primitives"][0]
     pos = g.accessor(prim["attributes"]["POSITION"]).astype(np.float64)
@@ -68,10 +78,13 @@ def skinned_vertices(data: bytes, mesh_name: str | None = None) -> np.ndarray:
     ibm = g.accessor(skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
     anim = doc["animations"][0]
     frames = max(len(g.accessor(s["input"])) for s in anim["samplers"])
-    t = {i: np.tile(n.get("translation", [0.0, 0.0, 0.0]), (frames, 1)) for i, n in
-         enumerate(nodes)}  # fmt: skip
-    q = {i: np.tile(n.get("rotation", [0.0, 0.0, 0.0, 1.0]), (frames, 1)) for i, n in
-         enumerate(nodes)}  # fmt: skip
+    t = {
+        i: np.tile(n.get("translation", [0.0, 0.0, 0.0]), (frames, 1)) for i, n in enumerate(nodes)
+    }
+    q = {
+        i: np.tile(n.get("rotation", [0.0, 0.0, 0.0, 1.0]), (frames, 1))
+        for i, n in enumerate(nodes)
+    }
     s = {i: np.tile(n.get("scale", [1.0, 1.0, 1.0]), (frames, 1)) for i, n in enumerate(nodes)}
     for ch in anim["channels"]:
         out = g.accessor(anim["samplers"][ch["sampler"]]["output"]).astype(np.float64)
@@ -93,3 +106,11 @@ def skinned_vertices(data: bytes, mesh_name: str | None = None) -> np.ndarray:
         blend = np.einsum("vk,fvkab->fvab", weights, mats[f0 : f0 + 16][:, joints])
         out[f0 : f0 + 16] = np.einsum("fvab,vb->fva", blend[..., :3, :], homo)
     return out
+
+
+def skinned_faces(data: bytes) -> np.ndarray:
+    """(T, 3) triangle vertex indices of the first skinned mesh of a GLB."""
+    g = Glb(data)
+    node = next(n for n in g.doc["nodes"] if "skin" in n and "mesh" in n)
+    prim = g.doc["meshes"][node["mesh"]]["primitives"][0]
+    return g.accessor(prim["indices"]).reshape(-1, 3).astype(np.int64)

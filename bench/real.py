@@ -43,8 +43,13 @@ from models.skinned_metrics import MAX_BELOW_FLOOR_M, MAX_UNSUPPORTED, vertex_re
 
 SUCCESS_GOAL_M = 0.10
 SUCCESS_PENETRATION_M = 0.04
-TARGETS = {"success": 0.85, "median_goal_m": 0.05, "worst_below_floor_m": 0.02,
-           "unsupported_frame_ratio": 0.05, "collision_frame_ratio": 0.05}  # fmt: skip
+TARGETS = {
+    "success": 0.85,
+    "median_goal_m": 0.05,
+    "worst_below_floor_m": 0.02,
+    "unsupported_frame_ratio": 0.05,
+    "collision_frame_ratio": 0.05,
+}
 WRIST = JOINT_INDEX["right_wrist"]
 
 
@@ -60,15 +65,30 @@ class EmbeddedService:
     def __init__(self, workdir: Path, threads: int) -> None:
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "GOALMOTION_SCENE_CACHE_DIR": str(workdir / "scenes"),
-               "GOALMOTION_UPLOAD_DIR": str(workdir / "uploads"),
-               "GOALMOTION_TORCH_THREADS": str(threads)}  # fmt: skip
+        env = {
+            **os.environ,
+            "GOALMOTION_SCENE_CACHE_DIR": str(workdir / "scenes"),
+            "GOALMOTION_UPLOAD_DIR": str(workdir / "uploads"),
+            "GOALMOTION_TORCH_THREADS": str(threads),
+        }
         env.pop("REDIS_URL", None)
         self.log = (workdir / "serve.log").open("w")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "cli.serve", "--port", str(self.port), "--log-level",
-             "warning"], cwd=PROJECT_ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "cli.serve",
+                "serve",
+                "--port",
+                str(self.port),
+                "--log-level",
+                "warning",
+            ],
+            cwd=PROJECT_ROOT,
+            env=env,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline:
             try:
@@ -77,7 +97,9 @@ class EmbeddedService:
             except httpx.HTTPError:
                 pass
             if self.proc.poll() is not None:
-                raise RuntimeError(f"goalmotion serve exited; see {workdir / 'serve.log'}")
+                self.log.close()
+                tail = (workdir / "serve.log").read_text()[-2000:]
+                raise RuntimeError(f"goalmotion serve exited:\n{tail}")
             time.sleep(0.5)
         raise RuntimeError("goalmotion serve did not become ready in 180 s")
 
@@ -132,28 +154,40 @@ def measure(env: SceneEnvironment, motion: dict, glb: bytes, feet: list[np.ndarr
     goal = np.asarray(motion["goals"][-1]["position"])
     dist = float(np.linalg.norm(pos[-1, WRIST] - goal))
     out = {
-        "goal_m": dist, "penetration_m": rep.max_penetration_m,
+        "goal_m": dist,
+        "penetration_m": rep.max_penetration_m,
         "grid_penetration_m": float(rep.grid_penetration.max()),
-        "collision_frames": rep.collision_frame_ratio, "below_floor_m": rep.below_floor_m,
-        "unsupported": rep.unsupported_ratio, "hover_m": rep.max_hover_m,
-        "start_sole_m": rep.start_sole_m, "skating": foot_skating_ratio(pos, env.floor_y),
-        "accel_mps2": mean_acceleration(pos), "path_ratio": path_ratio(pos[:, WRIST]),
+        "collision_frames": rep.collision_frame_ratio,
+        "below_floor_m": rep.below_floor_m,
+        "unsupported": rep.unsupported_ratio,
+        "hover_m": rep.max_hover_m,
+        "start_sole_m": rep.start_sole_m,
+        "skating": foot_skating_ratio(pos, env.floor_y),
+        "accel_mps2": mean_acceleration(pos),
+        "path_ratio": path_ratio(pos[:, WRIST]),
         "reported_penetration_m": motion["metrics"]["max_penetration_m"],
         "seconds": motion["metrics"]["seconds"].get("total", float("nan")),
-    }  # fmt: skip
-    out["grounded"] = (rep.unsupported_ratio <= MAX_UNSUPPORTED
-                       and rep.below_floor_m <= MAX_BELOW_FLOOR_M)  # fmt: skip
-    out["success"] = bool(dist <= SUCCESS_GOAL_M and rep.max_penetration_m
-                          <= SUCCESS_PENETRATION_M and out["grounded"])  # fmt: skip
+    }
+    out["grounded"] = (
+        rep.unsupported_ratio <= MAX_UNSUPPORTED and rep.below_floor_m <= MAX_BELOW_FLOOR_M
+    )
+    out["success"] = bool(
+        dist <= SUCCESS_GOAL_M
+        and rep.max_penetration_m <= SUCCESS_PENETRATION_M
+        and out["grounded"]
+    )
     return out
 
 
 def summarize(rows: list[dict]) -> dict:
     if not rows:
         return {"episodes": 0}
-    col = {k: np.array([r[k] for r in rows], dtype=float) for k in rows[0] if k != "mesh"}
+    col = {
+        k: np.array([r[k] for r in rows], dtype=float) for k in rows[0] if k not in ("mesh", "kind")
+    }
     return {
-        "episodes": len(rows), "success": round(float(col["success"].mean()), 3),
+        "episodes": len(rows),
+        "success": round(float(col["success"].mean()), 3),
         "median_goal_m": round(float(np.median(col["goal_m"])), 4),
         "collision_frame_ratio": round(float(col["collision_frames"].mean()), 4),
         "worst_penetration_m": round(float(col["penetration_m"].max()), 4),
@@ -165,9 +199,10 @@ def summarize(rows: list[dict]) -> dict:
         "accel_mps2": round(float(col["accel_mps2"].mean()), 2),
         "path_ratio": round(float(np.median(col["path_ratio"])), 3),
         "seconds": round(float(np.median(col["seconds"])), 3),
-        "grid_vs_exact_penetration_m": round(float(np.abs(col["grid_penetration_m"]
-                                                          - col["penetration_m"]).max()), 4),
-    }  # fmt: skip
+        "grid_vs_exact_penetration_m": round(
+            float(np.abs(col["grid_penetration_m"] - col["penetration_m"]).max()), 4
+        ),
+    }
 
 
 def captured_reference(n: int = 24) -> dict:
@@ -189,8 +224,11 @@ def captured_reference(n: int = 24) -> dict:
     out = {}
     for name, cats in (("captured walking", ("walk",)), ("captured, all test takes", None)):
         sampler = WindowSampler(data, "test", mirror_prob=0.0)
-        rows = [i for i, (c, _) in enumerate(sampler.index)
-                if cats is None or data.clips[int(c)]["category"] in cats]  # fmt: skip
+        rows = [
+            i
+            for i, (c, _) in enumerate(sampler.index)
+            if cats is None or data.clips[int(c)]["category"] in cats
+        ]
         rows = np.array(rows[:: max(1, len(rows) // n)][:n])
         if len(rows) == 0:
             continue
@@ -200,16 +238,29 @@ def captured_reference(n: int = 24) -> dict:
             with torch.no_grad():
                 v = body.skin(b["rot6d"][k], b["root"][k], b["offsets"][k]).double().numpy()
             rep = vertex_report(env, v, feet)
-            res.append({"unsupported": rep.unsupported_ratio, "below_floor_m": rep.below_floor_m,
-                        "accel_mps2": mean_acceleration(b["positions"][k]),
-                        "skating": foot_skating_ratio(b["positions"][k].numpy(), 0.0)})
-        out[name] = {"windows": len(res), **{k: round(float(np.mean([r[k] for r in res])), 4)
-                                             for k in res[0]}}  # fmt: skip
+            res.append(
+                {
+                    "unsupported": rep.unsupported_ratio,
+                    "below_floor_m": rep.below_floor_m,
+                    "accel_mps2": mean_acceleration(b["positions"][k]),
+                    "skating": foot_skating_ratio(b["positions"][k].numpy(), 0.0),
+                }
+            )
+        out[name] = {
+            "windows": len(res),
+            **{k: round(float(np.mean([r[k] for r in res])), 4) for k in res[0]},
+        }
     return out
 
 
-def run_real_bench(seed: int = 0, only: tuple[str, ...] = (), threads: int = 2,
-                   log: Callable[[str], None] = print) -> dict:  # fmt: skip
+def run_real_bench(
+    seed: int = 0,
+    only: tuple[str, ...] = (),
+    threads: int = 2,
+    figures: Path | None = None,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """`figures`: a folder for pictures of every failure and of each mesh's first success."""
     s = get_settings()
     local = SceneCache.local(s.cache_dir / "scenes", SceneConfig())
     meshes = [m for m in MESHES if not only or m.name in only]
@@ -233,50 +284,107 @@ def run_real_bench(seed: int = 0, only: tuple[str, ...] = (), threads: int = 2,
                 eps += infeasible_episodes(mesh, scene, seed + k)
                 t0 = time.perf_counter()
                 scene_id = upload(http, files)
-                log(f"{mesh.name}: {len(eps)} episodes, uploaded in "
-                    f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
+                log(
+                    f"{mesh.name}: {len(eps)} episodes, uploaded in "
+                    f"{time.perf_counter() - t0:.1f} s"
+                )
                 mesh_rows = []
                 for ep in eps:
                     r = http.post("/v1/jobs", json=ep.request(scene_id, seed))
                     if ep.expect is not None:
                         code = r.json().get("code") if r.status_code == 422 else None
-                        refusals.append({"mesh": mesh.name, "kind": ep.kind, "expect": ep.expect,
-                                         "status": r.status_code, "code": code,
-                                         "ok": code == ep.expect})  # fmt: skip
+                        refusals.append(
+                            {
+                                "mesh": mesh.name,
+                                "kind": ep.kind,
+                                "expect": ep.expect,
+                                "status": r.status_code,
+                                "code": code,
+                                "ok": code == ep.expect,
+                            }
+                        )
                         if r.status_code == 202:
                             _wait_job(http, r.json()["id"])
                         continue
                     if r.status_code != 202:
-                        row = {"mesh": mesh.name, "episode": ep.index, "kind": ep.kind,
-                               "refused": r.json().get("code"), "success": False}  # fmt: skip
-                        refusals.append({"mesh": mesh.name, "kind": ep.kind, "expect": None,
-                                         "status": r.status_code, "code": r.json().get("code"),
-                                         "ok": False, "detail": r.json().get("detail")})
+                        row = {
+                            "mesh": mesh.name,
+                            "episode": ep.index,
+                            "kind": ep.kind,
+                            "refused": r.json().get("code"),
+                            "success": False,
+                        }
+                        refusals.append(
+                            {
+                                "mesh": mesh.name,
+                                "kind": ep.kind,
+                                "expect": None,
+                                "status": r.status_code,
+                                "code": r.json().get("code"),
+                                "ok": False,
+                                "detail": r.json().get("detail"),
+                            }
+                        )
                         log(f"  {ep.kind} #{ep.index} refused: {r.json().get('detail')}")
                         mesh_rows.append(row)
                         continue
                     rec = _wait_job(http, r.json()["id"])
                     if rec["status"] != "succeeded":
-                        mesh_rows.append({"mesh": mesh.name, "episode": ep.index,
-                                          "kind": ep.kind, "failed": rec.get("error"),
-                                          "success": False})  # fmt: skip
+                        mesh_rows.append(
+                            {
+                                "mesh": mesh.name,
+                                "episode": ep.index,
+                                "kind": ep.kind,
+                                "failed": rec.get("error"),
+                                "success": False,
+                            }
+                        )
                         continue
                     jid = r.json()["id"]
                     motion = http.get(f"/v1/jobs/{jid}/motion.json").json()
                     glb = http.get(f"/v1/jobs/{jid}/motion.glb").content
                     m = measure(env, motion, glb, feet)
-                    mesh_rows.append({"mesh": mesh.name, "episode": ep.index, "kind": ep.kind,
-                                      **{k2: (round(v, 4) if isinstance(v, float) else v)
-                                         for k2, v in m.items()}})  # fmt: skip
-                    log(f"  {ep.kind} #{ep.index}: goal {m['goal_m']:.3f} pen "
+                    first = not any(r.get("success") for r in mesh_rows)
+                    if figures is not None and (not m["success"] or first):
+                        from bench.reach_figure import reach_figure
+
+                        tag = "ok" if m["success"] else "fail"
+                        reach_figure(
+                            glb,
+                            np.asarray(scene.vertices),
+                            np.asarray(scene.faces),
+                            np.asarray(ep.goal),
+                            figures / f"{mesh.name}-{ep.index:02d}-{ep.kind}-{tag}.png",
+                            title=f"{mesh.name} #{ep.index} "
+                            f"({ep.kind}): goal {100 * m['goal_m']:.1f} cm, penetration "
+                            f"{100 * m['penetration_m']:.1f} cm, no-support "
+                            f"{100 * m['unsupported']:.0f} %",
+                        )
+                    mesh_rows.append(
+                        {
+                            "mesh": mesh.name,
+                            "episode": ep.index,
+                            "kind": ep.kind,
+                            **{
+                                k2: (round(v, 4) if isinstance(v, float) else v)
+                                for k2, v in m.items()
+                            },
+                        }
+                    )
+                    log(
+                        f"  {ep.kind} #{ep.index}: goal {m['goal_m']:.3f} pen "
                         f"{m['penetration_m']:.3f} below {m['below_floor_m']:.3f} nosup "
-                        f"{m['unsupported']:.2f} {'ok' if m['success'] else 'FAIL'}")  # fmt: skip
+                        f"{m['unsupported']:.2f} {'ok' if m['success'] else 'FAIL'}"
+                    )
                 measured = [r for r in mesh_rows if "goal_m" in r]
-                per_mesh[mesh.name] = {**summarize(measured),
-                                       "accepted": len(measured),
-                                       "feasible": sum(1 for e in eps if e.expect is None)}
+                per_mesh[mesh.name] = {
+                    **summarize(measured),
+                    "accepted": len(measured),
+                    "feasible": sum(1 for e in eps if e.expect is None),
+                }
                 per_mesh[mesh.name]["success"] = round(
-                    sum(r["success"] for r in mesh_rows) / max(1, len(mesh_rows)), 3)
+                    sum(r["success"] for r in mesh_rows) / max(1, len(mesh_rows)), 3
+                )
                 rows += mesh_rows
         finally:
             svc.close()
@@ -286,35 +394,48 @@ def run_real_bench(seed: int = 0, only: tuple[str, ...] = (), threads: int = 2,
     overall["feasible"] = len(rows)
     overall["accepted"] = len(measured)
     return {
-        "overall": overall, "per_mesh": per_mesh,
-        "refusals": {"infeasible": [r for r in refusals if r["expect"] is not None],
-                     "feasible_refused": [r for r in refusals if r["expect"] is None]},
-        "captured": captured_reference(), "targets": TARGETS, "rows": rows,
-        "seconds": round(time.perf_counter() - t_all, 1), "seed": seed, "threads": threads,
-    }  # fmt: skip
+        "overall": overall,
+        "per_mesh": per_mesh,
+        "refusals": {
+            "infeasible": [r for r in refusals if r["expect"] is not None],
+            "feasible_refused": [r for r in refusals if r["expect"] is None],
+        },
+        "captured": captured_reference(),
+        "targets": TARGETS,
+        "rows": rows,
+        "seconds": round(time.perf_counter() - t_all, 1),
+        "seed": seed,
+        "threads": threads,
+    }
 
 
 def table(res: dict) -> str:
     """The README table (markdown)."""
-    head = ("| scene | episodes | success | median goal | collision frames | worst below floor "
-            "| no-support frames | foot skating | accel. m/s² | wrist path ratio | s |")
+    head = (
+        "| scene | episodes | success | median goal | collision frames | worst below floor "
+        "| no-support frames | foot skating | accel. m/s² | wrist path ratio | s |"
+    )
     lines = [head, "|" + "---|" * 11]
 
     def row(name: str, r: dict) -> str:
-        return (f"| {name} | {r.get('feasible', r['episodes'])} | {r['success']:.2f} | "
-                f"{100 * r['median_goal_m']:.1f} cm | {100 * r['collision_frame_ratio']:.1f} % | "
-                f"{100 * r['worst_below_floor_m']:.1f} cm | "
-                f"{100 * r['unsupported_frame_ratio']:.1f} % | {r['foot_skating']:.3f} | "
-                f"{r['accel_mps2']:.1f} | {r['path_ratio']:.2f} | {r['seconds']:.2f} |")
+        return (
+            f"| {name} | {r.get('feasible', r['episodes'])} | {r['success']:.2f} | "
+            f"{100 * r['median_goal_m']:.1f} cm | {100 * r['collision_frame_ratio']:.1f} % | "
+            f"{100 * r['worst_below_floor_m']:.1f} cm | "
+            f"{100 * r['unsupported_frame_ratio']:.1f} % | {r['foot_skating']:.3f} | "
+            f"{r['accel_mps2']:.1f} | {r['path_ratio']:.2f} | {r['seconds']:.2f} |"
+        )
 
     for name, r in res["per_mesh"].items():
         if r.get("episodes"):
             lines.append(row(name, r))
     lines.append(row("**all**", res["overall"]))
     for name, c in res["captured"].items():
-        lines.append(f"| {name} | {c['windows']} windows | | | | "
-                     f"{100 * c['below_floor_m']:.1f} cm | {100 * c['unsupported']:.1f} % | "
-                     f"{c['skating']:.3f} | {c['accel_mps2']:.1f} | | |")
+        lines.append(
+            f"| {name} | {c['windows']} windows | | | | "
+            f"{100 * c['below_floor_m']:.1f} cm | {100 * c['unsupported']:.1f} % | "
+            f"{c['skating']:.3f} | {c['accel_mps2']:.1f} | | |"
+        )
     return "\n".join(lines)
 
 

@@ -38,29 +38,65 @@ class RealMesh:
 
 
 MESHES = (
-    RealMesh("adept_kitchen", ("adept_kitchen/adept_kitchen_assembled_visual_yup.glb",),
-             episodes=12, infeasible=("inside_obstacle", "too_far")),
-    RealMesh("furnished_living_room",
-             ("drake_furnished_living_room_composite/furnished_living_room_geometry_yup.glb",),
-             episodes=12, infeasible=("start_inside",)),
-    RealMesh("wooden_bookshelf", ("polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn_1k.gltf",
-                                  "polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn.bin"),
-             episodes=10),
-    RealMesh("wooden_table", ("polyhaven_wooden_table_02/wooden_table_02_1k.gltf",
-                              "polyhaven_wooden_table_02/wooden_table_02.bin"), episodes=10),
-    RealMesh("habitat_fridge", ("habitat_fridge/fridge_assembled_closed_yup.glb",), episodes=10,
-             infeasible=("inside_obstacle",)),
-    RealMesh("painted_cabinet", ("polyhaven_painted_wooden_cabinet/painted_wooden_cabinet_1k.gltf",
-                                 "polyhaven_painted_wooden_cabinet/painted_wooden_cabinet.bin"),
-             episodes=8),
-    RealMesh("painted_cabinet_02",
-             ("polyhaven_painted_wooden_cabinet_02/painted_wooden_cabinet_02_1k.gltf",
-              "polyhaven_painted_wooden_cabinet_02/painted_wooden_cabinet_02.bin"),
-             episodes=8, infeasible=("above_reach",)),
+    RealMesh(
+        "adept_kitchen",
+        ("adept_kitchen/adept_kitchen_assembled_visual_yup.glb",),
+        episodes=12,
+        infeasible=("inside_obstacle", "too_far"),
+    ),
+    RealMesh(
+        "furnished_living_room",
+        ("drake_furnished_living_room_composite/furnished_living_room_geometry_yup.glb",),
+        episodes=12,
+        infeasible=("start_inside",),
+    ),
+    RealMesh(
+        "wooden_bookshelf",
+        (
+            "polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn_1k.gltf",
+            "polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn.bin",
+        ),
+        episodes=10,
+    ),
+    RealMesh(
+        "wooden_table",
+        (
+            "polyhaven_wooden_table_02/wooden_table_02_1k.gltf",
+            "polyhaven_wooden_table_02/wooden_table_02.bin",
+        ),
+        episodes=10,
+    ),
+    RealMesh(
+        "habitat_fridge",
+        ("habitat_fridge/fridge_assembled_closed_yup.glb",),
+        episodes=10,
+        infeasible=("inside_obstacle",),
+    ),
+    RealMesh(
+        "painted_cabinet",
+        (
+            "polyhaven_painted_wooden_cabinet/painted_wooden_cabinet_1k.gltf",
+            "polyhaven_painted_wooden_cabinet/painted_wooden_cabinet.bin",
+        ),
+        episodes=8,
+    ),
+    RealMesh(
+        "painted_cabinet_02",
+        (
+            "polyhaven_painted_wooden_cabinet_02/painted_wooden_cabinet_02_1k.gltf",
+            "polyhaven_painted_wooden_cabinet_02/painted_wooden_cabinet_02.bin",
+        ),
+        episodes=8,
+        infeasible=("above_reach",),
+    ),
 )
 # infeasible kind -> the refusal code the service must answer with
-INFEASIBLE = {"inside_obstacle": "inside_obstacle", "above_reach": "too_high",
-              "start_inside": "inside_obstacle", "too_far": "too_far"}  # fmt: skip
+INFEASIBLE = {
+    "inside_obstacle": "inside_obstacle",
+    "above_reach": "too_high",
+    "start_inside": "inside_obstacle",
+    "too_far": "too_far",
+}
 
 
 @dataclass
@@ -76,10 +112,14 @@ class Episode:
     info: dict = field(default_factory=dict)
 
     def request(self, scene_id: str, seed: int = 0) -> dict:
-        return {"scene_id": scene_id, "task": "reach",
-                "start": {"position": self.start, "facing_deg": self.facing_deg},
-                "goals": [{"joint": "right_wrist", "position": self.goal}],
-                "frames": self.frames, "seed": seed}  # fmt: skip
+        return {
+            "scene_id": scene_id,
+            "task": "reach",
+            "start": {"position": self.start, "facing_deg": self.facing_deg},
+            "goals": [{"joint": "right_wrist", "position": self.goal}],
+            "frames": self.frames,
+            "seed": seed,
+        }
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -89,8 +129,9 @@ def _free(env: SceneEnvironment, pts: np.ndarray) -> np.ndarray:
     return exact_sdf(env, np.asarray(pts, dtype=np.float64).reshape(-1, 3))
 
 
-def _columns_free(env: SceneEnvironment, xz: np.ndarray, floor: float,
-                  radius: float = BODY_RADIUS_M) -> np.ndarray:  # fmt: skip
+def _columns_free(
+    env: SceneEnvironment, xz: np.ndarray, floor: float, radius: float = BODY_RADIUS_M
+) -> np.ndarray:
     """(C,) for candidate floor spots xz (C, 2): a clear standing column, the exact SDF >=
     radius from 0.3 m up to 1.7 m (the floor itself is not an obstacle there)."""
     ys = floor + np.linspace(0.3, 1.7, 8)
@@ -99,57 +140,73 @@ def _columns_free(env: SceneEnvironment, xz: np.ndarray, floor: float,
     return (_free(env, pts).reshape(c, 8) >= radius).all(1)
 
 
-def _ring(center: np.ndarray, r: tuple[float, float], n: int,
-          rng: np.random.Generator) -> np.ndarray:  # fmt: skip
+def _ring(
+    center: np.ndarray, r: tuple[float, float], n: int, rng: np.random.Generator
+) -> np.ndarray:
     a, d = rng.uniform(0, 2 * np.pi, n), rng.uniform(*r, n)
     return np.stack([center[0] + d * np.cos(a), center[2] + d * np.sin(a)], -1)
 
 
-def _standing_spot(env: SceneEnvironment, goal: np.ndarray, floor: float,
-                   rng: np.random.Generator) -> bool:  # fmt: skip
-    return bool(_columns_free(env, _ring(goal, (0.25, STAND_REACH_M), 40, rng), floor,
-                              0.18).any())  # fmt: skip
+def _standing_spot(
+    env: SceneEnvironment, goal: np.ndarray, floor: float, rng: np.random.Generator
+) -> bool:
+    return bool(_columns_free(env, _ring(goal, (0.25, STAND_REACH_M), 40, rng), floor, 0.18).any())
 
 
-def _top_goal(scene: Scene, rng: np.random.Generator) -> np.ndarray | None:
+def _top_goals(scene: Scene, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Up to n goals 5-10 cm above horizontal tops under random vertical rays (K, 3)."""
     lo, hi = np.asarray(scene.meta["bounds"])
     floor = scene.floor.y
-    x, z = rng.uniform(lo[0], hi[0]), rng.uniform(lo[2], hi[2])
-    origin = np.array([[x, floor + GOAL_HEIGHTS_M[1] - 0.05, z]])
-    locs, _, tri = scene.mesh.ray.intersects_location(origin, np.array([[0.0, -1.0, 0.0]]))
-    if len(locs) == 0:
-        return None
-    k = int(np.argmax(locs[:, 1]))  # the highest surface under the ray, below the cap
-    if scene.mesh.face_normals[tri[k]][1] < 0.9:
-        return None
-    return locs[k] + np.array([0.0, rng.uniform(0.05, 0.10), 0.0])
+    origins = np.stack(
+        [
+            rng.uniform(lo[0], hi[0], n),
+            np.full(n, floor + GOAL_HEIGHTS_M[1] - 0.05),
+            rng.uniform(lo[2], hi[2], n),
+        ],
+        -1,
+    )
+    dirs = np.tile([0.0, -1.0, 0.0], (n, 1))
+    locs, ray, tri = scene.mesh.ray.intersects_location(origins, dirs)
+    out = []
+    for r in np.unique(ray):
+        k = np.flatnonzero(ray == r)
+        k = k[np.argmax(locs[k, 1])]  # the highest surface under the ray, below the cap
+        if scene.mesh.face_normals[tri[k]][1] >= 0.9:
+            out.append(locs[k] + np.array([0.0, rng.uniform(0.05, 0.10), 0.0]))
+    return np.array(out).reshape(-1, 3)
 
 
-def _front_goal(scene: Scene, rng: np.random.Generator) -> np.ndarray | None:
+def _front_goals(scene: Scene, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Up to n goals 5-10 cm in front of vertical faces hit by horizontal rays (K, 3)."""
     lo, hi = np.asarray(scene.meta["bounds"])
     c = 0.5 * (lo + hi)
-    y = scene.floor.y + rng.uniform(*GOAL_HEIGHTS_M)
-    a = rng.uniform(0, 2 * np.pi)
-    d = np.array([math.cos(a), 0.0, math.sin(a)])
-    side = np.array([-d[2], 0.0, d[0]])
+    a = rng.uniform(0, 2 * np.pi, n)
+    d = np.stack([np.cos(a), np.zeros(n), np.sin(a)], -1)
+    side = np.stack([-d[:, 2], np.zeros(n), d[:, 0]], -1)
     span = 0.5 * float(np.linalg.norm((hi - lo)[[0, 2]]))
-    origin = c - d * (span + 1.0) + side * rng.uniform(-0.6, 0.6) * span
-    origin[1] = y
-    locs, _, tri = scene.mesh.ray.intersects_location(origin[None], d[None])
-    if len(locs) == 0:
-        return None
-    k = int(np.argmin(np.linalg.norm(locs - origin, axis=1)))  # the first surface hit
-    n = scene.mesh.face_normals[tri[k]]
-    if abs(n[1]) > 0.3:
-        return None
-    n_h = np.array([n[0], 0.0, n[2]]) / max(1e-9, math.hypot(n[0], n[2]))
-    if n_h @ d > 0:  # a face seen from behind: the outward normal points away from the ray
-        n_h = -n_h
-    return locs[k] + n_h * rng.uniform(0.05, 0.10)
+    if scene.floor.kind == "mesh":  # a room: cast from inside it, at the furniture and walls
+        origins = rng.uniform(lo + 0.3, hi - 0.3, (n, 3))
+    else:  # furniture on an open floor: cast from outside, at it
+        origins = c - d * (span + 1.0) + side * (rng.uniform(-0.6, 0.6, n) * span)[:, None]
+    origins[:, 1] = scene.floor.y + rng.uniform(*GOAL_HEIGHTS_M, n)
+    locs, ray, tri = scene.mesh.ray.intersects_location(origins, d)
+    out = []
+    for r in np.unique(ray):
+        k = np.flatnonzero(ray == r)
+        k = k[np.argmin(np.linalg.norm(locs[k] - origins[r], axis=1))]  # the first hit
+        nrm = scene.mesh.face_normals[tri[k]]
+        if abs(nrm[1]) > 0.3:
+            continue
+        n_h = np.array([nrm[0], 0.0, nrm[2]]) / max(1e-9, math.hypot(nrm[0], nrm[2]))
+        if n_h @ d[r] > 0:  # a face seen from behind: the outward side faces the ray
+            n_h = -n_h
+        out.append(locs[k] + n_h * rng.uniform(0.05, 0.10))
+    return np.array(out).reshape(-1, 3)
 
 
-def _start_for(env: SceneEnvironment, goal: np.ndarray, floor: float,
-               rng: np.random.Generator) -> tuple[list[float], float] | None:  # fmt: skip
+def _start_for(
+    env: SceneEnvironment, goal: np.ndarray, floor: float, rng: np.random.Generator
+) -> tuple[list[float], float] | None:
     cand = _ring(goal, START_DISTANCE_M, 60, rng)
     ok = np.flatnonzero(_columns_free(env, cand, floor))
     if len(ok) == 0:
@@ -158,30 +215,51 @@ def _start_for(env: SceneEnvironment, goal: np.ndarray, floor: float,
     return [round(float(x), 3), round(float(z), 3)], round(float(rng.uniform(-180, 180)), 1)
 
 
+def _usable(env: SceneEnvironment, goals: np.ndarray, floor: float) -> np.ndarray:
+    """Goals in the height range with free space around them (exact SDF), one batched call."""
+    if len(goals) == 0:
+        return goals
+    h = goals[:, 1] - floor
+    goals = goals[(h >= GOAL_HEIGHTS_M[0]) & (h <= GOAL_HEIGHTS_M[1])]
+    if len(goals) == 0:
+        return goals
+    return goals[_free(env, goals) >= GOAL_CLEARANCE_M]
+
+
 def feasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode]:
     env = SceneEnvironment(scene)
     rng = np.random.default_rng(seed)
     floor = scene.floor.y
     out: list[Episode] = []
-    tries = 0
-    while len(out) < mesh.episodes and tries < 4000:
-        tries += 1
-        kind = "top" if len(out) % 2 == 0 else "front"
-        goal = _top_goal(scene, rng) if kind == "top" else _front_goal(scene, rng)
-        if goal is None:
-            continue
-        h = goal[1] - floor
-        if not GOAL_HEIGHTS_M[0] <= h <= GOAL_HEIGHTS_M[1]:
-            continue
-        if _free(env, goal[None])[0] < GOAL_CLEARANCE_M or not _standing_spot(env, goal, floor,
-                                                                             rng):  # fmt: skip
-            continue
-        start = _start_for(env, goal, floor, rng)
-        if start is None:
-            continue
-        goal_r = [round(float(v), 4) for v in goal]
-        out.append(Episode(mesh.name, len(out), kind, start[0], start[1], goal_r,
-                           info={"height_m": round(float(h), 3)}))
+    for _ in range(20):  # rounds of batched candidates
+        for kind in ("top", "front"):
+            want = (mesh.episodes + (kind == "top")) // 2 - sum(e.kind == kind for e in out)
+            if want <= 0:
+                continue
+            cands = (_top_goals if kind == "top" else _front_goals)(scene, 200, rng)
+            for goal in _usable(env, cands, floor)[: 4 * want]:
+                if want <= 0:
+                    break
+                if not _standing_spot(env, goal, floor, rng):
+                    continue
+                start = _start_for(env, goal, floor, rng)
+                if start is None:
+                    continue
+                goal_r = [round(float(v), 4) for v in goal]
+                out.append(
+                    Episode(
+                        mesh.name,
+                        len(out),
+                        kind,
+                        start[0],
+                        start[1],
+                        goal_r,
+                        info={"height_m": round(float(goal[1] - floor), 3)},
+                    )
+                )
+                want -= 1
+        if len(out) >= mesh.episodes:
+            break
     return out
 
 
@@ -191,25 +269,34 @@ def infeasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode
     lo, hi = np.asarray(scene.meta["bounds"])
     floor = scene.floor.y
     out: list[Episode] = []
+    pts = rng.uniform(lo, hi, (800, 3))
+    pts[:, 1] = floor + rng.uniform(0.5, 1.2, len(pts))
+    inside = list(pts[_free(env, pts) < -0.05])  # well inside an obstacle
     for kind in mesh.infeasible:
         ep = None
-        for _ in range(2000):
+        for _ in range(200):
             if kind in ("inside_obstacle", "start_inside"):
-                p = rng.uniform(lo, hi)
-                p[1] = floor + rng.uniform(0.5, 1.2)
-                if _free(env, p[None])[0] > -0.05:  # well inside
-                    continue
+                if not inside:
+                    break
+                p = inside.pop()
                 if kind == "inside_obstacle":
                     s = _start_for(env, p, floor, rng)
                     if s is not None:
-                        ep = Episode(mesh.name, 100 + len(out), kind, s[0], s[1],
-                                     p.round(4).tolist())  # fmt: skip
+                        ep = Episode(
+                            mesh.name, 100 + len(out), kind, s[0], s[1], p.round(4).tolist()
+                        )
                 else:
-                    g = _top_goal(scene, rng)
-                    if g is not None and GOAL_HEIGHTS_M[0] <= g[1] - floor <= GOAL_HEIGHTS_M[1]:
-                        ep = Episode(mesh.name, 100 + len(out), kind,
-                                     [round(float(p[0]), 3), round(float(p[2]), 3)], 0.0,
-                                     g.round(4).tolist())  # fmt: skip
+                    tops = _usable(env, _top_goals(scene, 50, rng), floor)
+                    g = tops[0] if len(tops) else None
+                    if g is not None:
+                        ep = Episode(
+                            mesh.name,
+                            100 + len(out),
+                            kind,
+                            [round(float(p[0]), 3), round(float(p[2]), 3)],
+                            0.0,
+                            g.round(4).tolist(),
+                        )
             elif kind == "above_reach":
                 x, z = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[2] + hi[2])
                 g = np.array([x, hi[1] + 0.08, z])
@@ -217,15 +304,22 @@ def infeasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode
                 if s is not None:
                     ep = Episode(mesh.name, 100 + len(out), kind, s[0], s[1], g.round(4).tolist())
             elif kind == "too_far":
-                g = _top_goal(scene, rng)
-                if g is None or not GOAL_HEIGHTS_M[0] <= g[1] - floor <= GOAL_HEIGHTS_M[1]:
+                tops = _usable(env, _top_goals(scene, 50, rng), floor)
+                if len(tops) == 0:
                     continue
+                g = tops[0]
                 a = rng.uniform(0, 2 * np.pi)
                 x, z = g[0] + 3.5 * math.cos(a), g[2] + 3.5 * math.sin(a)
                 if _columns_free(env, np.array([[x, z]]), floor)[0]:
-                    ep = Episode(mesh.name, 100 + len(out), kind,
-                                 [round(float(x), 3), round(float(z), 3)], 0.0,
-                                 g.round(4).tolist(), frames=30)  # fmt: skip
+                    ep = Episode(
+                        mesh.name,
+                        100 + len(out),
+                        kind,
+                        [round(float(x), 3), round(float(z), 3)],
+                        0.0,
+                        g.round(4).tolist(),
+                        frames=30,
+                    )
             if ep is not None:
                 break
         if ep is not None:

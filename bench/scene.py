@@ -34,20 +34,32 @@ class BenchMesh:
 
 
 MESHES = (
-    BenchMesh("drake_furnished_living_room",
-              ("drake_furnished_living_room_composite/furnished_living_room_geometry_yup.glb",)),
-    BenchMesh("drake_living_room_shell", ("drake_living_room_shell/living_room.gltf",
-                                          "drake_living_room_shell/curtain_open.gltf")),
+    BenchMesh(
+        "drake_furnished_living_room",
+        ("drake_furnished_living_room_composite/furnished_living_room_geometry_yup.glb",),
+    ),
+    BenchMesh(
+        "drake_living_room_shell",
+        ("drake_living_room_shell/living_room.gltf", "drake_living_room_shell/curtain_open.gltf"),
+    ),
     BenchMesh("polyhaven_sofa_03", ("polyhaven_sofa_03/sofa_03_1k.gltf",)),
     BenchMesh("polyhaven_wooden_table_02", ("polyhaven_wooden_table_02/wooden_table_02_1k.gltf",)),
-    BenchMesh("polyhaven_wooden_bookshelf_worn",
-              ("polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn_1k.gltf",)),
-    BenchMesh("polyhaven_painted_wooden_cabinet",
-              ("polyhaven_painted_wooden_cabinet/painted_wooden_cabinet_1k.gltf",)),
-    BenchMesh("polyhaven_painted_wooden_cabinet_02",
-              ("polyhaven_painted_wooden_cabinet_02/painted_wooden_cabinet_02_1k.gltf",)),
-    BenchMesh("polyhaven_painted_wooden_stool",
-              ("polyhaven_painted_wooden_stool/painted_wooden_stool_1k.gltf",)),
+    BenchMesh(
+        "polyhaven_wooden_bookshelf_worn",
+        ("polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn_1k.gltf",),
+    ),
+    BenchMesh(
+        "polyhaven_painted_wooden_cabinet",
+        ("polyhaven_painted_wooden_cabinet/painted_wooden_cabinet_1k.gltf",),
+    ),
+    BenchMesh(
+        "polyhaven_painted_wooden_cabinet_02",
+        ("polyhaven_painted_wooden_cabinet_02/painted_wooden_cabinet_02_1k.gltf",),
+    ),
+    BenchMesh(
+        "polyhaven_painted_wooden_stool",
+        ("polyhaven_painted_wooden_stool/painted_wooden_stool_1k.gltf",),
+    ),
     BenchMesh("adept_kitchen", ("adept_kitchen/adept_kitchen_assembled_visual_yup.glb",)),
     BenchMesh("habitat_fridge", ("habitat_fridge/fridge_assembled_closed_yup.glb",)),
     BenchMesh("habitat_chair", ("habitat_chair/chair.glb",)),
@@ -57,7 +69,9 @@ MESHES = (
 )
 
 TARGETS = {
-    "furnished_room_ingest_s": 10.0, "cache_hit_s": 0.050, "astar_6m_s": 0.200,
+    "furnished_room_ingest_s": 10.0,
+    "cache_hit_s": 0.050,
+    "astar_6m_s": 0.200,
     "sdf_100k_grad_s": 0.020,
 }
 
@@ -120,10 +134,16 @@ def bench_mesh(item: BenchMesh, scenes_dir: Path, config: SceneConfig, png_dir: 
         row["second_call_hit"] = hit
         meta = scene.meta
         row.update(
-            refused=False, key=scene.key, triangles=meta["triangles"],
-            grid_shape=meta["grid"]["shape"], voxel_m=meta["grid"]["voxel"],
-            voxel_coarsened=meta["grid"]["voxel_coarsened"], floor=meta["floor"],
-            parts=meta["parts"], accuracy=meta["accuracy"], timings=meta["timings"],
+            refused=False,
+            key=scene.key,
+            triangles=meta["triangles"],
+            grid_shape=meta["grid"]["shape"],
+            voxel_m=meta["grid"]["voxel"],
+            voxel_coarsened=meta["grid"]["voxel_coarsened"],
+            floor=meta["floor"],
+            parts=meta["parts"],
+            accuracy=meta["accuracy"],
+            timings=meta["timings"],
             walkable_fraction=float(scene.walkable().walkable.mean()),
         )
         row["sdf_100k_grad_s"] = sdf_query_seconds(scene)
@@ -135,9 +155,12 @@ def bench_mesh(item: BenchMesh, scenes_dir: Path, config: SceneConfig, png_dir: 
             try:
                 path = scene.end_effector_path(a + hand, b + hand, 120)
                 row["astar"] = {
-                    "start": (a + hand).round(2).tolist(), "goal": (b + hand).round(2).tolist(),
-                    "straight_m": float(np.linalg.norm(b - a)), "length_m": path.length_m,
-                    "seconds": path.seconds, "expanded": path.expanded,
+                    "start": (a + hand).round(2).tolist(),
+                    "goal": (b + hand).round(2).tolist(),
+                    "straight_m": float(np.linalg.norm(b - a)),
+                    "length_m": path.length_m,
+                    "seconds": path.seconds,
+                    "expanded": path.expanded,
                     "min_clearance_m": path.min_clearance_m,
                 }
                 t = time.perf_counter()
@@ -152,15 +175,19 @@ def bench_mesh(item: BenchMesh, scenes_dir: Path, config: SceneConfig, png_dir: 
             except SceneError as exc:
                 row["root_path"] = {"error": exc.to_dict()}
         if png_dir is not None:
-            out = render_scene_png(scene.grid, scene.walkable(), png_dir / f"{item.name}.png",
-                                   item.name, route=route)
+            out = render_scene_png(
+                scene.grid, scene.walkable(), png_dir / f"{item.name}.png", item.name, route=route
+            )
             row["png"] = str(out)
     return row
 
 
 def run_bench(
-    scenes_dir: Path, config: SceneConfig, png_dir: Path | None,
-    only: list[str] | None = None, progress: Callable[[str], None] | None = None,
+    scenes_dir: Path,
+    config: SceneConfig,
+    png_dir: Path | None,
+    only: list[str] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> dict:
     rows = []
     for item in MESHES:
@@ -169,21 +196,30 @@ def run_bench(
         if progress:
             progress(item.name)
         rows.append(bench_mesh(item, scenes_dir, config, png_dir))
-    return {"scenes": rows, "targets": TARGETS, "config": config.model_dump(),
-            "torch_threads": torch.get_num_threads()}
+    return {
+        "scenes": rows,
+        "targets": TARGETS,
+        "config": config.model_dump(),
+        "torch_threads": torch.get_num_threads(),
+    }
 
 
 def markdown_table(result: dict) -> str:
-    head = ("| scene | tris | ingest s | hit ms | grid (voxel) | SDF rms / max mm | "
-            "A* ms (m) | 100k q+grad ms | floor |")
+    head = (
+        "| scene | tris | ingest s | hit ms | grid (voxel) | SDF rms / max mm | "
+        "A* ms (m) | 100k q+grad ms | floor |"
+    )
     lines = [head, "|" + "---|" * 9]
     for r in result["scenes"]:
         if r["refused"]:
             lines.append(f"| {r['name']} | | refused: {r['error']['code']} | | | | | | |")
             continue
         acc, a = r["accuracy"], r.get("astar", {})
-        astar = (f"{a['seconds'] * 1e3:.0f} ({a['straight_m']:.1f})" if "seconds" in a
-                 else a.get("error", {}).get("reason", "-"))
+        astar = (
+            f"{a['seconds'] * 1e3:.0f} ({a['straight_m']:.1f})"
+            if "seconds" in a
+            else a.get("error", {}).get("reason", "-")
+        )
         vox = f"{r['voxel_m'] * 100:.1f} cm" + (" auto" if r["voxel_coarsened"] else "")
         lines.append(
             f"| {r['name']} | {r['triangles']:,} | {r['ingest_s']:.2f} | "

@@ -50,8 +50,13 @@ def render_scene_png(
     fig.colorbar(im, ax=axes[0, :], shrink=0.8, label="signed distance (m)")
     shown = np.where(walk.walkable, 2, np.where(walk.support, 1, 0))
     ax = axes[1, 1]
-    ax.imshow(shown.T, extent=ext_xz, cmap=ListedColormap(["black", "0.6", "#9be39b"]),
-              vmin=-0.5, vmax=2.5)
+    ax.imshow(
+        shown.T,
+        extent=ext_xz,
+        cmap=ListedColormap(["black", "0.6", "#9be39b"]),
+        vmin=-0.5,
+        vmax=2.5,
+    )
     if route is not None:
         ax.plot(route[:, 0], route[:, 2], color="tab:orange", lw=2)
         ax.plot(route[[0, -1], 0], route[[0, -1], 2], "o", color="tab:orange")

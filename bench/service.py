@@ -39,8 +39,12 @@ import redis
 from models.settings import PROJECT_ROOT, get_settings
 
 ROOM = ("habitat_simple_room", "simple_room.glb", "z")
-JOB = {"task": "reach", "start": {"position": [-2.5, -2.0], "facing_deg": 0},
-       "goals": [{"joint": "right_wrist", "position": [-2.3, 1.1, -1.4]}], "seed": 0}
+JOB = {
+    "task": "reach",
+    "start": {"position": [-2.5, -2.0], "facing_deg": 0},
+    "goals": [{"joint": "right_wrist", "position": [-2.3, 1.1, -1.4]}],
+    "seed": 0,
+}
 TARGETS = {"queue_overhead_ms": 50.0, "status_p99_ms": 20.0, "two_worker_speedup": 1.8}
 
 
@@ -60,16 +64,26 @@ def _pct(values: list[float], q: float) -> float:
 
 def _summary_ms(values_s: list[float]) -> dict[str, float]:
     ms = [v * 1000 for v in values_s]
-    return {"n": len(ms), "p50": round(_pct(ms, 50), 2), "p95": round(_pct(ms, 95), 2),
-            "p99": round(_pct(ms, 99), 2), "max": round(max(ms), 2) if ms else float("nan"),
-            "mean": round(statistics.fmean(ms), 2) if ms else float("nan")}
+    return {
+        "n": len(ms),
+        "p50": round(_pct(ms, 50), 2),
+        "p95": round(_pct(ms, 95), 2),
+        "p99": round(_pct(ms, 99), 2),
+        "max": round(max(ms), 2) if ms else float("nan"),
+        "mean": round(statistics.fmean(ms), 2) if ms else float("nan"),
+    }
 
 
 class Deployment:
     """redis-server + API + workers as child processes; everything is stopped on exit."""
 
-    def __init__(self, log: Callable[[str], None], pipeline_loader: str | None,
-                 torch_threads: int, redis_url: str | None) -> None:
+    def __init__(
+        self,
+        log: Callable[[str], None],
+        pipeline_loader: str | None,
+        torch_threads: int,
+        redis_url: str | None,
+    ) -> None:
         self.log = log
         self.tmp = Path(tempfile.mkdtemp(prefix="goalmotion-bench-"))
         self.procs: list[subprocess.Popen] = []
@@ -81,9 +95,22 @@ class Deployment:
                 raise RuntimeError("bench service needs redis-server on PATH or REDIS_URL")
             port = _free_port()
             self.redis_proc = subprocess.Popen(
-                ["redis-server", "--port", str(port), "--bind", "127.0.0.1", "--save", "",
-                 "--appendonly", "no", "--dir", str(self.tmp)],
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                [
+                    "redis-server",
+                    "--port",
+                    str(port),
+                    "--bind",
+                    "127.0.0.1",
+                    "--save",
+                    "",
+                    "--appendonly",
+                    "no",
+                    "--dir",
+                    str(self.tmp),
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
             redis_url = f"redis://127.0.0.1:{port}/0"
         self.redis_url = redis_url
         self.r = redis.Redis.from_url(redis_url)
@@ -93,10 +120,15 @@ class Deployment:
                     break
             time.sleep(0.05)
         self.prefix, self.queue = tag, tag
-        self.env = {**os.environ, "REDIS_URL": redis_url, "GOALMOTION_KEY_PREFIX": tag,
-                    "GOALMOTION_QUEUE_NAME": tag, "GOALMOTION_TORCH_THREADS": str(torch_threads),
-                    "GOALMOTION_SCENE_CACHE_DIR": str(self.tmp / "scenes"),
-                    "PYTHONPATH": str(PROJECT_ROOT)}
+        self.env = {
+            **os.environ,
+            "REDIS_URL": redis_url,
+            "GOALMOTION_KEY_PREFIX": tag,
+            "GOALMOTION_QUEUE_NAME": tag,
+            "GOALMOTION_TORCH_THREADS": str(torch_threads),
+            "GOALMOTION_SCENE_CACHE_DIR": str(self.tmp / "scenes"),
+            "PYTHONPATH": str(PROJECT_ROOT),
+        }
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             self.env[var] = str(torch_threads)  # no native pool wider than the torch one
         if pipeline_loader:
@@ -106,8 +138,13 @@ class Deployment:
 
     def _spawn(self, args: list[str], name: str) -> subprocess.Popen:
         out = (self.tmp / f"{name}.log").open("w")
-        p = subprocess.Popen([sys.executable, "-m", "cli.serve", *args], env=self.env,
-                             cwd=PROJECT_ROOT, stdout=out, stderr=out)
+        p = subprocess.Popen(
+            [sys.executable, "-m", "cli.serve", *args],
+            env=self.env,
+            cwd=PROJECT_ROOT,
+            stdout=out,
+            stderr=out,
+        )
         self.procs.append(p)
         return p
 
@@ -116,8 +153,11 @@ class Deployment:
 
     def start_worker(self) -> None:
         i = len(self.workers)
-        self.workers.append(self._spawn(["worker", "--name", f"{self.queue}-w{i}",
-                                         "--log-level", "WARNING"], f"worker{i}"))
+        self.workers.append(
+            self._spawn(
+                ["worker", "--name", f"{self.queue}-w{i}", "--log-level", "WARNING"], f"worker{i}"
+            )
+        )
 
     def wait_workers(self, n: int, timeout: float = 300) -> None:
         from rq import Queue, Worker
@@ -202,11 +242,15 @@ def _throughput(dep: Deployment, http: httpx.Client, body: dict, n: int) -> dict
     cpu = sum(_cpu_seconds(p) for p in pids) - cpu0
     secs = [json.loads(r["seconds"])["total"] for r in done.values()]
     workers = sorted({r["worker"] for r in done.values()})
-    return {"jobs": n, "seconds": round(end - t0, 2),
-            "jobs_per_min": round(n / (end - t0) * 60, 2),
-            "job_seconds_p50": round(_pct(secs, 50), 3), "workers_used": len(workers),
-            "worker_cpu_s_per_job": round(cpu / n, 3),
-            "worker_cores_busy": round(cpu / (end - t0), 2)}
+    return {
+        "jobs": n,
+        "seconds": round(end - t0, 2),
+        "jobs_per_min": round(n / (end - t0) * 60, 2),
+        "job_seconds_p50": round(_pct(secs, 50), 3),
+        "workers_used": len(workers),
+        "worker_cpu_s_per_job": round(cpu / n, 3),
+        "worker_cores_busy": round(cpu / (end - t0), 2),
+    }
 
 
 async def _get(reader, writer, request: bytes) -> int:
@@ -224,8 +268,7 @@ async def _get(reader, writer, request: bytes) -> int:
     return status
 
 
-async def _poll(url: str, path: str, pollers: int, seconds: float,
-                interval: float | None) -> dict:
+async def _poll(url: str, path: str, pollers: int, seconds: float, interval: float | None) -> dict:
     host, port = url.removeprefix("http://").split(":")
     request = f"GET {path} HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
     lat: list[float] = []
@@ -260,9 +303,17 @@ async def _poll(url: str, path: str, pollers: int, seconds: float,
     await asyncio.gather(*(poller() for _ in range(pollers)))
     wall = time.monotonic() - t0
     out = _summary_ms(lat)
-    return {"pollers": pollers, "interval_s": interval, "seconds": round(wall, 2),
-            "requests": len(lat), "rps": round(len(lat) / wall, 1), "errors": errors,
-            "p50_ms": out["p50"], "p99_ms": out["p99"], "max_ms": out["max"]}
+    return {
+        "pollers": pollers,
+        "interval_s": interval,
+        "seconds": round(wall, 2),
+        "requests": len(lat),
+        "rps": round(len(lat) / wall, 1),
+        "errors": errors,
+        "p50_ms": out["p50"],
+        "p99_ms": out["p99"],
+        "max_ms": out["max"],
+    }
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -270,22 +321,30 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _run_poll(dep: Deployment, path: str, pollers: int, seconds: float,
-              interval: float | None) -> dict:
+def _run_poll(
+    dep: Deployment, path: str, pollers: int, seconds: float, interval: float | None
+) -> dict:
     import uvloop
 
     api = dep.procs[0].pid
     c0 = _cpu_seconds(api)
     out = uvloop.run(_poll(dep.url, path, pollers, seconds, interval))
-    out["api_cpu_ms_per_request"] = round((_cpu_seconds(api) - c0) / max(1, out["requests"])
-                                          * 1000, 3)
+    out["api_cpu_ms_per_request"] = round(
+        (_cpu_seconds(api) - c0) / max(1, out["requests"]) * 1000, 3
+    )
     return out
 
 
 def run_service_bench(
-    jobs: int = 6, latency_jobs: int = 6, pollers: int = 100, poll_seconds: float = 15.0,
-    poll_interval_s: float = 0.25, torch_threads: int = 1, pipeline_loader: str | None = None,
-    redis_url: str | None = None, log: Callable[[str], None] = lambda m: None,
+    jobs: int = 6,
+    latency_jobs: int = 6,
+    pollers: int = 100,
+    poll_seconds: float = 15.0,
+    poll_interval_s: float = 0.25,
+    torch_threads: int = 1,
+    pipeline_loader: str | None = None,
+    redis_url: str | None = None,
+    log: Callable[[str], None] = lambda m: None,
 ) -> dict:
     settings = get_settings()
     folder, name, up = ROOM
@@ -341,27 +400,40 @@ def run_service_bench(
     speedup = round(two["jobs_per_min"] / one["jobs_per_min"], 2)
     q = _summary_ms(overhead)
     result = {
-        "machine": {"cpus": os.cpu_count(), "loadavg_before": [round(x, 2) for x in load0],
-                    "loadavg_after": [round(x, 2) for x in os.getloadavg()],
-                    "torch_threads_per_worker": torch_threads,
-                    "pipeline": pipeline_loader or "models.pipeline:Pipeline.load"},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "loadavg_before": [round(x, 2) for x in load0],
+            "loadavg_after": [round(x, 2) for x in os.getloadavg()],
+            "torch_threads_per_worker": torch_threads,
+            "pipeline": pipeline_loader or "models.pipeline:Pipeline.load",
+        },
         "job": JOB,
-        "submit_to_start": {"queue_overhead_ms": q, "post_ms": _summary_ms(post),
-                            "submit_to_start_ms": _summary_ms(submit_to_start)},
-        "status_poll": paced, "status_poll_closed_loop": closed,
+        "submit_to_start": {
+            "queue_overhead_ms": q,
+            "post_ms": _summary_ms(post),
+            "submit_to_start_ms": _summary_ms(submit_to_start),
+        },
+        "status_poll": paced,
+        "status_poll_closed_loop": closed,
         "throughput": {"1_worker": one, "2_workers": two, "speedup": speedup},
         "targets": TARGETS,
-        "meets": {"queue_overhead_ms": q["p50"] <= TARGETS["queue_overhead_ms"],
-                  "status_p99_ms": paced["p99_ms"] <= TARGETS["status_p99_ms"],
-                  "two_worker_speedup": speedup >= TARGETS["two_worker_speedup"]},
+        "meets": {
+            "queue_overhead_ms": q["p50"] <= TARGETS["queue_overhead_ms"],
+            "status_p99_ms": paced["p99_ms"] <= TARGETS["status_p99_ms"],
+            "two_worker_speedup": speedup >= TARGETS["two_worker_speedup"],
+        },
     }
     result["rows"] = [
         {"metric": "queue overhead p50 / p95 ms", "value": f"{q['p50']} / {q['p95']}"},
         {"metric": "POST /v1/jobs p50 ms", "value": result["submit_to_start"]["post_ms"]["p50"]},
-        {"metric": f"status p50 / p99 ms ({pollers} pollers @ {poll_interval_s}s)",
-         "value": f"{paced['p50_ms']} / {paced['p99_ms']} ({paced['rps']} req/s)"},
-        {"metric": "status closed loop p50 / p99 ms",
-         "value": f"{closed['p50_ms']} / {closed['p99_ms']} ({closed['rps']} req/s)"},
+        {
+            "metric": f"status p50 / p99 ms ({pollers} pollers @ {poll_interval_s}s)",
+            "value": f"{paced['p50_ms']} / {paced['p99_ms']} ({paced['rps']} req/s)",
+        },
+        {
+            "metric": "status closed loop p50 / p99 ms",
+            "value": f"{closed['p50_ms']} / {closed['p99_ms']} ({closed['rps']} req/s)",
+        },
         {"metric": "jobs/min 1 worker", "value": one["jobs_per_min"]},
         {"metric": "jobs/min 2 workers", "value": two["jobs_per_min"]},
         {"metric": "speedup", "value": speedup},

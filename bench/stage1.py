@@ -37,44 +37,79 @@ SUCCESS_PEN_M = 0.04
 FAST = "full (DDIM-15, best-of-4)"  # the pipeline's default configuration
 CONFIGS = {
     FAST: {"kind": "ddim", "steps": 15, "path": True, "collision": True, "draws": 4},
-    "full (DDIM-15, 1 draw)": {"kind": "ddim", "steps": 15, "path": True, "collision": True,
-                               "draws": 1},
-    "full (DDIM-20, best-of-4)": {"kind": "ddim", "steps": 20, "path": True, "collision": True,
-                                  "draws": 4},
-    "no collision guidance": {"kind": "ddim", "steps": 15, "path": True, "collision": False,
-                              "draws": 4},
-    "no path feature": {"kind": "ddim", "steps": 15, "path": False, "collision": True,
-                        "draws": 4},
-    "DDPM-100 (1 draw)": {"kind": "ddpm", "steps": 100, "path": True, "collision": True,
-                          "draws": 1},
-}  # fmt: skip
+    "full (DDIM-15, 1 draw)": {
+        "kind": "ddim",
+        "steps": 15,
+        "path": True,
+        "collision": True,
+        "draws": 1,
+    },
+    "full (DDIM-20, best-of-4)": {
+        "kind": "ddim",
+        "steps": 20,
+        "path": True,
+        "collision": True,
+        "draws": 4,
+    },
+    "no collision guidance": {
+        "kind": "ddim",
+        "steps": 15,
+        "path": True,
+        "collision": False,
+        "draws": 4,
+    },
+    "no path feature": {"kind": "ddim", "steps": 15, "path": False, "collision": True, "draws": 4},
+    "DDPM-100 (1 draw)": {
+        "kind": "ddpm",
+        "steps": 100,
+        "path": True,
+        "collision": True,
+        "draws": 1,
+    },
+}
 
 
-def test_episodes(data: MotionData, body: BodyModel, cache_dir, task: str = "reach"
-                  ) -> dict[str, Episodes]:  # fmt: skip
+def test_episodes(
+    data: MotionData, body: BodyModel, cache_dir, task: str = "reach"
+) -> dict[str, Episodes]:
     return {
         "seen": build_episodes(data, body, "test", task, TRAIN_TYPES, 1, False, 1, cache_dir),
         "novel": build_episodes(data, body, "test", task, NOVEL_TYPES, 1, False, 2, cache_dir),
     }
 
 
-def objective_for(ep: Episodes, i: int, sampler: Stage1Sampler, guidance: GuidanceConfig
-                  ) -> tuple[Objective, torch.Tensor, torch.Tensor]:  # fmt: skip
+def objective_for(
+    ep: Episodes, i: int, sampler: Stage1Sampler, guidance: GuidanceConfig
+) -> tuple[Objective, torch.Tensor, torch.Tensor]:
     cfg = sampler.model.config
     sel = [ALL_KEY_JOINTS.index(j) for j in cfg.joints]
     feats = torch.from_numpy(ep.features[i][:, sel])
     gj = cfg.joints.index(GOAL_JOINT[cfg.task])
     n = feats.shape[0]
     goal = Goal(gj, n - 1, feats[-1, gj, :3].numpy().astype(np.float64))
-    obj = Objective(guidance, ep.environment(i), Frame((0.0, 0.0, 0.0), 0.0), sampler.box_mlp,
-                    torch.from_numpy(ep.shape[i]), feats[0], [goal])  # fmt: skip
+    obj = Objective(
+        guidance,
+        ep.environment(i),
+        Frame((0.0, 0.0, 0.0), 0.0),
+        sampler.box_mlp,
+        torch.from_numpy(ep.shape[i]),
+        feats[0],
+        [goal],
+    )
     hint = sampler.model.hint(torch.from_numpy(ep.path[i])[None], torch.from_numpy(ep.bps[i])[None])
     return obj, feats, hint
 
 
-def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
-              episodes: int = 100, configs: dict | None = None, threads: int = 2,
-              log=print) -> dict:  # fmt: skip
+def run_bench(
+    data: MotionData,
+    body: BodyModel,
+    cache_dir,
+    task: str = "reach",
+    episodes: int = 100,
+    configs: dict | None = None,
+    threads: int = 2,
+    log=print,
+) -> dict:
     torch.set_num_threads(threads)
     model, box = load_stage1(stage1_path(task))
     sampler = Stage1Sampler(model, box)
@@ -101,8 +136,15 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
             for i in idx:
                 obj, _, hint = objective_for(ep, i, sampler, g)
                 t0 = time.perf_counter()
-                out = sampler.sample(obj, model.config.frames, c["draws"], c["steps"],
-                                     c["kind"], hint if c["path"] else None, seed=i)  # fmt: skip
+                out = sampler.sample(
+                    obj,
+                    model.config.frames,
+                    c["draws"],
+                    c["steps"],
+                    c["kind"],
+                    hint if c["path"] else None,
+                    seed=i,
+                )
                 secs.append(time.perf_counter() - t0)
                 res["goal"].append(float(out.report["goal_error_m"][out.best]))
                 res["pen"].append(float(out.report["max_penetration_m"][out.best]))
@@ -112,18 +154,24 @@ def run_bench(data: MotionData, body: BodyModel, cache_dir, task: str = "reach",
     one = next((r for r in rows if r["config"] == "full (DDIM-15, 1 draw)"), None)
     slow = next((r for r in rows if r["config"] == "DDPM-100 (1 draw)"), None)
     return {
-        "task": task, "episodes_per_set": episodes, "threads": threads, "rows": rows,
+        "task": task,
+        "episodes_per_set": episodes,
+        "threads": threads,
+        "rows": rows,
         "ddpm100_over_ddim15_time": (
             round(slow["seconds_per_sample"] / one["seconds_per_sample"], 2)
-            if slow and one else None
+            if slow and one
+            else None
         ),
-    }  # fmt: skip
+    }
 
 
 def _row(set_name: str, config: str, res: dict, secs: list[float]) -> dict:
     goal, pen = np.array(res["goal"]), np.array(res["pen"])
     return {
-        "set": set_name, "config": config, "episodes": len(goal),
+        "set": set_name,
+        "config": config,
+        "episodes": len(goal),
         "goal_m_median": round(float(np.median(goal)), 4),
         "goal_m_mean": round(float(goal.mean()), 4),
         "success": round(float(((goal <= SUCCESS_GOAL_M) & (pen <= SUCCESS_PEN_M)).mean()), 3),
@@ -131,11 +179,17 @@ def _row(set_name: str, config: str, res: dict, secs: list[float]) -> dict:
         "max_penetration_m_mean": round(float(pen.mean()), 4),
         "accel_mps2": round(float(np.mean(res["acc"])), 2),
         "seconds_per_sample": round(float(np.mean(secs)), 3),
-    }  # fmt: skip
+    }
 
 
-def episode_figure(data: MotionData, body: BodyModel, cache_dir, path, task: str = "reach",
-                   picks: tuple[tuple[str, int], ...] = (("seen", 0), ("seen", 3), ("novel", 1))):
+def episode_figure(
+    data: MotionData,
+    body: BodyModel,
+    cache_dir,
+    path,
+    task: str = "reach",
+    picks: tuple[tuple[str, int], ...] = (("seen", 0), ("seen", 3), ("novel", 1)),
+):
     """Top and side views of a few test episodes with a guided Stage 1 sample each."""
     from bench.stage1_figure import plot_episodes
 
@@ -150,12 +204,16 @@ def episode_figure(data: MotionData, body: BodyModel, cache_dir, path, task: str
         out = sampler.sample(obj, model.config.frames, 4, 15, "ddim", hint, seed=i)
         best = out.features[out.best].numpy()
         rep = {k: float(v[out.best]) for k, v in out.report.items()}
-        panels.append({
-            "title": f"{set_name} clutter, episode {i}: goal {rep['goal_error_m'] * 100:.1f} cm,"
-                     f" box pen. {rep['max_penetration_m'] * 100:.1f} cm",
-            "boxes": ep.boxes[i, : ep.n_boxes[i]],
-            "captured": {n: feats[:, k, :3].numpy() for k, n in enumerate(names)},
-            "sample": {n: best[:, k, :3] for k, n in enumerate(names)},
-            "path": ep.path[i], "goal": obj.goals[0].position,
-        })  # fmt: skip
+        goal_cm, pen_cm = rep["goal_error_m"] * 100, rep["max_penetration_m"] * 100
+        title = f"{set_name} clutter, episode {i}: goal {goal_cm:.1f} cm, box pen. {pen_cm:.1f} cm"
+        panels.append(
+            {
+                "title": title,
+                "boxes": ep.boxes[i, : ep.n_boxes[i]],
+                "captured": {n: feats[:, k, :3].numpy() for k, n in enumerate(names)},
+                "sample": {n: best[:, k, :3] for k, n in enumerate(names)},
+                "path": ep.path[i],
+                "goal": obj.goals[0].position,
+            }
+        )
     return plot_episodes(panels, path)

@@ -23,8 +23,9 @@ def plot_episodes(panels: list[dict], path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 7.5), dpi=110,
-                             squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        2, len(panels), figsize=(4.2 * len(panels), 7.5), dpi=110, squeeze=False
+    )
     for k, p in enumerate(panels):
         top, side = axes[0, k], axes[1, k]
         for b in p["boxes"]:
@@ -32,18 +33,31 @@ def plot_episodes(panels: list[dict], path: Path) -> Path:
             top.fill(xz[:, 0], xz[:, 1], color="0.75", ec="0.4", lw=0.6)
             y0, y1 = b[1] - b[4], b[1] + b[4]
             zs = xz[:, 1]
-            side.fill([zs.min(), zs.max(), zs.max(), zs.min()], [y0, y0, y1, y1], color="0.8",
-                      ec="0.5", lw=0.5, alpha=0.6)  # fmt: skip
+            side.fill(
+                [zs.min(), zs.max(), zs.max(), zs.min()],
+                [y0, y0, y1, y1],
+                color="0.8",
+                ec="0.5",
+                lw=0.5,
+                alpha=0.6,
+            )
         styles = {"captured": ("k", "-"), "sample": ("tab:red", "-")}
         for key, (col, ls) in styles.items():
             for j, traj in p.get(key, {}).items():
                 a = 1.0 if j == "right_wrist" else 0.45
-                top.plot(traj[:, 0], traj[:, 2], color=col, ls=ls, lw=1.4, alpha=a,
-                         label=f"{key} {j}")  # fmt: skip
+                top.plot(
+                    traj[:, 0], traj[:, 2], color=col, ls=ls, lw=1.4, alpha=a, label=f"{key} {j}"
+                )
                 side.plot(traj[:, 2], traj[:, 1], color=col, ls=ls, lw=1.4, alpha=a)
         if p.get("path") is not None:
-            top.plot(p["path"][:, 0], p["path"][:, 2], color="tab:blue", ls="--", lw=1.2,
-                     label="suggestive path (A*)")  # fmt: skip
+            top.plot(
+                p["path"][:, 0],
+                p["path"][:, 2],
+                color="tab:blue",
+                ls="--",
+                lw=1.2,
+                label="suggestive path (A*)",
+            )
             side.plot(p["path"][:, 2], p["path"][:, 1], color="tab:blue", ls="--", lw=1.2)
         g = p["goal"]
         top.plot(g[0], g[2], "*", color="gold", ms=14, mec="k", label="goal")

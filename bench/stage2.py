@@ -37,14 +37,24 @@ def test_windows(data: MotionData, n: int) -> dict:
     return sampler.batch(rows)
 
 
-def evaluate(model_path: Path, windows: dict, projection: ProjectionConfig | None,
-             steps: int = 10, task: str = "reach") -> dict:  # fmt: skip
+def evaluate(
+    model_path: Path,
+    windows: dict,
+    projection: ProjectionConfig | None,
+    steps: int = 10,
+    task: str = "reach",
+) -> dict:
     model = load_stage2(model_path)
     sampler = Stage2Sampler(model)
     joints = TASK_KEY_JOINTS[task]
     mask = torch.tensor([float(j in joints) for j in ALL_KEY_JOINTS])
-    res: dict[str, list[float]] = {"wrist_m": [], "pelvis_m": [], "mjpe_m": [], "skating": [],
-                                   "accel_mps2": []}  # fmt: skip
+    res: dict[str, list[float]] = {
+        "wrist_m": [],
+        "pelvis_m": [],
+        "mjpe_m": [],
+        "skating": [],
+        "accel_mps2": [],
+    }
     secs = []
     for i in range(windows["root"].shape[0]):
         rot6d, root = windows["rot6d"][i].float(), windows["root"][i].float()
@@ -52,9 +62,18 @@ def evaluate(model_path: Path, windows: dict, projection: ProjectionConfig | Non
         pos, grot = fk(sixd_to_matrix(rot6d), root, off)
         kf = key_joint_features(pos[None], grot[None], ALL_KEY_JOINTS)
         t0 = time.perf_counter()
-        out = sampler.sample(windows["shape"][i], off, pos.shape[0], kf, mask, 1, steps,
-                             seed=i, projection=projection,
-                             start=(rot6d[0], root[0]))  # fmt: skip
+        out = sampler.sample(
+            windows["shape"][i],
+            off,
+            pos.shape[0],
+            kf,
+            mask,
+            1,
+            steps,
+            seed=i,
+            projection=projection,
+            start=(rot6d[0], root[0]),
+        )
         secs.append(time.perf_counter() - t0)
         p_hat, _ = fk(sixd_to_matrix(out.rot6d[0]), out.root[0], off)
         d = (p_hat - pos).norm(dim=-1)
@@ -69,26 +88,43 @@ def evaluate(model_path: Path, windows: dict, projection: ProjectionConfig | Non
 
 
 def captured_skating(windows: dict) -> float:
-    return round(float(np.mean([foot_skating_ratio(p.numpy(), 0.0)
-                                for p in windows["positions"]])), 4)  # fmt: skip
+    return round(
+        float(np.mean([foot_skating_ratio(p.numpy(), 0.0) for p in windows["positions"]])), 4
+    )
 
 
-def run_bench(data: MotionData, checkpoints: dict[str, Path], n_windows: int = 50,
-              steps: int = 10, threads: int = 2, log=print) -> dict:  # fmt: skip
+def run_bench(
+    data: MotionData,
+    checkpoints: dict[str, Path],
+    n_windows: int = 50,
+    steps: int = 10,
+    threads: int = 2,
+    log=print,
+) -> dict:
     torch.set_num_threads(threads)
     windows = test_windows(data, n_windows)
     acc = float(np.mean([mean_acceleration(p) for p in windows["positions"]]))
-    rows = [{"model": "captured motion", "projection": False, "wrist_m": 0.0, "pelvis_m": 0.0,
-             "mjpe_m": 0.0, "skating": captured_skating(windows),
-             "accel_mps2": round(acc, 2)}]  # fmt: skip
+    rows = [
+        {
+            "model": "captured motion",
+            "projection": False,
+            "wrist_m": 0.0,
+            "pelvis_m": 0.0,
+            "mjpe_m": 0.0,
+            "skating": captured_skating(windows),
+            "accel_mps2": round(acc, 2),
+        }
+    ]
     for name, path in checkpoints.items():
         for proj in (None, ProjectionConfig()):
-            row = {"model": name, "projection": proj is not None,
-                   **evaluate(path, windows, proj, steps)}  # fmt: skip
+            row = {
+                "model": name,
+                "projection": proj is not None,
+                **evaluate(path, windows, proj, steps),
+            }
             rows.append(row)
             log(row)
-    return {"windows": windows["root"].shape[0], "steps": steps, "threads": threads,
-            "rows": rows}  # fmt: skip
+    return {"windows": windows["root"].shape[0], "steps": steps, "threads": threads, "rows": rows}
 
 
 def ablation_figure(result: dict, path: Path) -> Path:
@@ -101,9 +137,12 @@ def ablation_figure(result: dict, path: Path) -> Path:
     rows = result["rows"]
     labels = [r["model"] + (" + proj." if r["projection"] else "") for r in rows]
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
-    for ax, key, title in zip(axes, ("wrist_m", "mjpe_m", "skating"),
-                              ("wrist tracking error (m)", "MJPE vs captured (m)",
-                               "foot-skating ratio"), strict=True):  # fmt: skip
+    for ax, key, title in zip(
+        axes,
+        ("wrist_m", "mjpe_m", "skating"),
+        ("wrist tracking error (m)", "MJPE vs captured (m)", "foot-skating ratio"),
+        strict=True,
+    ):
         vals = [r[key] for r in rows]
         ax.barh(range(len(rows)), vals, color=["0.6" if r["projection"] else "C0" for r in rows])
         ax.set_yticks(range(len(rows)), labels if ax is axes[0] else [""] * len(rows))
@@ -111,8 +150,10 @@ def ablation_figure(result: dict, path: Path) -> Path:
         ax.set_title(title)
         for y, v in enumerate(vals):
             ax.text(v, y, f" {v:.3f}", va="center", fontsize=8)
-    fig.suptitle(f"Stage 2 on {result['windows']} test windows, captured reach key joints "
-                 f"(DDIM-{result['steps']})")  # fmt: skip
+    fig.suptitle(
+        f"Stage 2 on {result['windows']} test windows, captured reach key joints "
+        f"(DDIM-{result['steps']})"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

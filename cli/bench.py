@@ -53,13 +53,21 @@ def stage1(
 def stage2(
     windows: Annotated[int, typer.Option(help="Test windows.")] = 50,
     threads: int = 2,
-    ablation: Annotated[Path | None, typer.Option(
-        help="Contact-channel ablation: a checkpoint trained without contacts (`train stage2 "
-             "--no-contacts --lambda-key 0 --steps 5894`), compared with the run-1 model "
-             "(`--baseline`); draws docs/img/stage2_contact_ablation.png.")] = None,
-    baseline: Annotated[Path | None, typer.Option(
-        help="The with-contacts checkpoint of the same recipe and steps (run 1: "
-             "`git show eac80a3:models/checkpoints/stage2.pt`).")] = None,
+    ablation: Annotated[
+        Path | None,
+        typer.Option(
+            help="Contact-channel ablation: a checkpoint trained without contacts (`train stage2 "
+            "--no-contacts --lambda-key 0 --steps 5894`), compared with the run-1 model "
+            "(`--baseline`); draws docs/img/stage2_contact_ablation.png."
+        ),
+    ] = None,
+    baseline: Annotated[
+        Path | None,
+        typer.Option(
+            help="The with-contacts checkpoint of the same recipe and steps (run 1: "
+            "`git show eac80a3:models/checkpoints/stage2.pt`)."
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Stage 2 alone on captured key joints: tracking, MJPE, foot skating, with/without the
@@ -95,8 +103,15 @@ def pipeline(
     from models.data.build import build
 
     s = get_settings()
-    res = run_bench(build(s.mocap_dir, s.cache_dir), load_body(s.body_dir), s.cache_dir,
-                    episodes=episodes, threads=threads, only=only, log=_log)  # fmt: skip
+    res = run_bench(
+        build(s.mocap_dir, s.cache_dir),
+        load_body(s.body_dir),
+        s.cache_dir,
+        episodes=episodes,
+        threads=threads,
+        only=only,
+        log=_log,
+    )
     _print(res, as_json)
 
 
@@ -113,18 +128,30 @@ def service(
     """Service: submit-to-start latency, status polls under load, jobs/min with 1 and 2 workers."""
     from bench.service import run_service_bench
 
-    res = run_service_bench(jobs=jobs, pollers=pollers, poll_seconds=poll_seconds,
-                            torch_threads=torch_threads, pipeline_loader=pipeline_loader,
-                            redis_url=redis_url, log=_log)  # fmt: skip
+    res = run_service_bench(
+        jobs=jobs,
+        pollers=pollers,
+        poll_seconds=poll_seconds,
+        torch_threads=torch_threads,
+        pipeline_loader=pipeline_loader,
+        redis_url=redis_url,
+        log=_log,
+    )
     _print(res, as_json)
 
 
 @app.command("real")
 def real(
-    only: Annotated[list[str] | None, typer.Option(
-        help="Only these meshes (bench/real_episodes.py MESHES names); repeatable.")] = None,
+    only: Annotated[
+        list[str] | None,
+        typer.Option(help="Only these meshes (bench/real_episodes.py MESHES names); repeatable."),
+    ] = None,
     seed: int = 0,
     threads: Annotated[int, typer.Option(help="torch threads of the service's worker.")] = 2,
+    figures: Annotated[
+        Path | None,
+        typer.Option(help="Folder for pictures of every failure and each mesh's first success."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """Reach on the real meshes of shared/data/scenes through the service (upload -> job ->
@@ -134,9 +161,12 @@ def real(
     names = {m.name for m in MESHES}
     for name in only or []:
         if name not in names:
-            raise typer.BadParameter(f"{name!r}: one of {', '.join(sorted(names))}",
-                                     param_hint="--only")
-    res = run_real_bench(seed=seed, only=tuple(only or ()), threads=threads, log=_log)
+            raise typer.BadParameter(
+                f"{name!r}: one of {', '.join(sorted(names))}", param_hint="--only"
+            )
+    res = run_real_bench(
+        seed=seed, only=tuple(only or ()), threads=threads, figures=figures, log=_log
+    )
     if as_json:
         print(json.dumps(res))
     else:

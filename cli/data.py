@@ -45,11 +45,15 @@ def _report(data, as_json: bool) -> None:
     if as_json:
         print(json.dumps(card))
         return
-    print(f"{card['clips']} clips, {card['frames']} frames at {card['fps']:g} fps = "
-          f"{card['minutes']} min (built in {card['build_seconds']} s)")  # fmt: skip
+    print(
+        f"{card['clips']} clips, {card['frames']} frames at {card['fps']:g} fps = "
+        f"{card['minutes']} min (built in {card['build_seconds']} s)"
+    )
     for split, row in card["splits"].items():
-        print(f"  {split:5s} clips {row['clips']:3d}  windows {row['windows']:5d}  "
-              f"subjects {row['subjects']}  {row['categories']}")  # fmt: skip
+        print(
+            f"  {split:5s} clips {row['clips']:3d}  windows {row['windows']:5d}  "
+            f"subjects {row['subjects']}  {row['categories']}"
+        )
     print(f"  categories {card['categories']}")
     print(f"  contact sheet: {card['contact_sheet']}")
 
@@ -74,11 +78,15 @@ def agreement_cmd(
         "position_m": round(float(np.mean([r["position_m"] for r in rows])), 4),
         "pose_m": round(float(np.mean([r["pose_m"] for r in rows])), 4),
         "pose_m_max_take": round(float(max(r["pose_m"] for r in rows)), 4),
-        "bone_angle_deg": {b: round(float(np.mean([r["bone_angle_per_bone_deg"][b]
-                                                   for r in rows])), 2) for b in bones},
-        "pose_per_joint_m": {j: round(float(np.mean([r["pose_per_joint_m"][j] for r in rows])), 4)
-                             for j in rows[0]["pose_per_joint_m"]},
-    }  # fmt: skip
+        "bone_angle_deg": {
+            b: round(float(np.mean([r["bone_angle_per_bone_deg"][b] for r in rows])), 2)
+            for b in bones
+        },
+        "pose_per_joint_m": {
+            j: round(float(np.mean([r["pose_per_joint_m"][j] for r in rows])), 4)
+            for j in rows[0]["pose_per_joint_m"]
+        },
+    }
     if as_json:
         print(json.dumps(summary))
     else:

@@ -59,13 +59,21 @@ def generate(
         if "@" in rest:
             rest, f = rest.split("@", 1)
             frame = int(f)
-        goals.append({"joint": joint.strip(), "position": _floats(rest, (3,), "--goal"),
-                      "frame": frame})  # fmt: skip
+        goals.append(
+            {"joint": joint.strip(), "position": _floats(rest, (3,), "--goal"), "frame": frame}
+        )
     options = {} if steps is None else {"stage1_steps": steps}
     try:
-        req = JobRequest(task=task, start={"position": [x, z], "facing_deg": yaw}, goals=goals,
-                         frames=frames, samples=samples, seed=seed, body={"height_m": height},
-                         options=options)  # fmt: skip
+        req = JobRequest(
+            task=task,
+            start={"position": [x, z], "facing_deg": yaw},
+            goals=goals,
+            frames=frames,
+            samples=samples,
+            seed=seed,
+            body={"height_m": height},
+            options=options,
+        )
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         raise typer.Exit(2) from e
@@ -84,13 +92,18 @@ def generate(
     out.write_text(json.dumps(result.motions[0] if samples == 1 else result.motions))
     if bvh is not None:
         bvh.write_text(motion_to_bvh(motion))
-    summary = {"metrics": motion["metrics"], "seconds": {**result.seconds,
-               "scene": round(t_scene, 3), "load_models": round(t_load, 3)},
-               "scene_cache_hit": hit, "out": str(out)}  # fmt: skip
+    summary = {
+        "metrics": motion["metrics"],
+        "seconds": {**result.seconds, "scene": round(t_scene, 3), "load_models": round(t_load, 3)},
+        "scene_cache_hit": hit,
+        "out": str(out),
+    }
     if as_json:
         print(json.dumps(summary))
     else:
         m = motion["metrics"]
-        print(f"wrote {out}: goal distance {m['dist_to_goal_m']} m, max penetration "
-              f"{m['max_penetration_m']} m, collision frames {m['collision_frame_ratio']}, "
-              f"foot skating {m['foot_skating_ratio']}; seconds {summary['seconds']}")  # fmt: skip
+        print(
+            f"wrote {out}: goal distance {m['dist_to_goal_m']} m, max penetration "
+            f"{m['max_penetration_m']} m, collision frames {m['collision_frame_ratio']}, "
+            f"foot skating {m['foot_skating_ratio']}; seconds {summary['seconds']}"
+        )

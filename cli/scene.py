@@ -39,8 +39,9 @@ def _emit(obj: dict, as_json: bool) -> None:
 
 @app.command()
 def ingest(
-    paths: Annotated[list[Path], typer.Argument(
-        help="Mesh file(s) or a zip; several files merge.")],
+    paths: Annotated[
+        list[Path], typer.Argument(help="Mesh file(s) or a zip; several files merge.")
+    ],
     up_axis: str = typer.Option("y", "--up-axis", help="'y' or 'z' (Z-up is rotated to +Y)."),
     scale: float = typer.Option(1.0, "--scale", help="Multiply coordinates to get meters."),
     voxel: float = typer.Option(None, "--voxel", help="SDF voxel size in meters."),
@@ -62,9 +63,15 @@ def ingest(
         raise typer.Exit(1) from None
     meta = scene.meta
     out = {
-        "scene_id": scene.key, "cache_hit": hit, "triangles": meta["triangles"],
-        "bounds": meta["bounds"], "grid": meta["grid"], "floor": meta["floor"],
-        "parts": meta["parts"], "accuracy": meta["accuracy"], "timings": meta["timings"],
+        "scene_id": scene.key,
+        "cache_hit": hit,
+        "triangles": meta["triangles"],
+        "bounds": meta["bounds"],
+        "grid": meta["grid"],
+        "floor": meta["floor"],
+        "parts": meta["parts"],
+        "accuracy": meta["accuracy"],
+        "timings": meta["timings"],
         "source": meta["source"],
     }
     if png:
@@ -75,8 +82,9 @@ def ingest(
 
 @app.command()
 def bench(
-    only: Annotated[list[str] | None, typer.Option(
-        "--only", help="Run meshes whose name contains this.")] = None,
+    only: Annotated[
+        list[str] | None, typer.Option("--only", help="Run meshes whose name contains this.")
+    ] = None,
     voxel: float = typer.Option(None, "--voxel", help="SDF voxel size in meters."),
     png: bool = typer.Option(True, "--png/--no-png", help="Write one PNG per mesh."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
@@ -88,7 +96,10 @@ def bench(
         raise typer.Exit(1)
     png_dir = settings.artifacts_dir / "scenes" if png else None
     result = run_bench(
-        settings.scenes_dir, _config(voxel), png_dir, only=only,
+        settings.scenes_dir,
+        _config(voxel),
+        png_dir,
+        only=only,
         progress=lambda name: err.print(f"bench: {name}") if err.is_terminal else None,
     )
     if as_json:

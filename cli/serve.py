@@ -28,11 +28,13 @@ def _settings(cls: type[S], **overrides) -> S:
 
 
 def serve(
-    host: str = typer.Option(None, "--host", help="Bind address (default GOALMOTION_HOST or "
-                             "127.0.0.1)."),
+    host: str = typer.Option(
+        None, "--host", help="Bind address (default GOALMOTION_HOST or 127.0.0.1)."
+    ),
     port: int = typer.Option(None, "--port", help="Port (default GOALMOTION_PORT or 8000)."),
-    workers: int = typer.Option(1, "--embedded-workers", min=0,
-                                help="Worker threads in the embedded mode (no REDIS_URL)."),
+    workers: int = typer.Option(
+        1, "--embedded-workers", min=0, help="Worker threads in the embedded mode (no REDIS_URL)."
+    ),
     log_level: str = typer.Option("info", "--log-level", help="uvicorn log level."),
 ) -> None:
     """Run the HTTP service (API under /v1, web client at / when built)."""
@@ -43,21 +45,32 @@ def serve(
 
     settings = _settings(ServiceSettings, host=host, port=port)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    mode = f"Redis at {settings.redis_url}" if settings.redis_url else \
-        f"embedded (in-process Redis, {workers} worker thread(s); set REDIS_URL for real Redis)"
-    print(f"goalmotion: serving on http://{settings.host}:{settings.port} - {mode}",
-          file=sys.stderr)
+    mode = (
+        f"Redis at {settings.redis_url}"
+        if settings.redis_url
+        else f"embedded (in-process Redis, {workers} worker thread(s); "
+        "set REDIS_URL for real Redis)"
+    )
+    print(
+        f"goalmotion: serving on http://{settings.host}:{settings.port} - {mode}", file=sys.stderr
+    )
     app = create_app(settings, backend_for(settings, workers=workers))
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level,
-                timeout_graceful_shutdown=3)
+    uvicorn.run(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level=log_level,
+        timeout_graceful_shutdown=3,
+    )
 
 
 def worker(
     name: str = typer.Option(None, "--name", help="Worker name (default: host.pid)."),
     burst: bool = typer.Option(False, "--burst", help="Quit when the queues are empty."),
     max_jobs: int = typer.Option(None, "--max-jobs", help="Quit after this many jobs."),
-    torch_threads: int = typer.Option(None, "--torch-threads",
-                                      help="torch threads (default GOALMOTION_TORCH_THREADS=1)."),
+    torch_threads: int = typer.Option(
+        None, "--torch-threads", help="torch threads (default GOALMOTION_TORCH_THREADS=1)."
+    ),
     log_level: str = typer.Option("INFO", "--log-level", help="Log level."),
 ) -> None:
     """Run an RQ worker on REDIS_URL: scene builds first, then motion jobs."""
@@ -69,8 +82,11 @@ def worker(
 
     settings = _settings(JobSettings, torch_threads=torch_threads)  # the worker's settings
     if not settings.redis_url:
-        print("goalmotion worker: set REDIS_URL (e.g. redis://127.0.0.1:6379/0); without it "
-              "`goalmotion serve` runs its own worker thread", file=sys.stderr)
+        print(
+            "goalmotion worker: set REDIS_URL (e.g. redis://127.0.0.1:6379/0); without it "
+            "`goalmotion serve` runs its own worker thread",
+            file=sys.stderr,
+        )
         raise typer.Exit(2)
     logging.basicConfig(level=log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
     import torch
@@ -83,7 +99,8 @@ def worker(
         get_pipeline(settings)
     conn = redis.Redis.from_url(settings.redis_url)
     w = GoalmotionWorker.for_settings(
-        settings, conn, name=name or f"{os.uname().nodename}.{os.getpid()}")
+        settings, conn, name=name or f"{os.uname().nodename}.{os.getpid()}"
+    )
     w.work(burst=burst, max_jobs=max_jobs, logging_level=log_level.upper())
 
 

@@ -35,13 +35,24 @@ def stage1(
     from models.stage1.train import train_stage1
 
     if task != "reach":
-        raise typer.BadParameter("only the reach task has training episodes so far",
-                                 param_hint="--task")
+        raise typer.BadParameter(
+            "only the reach task has training episodes so far", param_hint="--task"
+        )
     torch.set_num_threads(threads)
     s = get_settings()
     data = build(s.mocap_dir, s.cache_dir)
-    card = train_stage1(data, load_body(s.body_dir), s.cache_dir, task, minutes, steps, batch,
-                        seed, out=out, log=_log)  # fmt: skip
+    card = train_stage1(
+        data,
+        load_body(s.body_dir),
+        s.cache_dir,
+        task,
+        minutes,
+        steps,
+        batch,
+        seed,
+        out=out,
+        log=_log,
+    )
     print(json.dumps(card))
 
 
@@ -54,8 +65,9 @@ def stage2(
     threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
     out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
     resume: Annotated[Path | None, typer.Option(help="Continue from this checkpoint.")] = None,
-    contacts: Annotated[bool, typer.Option(help="Foot-contact channels (off: the ablation).")
-                        ] = True,
+    contacts: Annotated[
+        bool, typer.Option(help="Foot-contact channels (off: the ablation).")
+    ] = True,
     lambda_key: Annotated[float, typer.Option(help="Weight of the key-joint FK loss.")] = 1.0,
 ) -> None:
     """Train the Stage 2 full-body denoiser on captured windows."""
@@ -64,8 +76,18 @@ def stage2(
 
     torch.set_num_threads(threads)
     s = get_settings()
-    card = train_stage2(build(s.mocap_dir, s.cache_dir), minutes, steps, batch, seed, out=out,
-                        resume=resume, contacts=contacts, lambda_key=lambda_key, log=_log)
+    card = train_stage2(
+        build(s.mocap_dir, s.cache_dir),
+        minutes,
+        steps,
+        batch,
+        seed,
+        out=out,
+        resume=resume,
+        contacts=contacts,
+        lambda_key=lambda_key,
+        log=_log,
+    )
     print(json.dumps(card))
 
 

@@ -22,8 +22,11 @@ def problem_body(
     """`type`, `title` (the HTTP reason phrase unless given), `status`, `detail`, `code`, then
     the `extra` members that are not None (`instance`, `field`, `errors`, ...)."""
     body: dict[str, Any] = {
-        "type": TYPE_BASE + code, "title": title or status_title(status), "status": status,
-        "detail": detail, "code": code,
+        "type": TYPE_BASE + code,
+        "title": title or status_title(status),
+        "status": status,
+        "detail": detail,
+        "code": code,
     }
     body.update({k: v for k, v in extra.items() if v is not None})
     return body

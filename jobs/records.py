@@ -34,7 +34,9 @@ T = TypeVar("T")
 
 # share of a job's progress each sampler stage covers: (start, end)
 STAGE_SPAN: dict[str, tuple[float, float]] = {
-    "stage1": (0.0, 0.35), "stage2": (0.35, 0.95), "metrics": (0.95, 1.0),
+    "stage1": (0.0, 0.35),
+    "stage2": (0.35, 0.95),
+    "metrics": (0.95, 1.0),
 }
 
 
@@ -65,8 +67,12 @@ class JobRecord:
         return decode_record(self.r.hgetall(self.key))
 
     def _xadd(self, pipe: Pipeline, event: str, data: dict) -> None:
-        pipe.xadd(self.events, event_fields(event, data), maxlen=self.settings.events_maxlen,
-                  approximate=True)
+        pipe.xadd(
+            self.events,
+            event_fields(event, data),
+            maxlen=self.settings.events_maxlen,
+            approximate=True,
+        )
 
     def begin(self, worker_name: str) -> tuple[str, dict[str, Any]]:
         """queued/running -> running, atomically with the cancel flag. Returns (outcome,
@@ -82,16 +88,33 @@ class JobRecord:
                 self._terminal(p, "canceled", {"finished_at": t})
                 return "canceled", rec
             attempts = int(rec.get("attempts", 0)) + 1
-            p.hset(self.key, mapping=encode_fields({
-                "status": "running", "started_at": t, "worker": worker_name,
-                "attempts": attempts, "stage": "stage1", "step": 0, "total": 0,
-            }))
+            p.hset(
+                self.key,
+                mapping=encode_fields(
+                    {
+                        "status": "running",
+                        "started_at": t,
+                        "worker": worker_name,
+                        "attempts": attempts,
+                        "stage": "stage1",
+                        "step": 0,
+                        "total": 0,
+                    }
+                ),
+            )
             wait = t - float(rec.get("created_at", t))
             if attempts == 1:
                 observe(p, self.keys, "queue_wait_seconds", wait)
-            self._xadd(p, "started", {
-                "status": "running", "attempts": attempts, "worker": worker_name,
-                "queue_wait_s": round(wait, 4)})
+            self._xadd(
+                p,
+                "started",
+                {
+                    "status": "running",
+                    "attempts": attempts,
+                    "worker": worker_name,
+                    "queue_wait_s": round(wait, 4),
+                },
+            )
             rec.update(status="running", started_at=t, attempts=attempts)
             return "run", rec
 
@@ -128,18 +151,23 @@ class JobRecord:
         t = now()
         ttl = self.settings.result_ttl_s
         wait = float(rec.get("started_at", t)) - float(rec.get("created_at", t))
-        secs = {**{k: round(float(v), 4) for k, v in seconds.items()},
-                "queue_wait": round(wait, 4)}
-        samples = [{"index": i, "seed": m.get("seed"), "metrics": m.get("metrics", {})}
-                   for i, m in enumerate(motions)]
+        secs = {**{k: round(float(v), 4) for k, v in seconds.items()}, "queue_wait": round(wait, 4)}
+        samples = [
+            {"index": i, "seed": m.get("seed"), "metrics": m.get("metrics", {})}
+            for i, m in enumerate(motions)
+        ]
         with self.r.pipeline() as p:
             for i, m in enumerate(motions):
                 p.set(self.keys.result(self.id, i), encode_motion(m), ex=ttl)
-            fields = {"finished_at": t, "stage": "done", "samples": len(motions),
-                      "metrics": samples[0]["metrics"] if samples else {},
-                      "samples_metrics": samples, "seconds": secs}
-            self._terminal(p, "succeeded", fields,
-                           {"metrics": fields["metrics"], "seconds": secs})
+            fields = {
+                "finished_at": t,
+                "stage": "done",
+                "samples": len(motions),
+                "metrics": samples[0]["metrics"] if samples else {},
+                "samples_metrics": samples,
+                "seconds": secs,
+            }
+            self._terminal(p, "succeeded", fields, {"metrics": fields["metrics"], "seconds": secs})
             observe(p, self.keys, "job_seconds", float(seconds.get("total", 0.0)))
             for stage in ("stage1", "stage2", "metrics"):
                 if stage in seconds:
@@ -159,10 +187,15 @@ class JobRecord:
 
     def requeued(self, reason: str, retries_left: int) -> None:
         with self.r.pipeline() as p:
-            p.hset(self.key, mapping=encode_fields({"status": "queued", "stage": "queued",
-                                                    "step": 0, "total": 0}))
-            self._xadd(p, "requeued", {"status": "queued", "reason": reason,
-                                       "retries_left": retries_left})
+            p.hset(
+                self.key,
+                mapping=encode_fields(
+                    {"status": "queued", "stage": "queued", "step": 0, "total": 0}
+                ),
+            )
+            self._xadd(
+                p, "requeued", {"status": "queued", "reason": reason, "retries_left": retries_left}
+            )
             p.execute()
 
 

@@ -48,7 +48,9 @@ class MotionPipeline(Protocol):
         ...
 
     def generate(
-        self, scene: Scene, req: JobRequest,
+        self,
+        scene: Scene,
+        req: JobRequest,
         progress: Callable[[ProgressEvent], None] | None = None,
         cancel: Callable[[], bool] | None = None,
     ) -> GenerateResult:
@@ -81,8 +83,9 @@ def get_pipeline(settings: JobSettings) -> MotionPipeline:
             t0 = time.perf_counter()
             loader = import_string(settings.pipeline_loader)
             _pipelines[key] = loader(threads=settings.torch_threads)
-            log.info("pipeline loaded in %.2f s (%s)", time.perf_counter() - t0,
-                     settings.pipeline_loader)
+            log.info(
+                "pipeline loaded in %.2f s (%s)", time.perf_counter() - t0, settings.pipeline_loader
+            )
         return _pipelines[key]
 
 

@@ -25,8 +25,12 @@ def mesh_blob_key(scene_id: str) -> str:
 
 def write_mesh(f: IO[bytes], mesh: SceneMesh) -> None:
     """The staged form of a mesh: an .npz of vertices, faces and the source JSON."""
-    np.savez(f, vertices=mesh.vertices, faces=mesh.faces,
-             source=np.frombuffer(json.dumps(mesh.source).encode(), dtype=np.uint8))
+    np.savez(
+        f,
+        vertices=mesh.vertices,
+        faces=mesh.faces,
+        source=np.frombuffer(json.dumps(mesh.source).encode(), dtype=np.uint8),
+    )
 
 
 def load_staged_mesh(store: BlobStore, scene_id: str) -> SceneMesh | None:
@@ -43,10 +47,14 @@ def scene_summary(scene: Scene) -> dict[str, Any]:
     meta = scene.meta
     g = meta["grid"]
     return {
-        "triangles": meta["triangles"], "bounds": np.round(meta["bounds"], 5).tolist(),
+        "triangles": meta["triangles"],
+        "bounds": np.round(meta["bounds"], 5).tolist(),
         "floor": meta["floor"],
-        "grid": {"origin": np.round(g["origin"], 5).tolist(), "voxel": g["voxel"],
-                 "shape": g["shape"],
-                 "voxel_coarsened": bool(g.get("voxel_coarsened", False))},
+        "grid": {
+            "origin": np.round(g["origin"], 5).tolist(),
+            "voxel": g["voxel"],
+            "shape": g["shape"],
+            "voxel_coarsened": bool(g.get("voxel_coarsened", False)),
+        },
         "source": meta.get("source"),
     }

@@ -24,17 +24,20 @@ class JobSettings(BaseSettings):
 
     # ---- Redis and the queue ----
     redis_url: str | None = Field(
-        None, validation_alias=AliasChoices("REDIS_URL", "GOALMOTION_REDIS_URL"),
+        None,
+        validation_alias=AliasChoices("REDIS_URL", "GOALMOTION_REDIS_URL"),
         description="Redis URL (e.g. redis://127.0.0.1:6379/0). Unset: `goalmotion serve` runs "
         "the embedded mode (in-process fakeredis server and a worker thread, no Redis needed).",
     )
     key_prefix: str = Field(
-        "goalmotion", description="Prefix of the service's own Redis keys (job records, "
-        "results, event streams, scenes, idempotency keys, metrics)."
+        "goalmotion",
+        description="Prefix of the service's own Redis keys (job records, "
+        "results, event streams, scenes, idempotency keys, metrics).",
     )
     queue_name: str = Field(
-        "goalmotion", description="RQ queue of motion jobs; scene builds use `<name>-scenes`, "
-        "which workers serve first."
+        "goalmotion",
+        description="RQ queue of motion jobs; scene builds use `<name>-scenes`, "
+        "which workers serve first.",
     )
 
     # ---- jobs ----
@@ -43,47 +46,55 @@ class JobSettings(BaseSettings):
         2, description="Times a job whose worker died (no heartbeat) is put back on the queue."
     )
     result_ttl_s: int = Field(
-        24 * 3600, description="Finished jobs, their results and event streams are kept this "
-        "long; afterwards the job's routes answer 410 Gone."
+        24 * 3600,
+        description="Finished jobs, their results and event streams are kept this "
+        "long; afterwards the job's routes answer 410 Gone.",
     )
     tombstone_ttl_s: int = Field(
         7 * 24 * 3600, description="How long an expired job id keeps answering 410 (not 404)."
     )
     events_maxlen: int = Field(
-        2000, description="Events kept per job stream (approximate MAXLEN; progress events are "
-        "one per sampler step)."
+        2000,
+        description="Events kept per job stream (approximate MAXLEN; progress events are "
+        "one per sampler step).",
     )
 
     # ---- workers ----
     torch_threads: int = Field(1, description="torch.set_num_threads in each worker.")
     pipeline_loader: str = Field(
-        "models.pipeline:Pipeline.load", description="Import path of the function that loads "
-        "the pipeline (called once per process with `threads=`); tests point it at a stub."
+        "models.pipeline:Pipeline.load",
+        description="Import path of the function that loads "
+        "the pipeline (called once per process with `threads=`); tests point it at a stub.",
     )
     preload_pipeline: bool = Field(
-        True, description="Load the pipeline when a worker or the API starts rather than on "
-        "the first job (the API uses it to validate jobs before queueing them)."
+        True,
+        description="Load the pipeline when a worker or the API starts rather than on "
+        "the first job (the API uses it to validate jobs before queueing them).",
     )
     heartbeat_s: int = Field(
         5, description="A busy worker renews its job's lease this often (seconds)."
     )
     heartbeat_grace_s: int = Field(
-        10, description="A job's lease lasts heartbeat_s + this; a job whose lease ran out "
-        "(worker killed) is retried by another worker's maintenance pass."
+        10,
+        description="A job's lease lasts heartbeat_s + this; a job whose lease ran out "
+        "(worker killed) is retried by another worker's maintenance pass.",
     )
     maintenance_interval_s: int = Field(
-        10, description="How often an idle worker runs RQ's registry maintenance (abandoned-job "
-        "detection and retry)."
+        10,
+        description="How often an idle worker runs RQ's registry maintenance (abandoned-job "
+        "detection and retry).",
     )
     worker_ttl_s: int = Field(
-        30, description="RQ worker TTL; an idle worker wakes every worker_ttl_s - 15 s (at "
-        "least 1), so this also bounds how late maintenance runs on an idle worker."
+        30,
+        description="RQ worker TTL; an idle worker wakes every worker_ttl_s - 15 s (at "
+        "least 1), so this also bounds how late maintenance runs on an idle worker.",
     )
 
     # ---- scenes ----
     scene_cache_dir: Path | None = Field(
-        None, description="Scene cache (blob store) directory, shared by the API and every "
-        "worker. Default: `GOALMOTION_CACHE_DIR`/scenes."
+        None,
+        description="Scene cache (blob store) directory, shared by the API and every "
+        "worker. Default: `GOALMOTION_CACHE_DIR`/scenes.",
     )
     scene_lru: int = Field(8, description="Loaded scenes the API keeps for job validation.")
 

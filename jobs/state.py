@@ -40,10 +40,19 @@ TERMINAL = frozenset({"succeeded", "failed", "canceled"})
 TERMINAL_EVENTS = TERMINAL
 SCENE_STATES = ("processing", "ready", "failed")
 
-JSON_FIELDS = frozenset({
-    "request", "error", "metrics", "seconds", "samples_metrics", "source", "bounds", "floor",
-    "grid",
-})
+JSON_FIELDS = frozenset(
+    {
+        "request",
+        "error",
+        "metrics",
+        "seconds",
+        "samples_metrics",
+        "source",
+        "bounds",
+        "floor",
+        "grid",
+    }
+)
 
 HISTOGRAMS: dict[str, tuple[float, ...]] = {
     "job_seconds": (0.5, 1, 2, 5, 10, 20, 30, 60, 120, 300, 600),
@@ -134,8 +143,9 @@ def decode_motion_bytes(blob: bytes) -> bytes:
 
 
 def request_hash(body: dict) -> str:
-    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode())\
-        .hexdigest()
+    return hashlib.sha256(
+        json.dumps(body, sort_keys=True, separators=(",", ":")).encode()
+    ).hexdigest()
 
 
 def event_fields(event: str, data: dict) -> RedisFields:

@@ -37,12 +37,15 @@ def motion_to_npz(motion: dict) -> bytes:
     aa = Rotation.from_matrix(mats.reshape(-1, 3, 3)).as_rotvec().reshape(f, j * 3)
     buf = io.BytesIO()
     np.savez(
-        buf, poses=aa.astype(np.float32), root_orient=aa[:, :3].astype(np.float32),
+        buf,
+        poses=aa.astype(np.float32),
+        root_orient=aa[:, :3].astype(np.float32),
         pose_body=aa[:, 3:].astype(np.float32),
         trans=np.asarray(motion["root_translation"], dtype=np.float32),
-        mocap_framerate=np.float32(motion.get("fps", FPS)), up_axis=np.str_("y"),
-        joint_names=np.array(motion["joint_names"]), parents=np.array(motion["parents"],
-                                                                      dtype=np.int32),
+        mocap_framerate=np.float32(motion.get("fps", FPS)),
+        up_axis=np.str_("y"),
+        joint_names=np.array(motion["joint_names"]),
+        parents=np.array(motion["parents"], dtype=np.int32),
         offsets=np.asarray(motion["offsets"], dtype=np.float32),
-    )  # fmt: skip
+    )
     return buf.getvalue()

@@ -67,8 +67,9 @@ class Environment:
     def validate_start(self, position) -> np.ndarray:
         raise NotImplementedError
 
-    def end_effector_path(self, start: np.ndarray, goal: np.ndarray, n_frames: int,
-                          body_height_m: float = 1.70) -> SuggestivePath:  # fmt: skip
+    def end_effector_path(
+        self, start: np.ndarray, goal: np.ndarray, n_frames: int, body_height_m: float = 1.70
+    ) -> SuggestivePath:
         raise NotImplementedError
 
 
@@ -125,9 +126,14 @@ def box_sdf_torch(points: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
 class BoxEnvironment(Environment):
     """Oriented boxes on the floor plane y = floor_y (procedural clutter: 0), world frame."""
 
-    def __init__(self, boxes: np.ndarray, config: SceneConfig | None = None,
-                 bounds: tuple[np.ndarray, np.ndarray] | None = None,
-                 voxel: float = 0.04, floor_y: float = 0.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        boxes: np.ndarray,
+        config: SceneConfig | None = None,
+        bounds: tuple[np.ndarray, np.ndarray] | None = None,
+        voxel: float = 0.04,
+        floor_y: float = 0.0,
+    ) -> None:
         self.boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
         self.config = config or SceneConfig()
         self.floor_y = float(floor_y)
@@ -159,8 +165,11 @@ class BoxEnvironment(Environment):
         spec = GridSpec(tuple(float(v) for v in self.lo), float(self.voxel), shape)
         values = self.sdf_numpy(spec.points()).reshape(shape).astype(np.float32)
         # the floor plane is open beyond the boxes' grid, as the analytic SDF says
-        floor = OpenFloor(self.floor_y, (float(self.lo[0]), float(self.lo[2])),
-                          (float(self.hi[0]), float(self.hi[2])))  # fmt: skip
+        floor = OpenFloor(
+            self.floor_y,
+            (float(self.lo[0]), float(self.lo[2])),
+            (float(self.hi[0]), float(self.hi[2])),
+        )
         return SdfGrid(values, spec, floor)
 
     @cached_property
@@ -169,8 +178,9 @@ class BoxEnvironment(Environment):
 
     @cached_property
     def walkable(self) -> WalkableMap:
-        return WalkableMap(self.grid, Floor(self.floor_y, "implicit", 1.0),
-                           self.config.body_radius_m, self.config)  # fmt: skip
+        return WalkableMap(
+            self.grid, Floor(self.floor_y, "implicit", 1.0), self.config.body_radius_m, self.config
+        )
 
     def validate_start(self, position) -> np.ndarray:
         return self.walkable.validate_start(position)

@@ -12,7 +12,11 @@ from models.rotations import sixd_to_matrix
 def motion_to_bvh(motion: dict) -> str:
     """BVH (meters, ZYX Euler channels, XYZ root position) of a motion JSON dict."""
     rot = sixd_to_matrix(torch.tensor(motion["rotations_6d"], dtype=torch.float64)).numpy()
-    return bvh_text(list(motion["joint_names"]), list(motion["parents"]),
-                    np.asarray(motion["offsets"], dtype=np.float64), rot,
-                    np.asarray(motion["root_translation"], dtype=np.float64),
-                    float(motion["fps"]))  # fmt: skip
+    return bvh_text(
+        list(motion["joint_names"]),
+        list(motion["parents"]),
+        np.asarray(motion["offsets"], dtype=np.float64),
+        rot,
+        np.asarray(motion["root_translation"], dtype=np.float64),
+        float(motion["fps"]),
+    )

@@ -185,15 +185,19 @@ def _quaternions(rot: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------- parts
 
 
-def _add_skeleton(w: GlbWriter, quats0: np.ndarray, root0: np.ndarray, offsets: np.ndarray
-                  ) -> list[int]:  # fmt: skip
+def _add_skeleton(
+    w: GlbWriter, quats0: np.ndarray, root0: np.ndarray, offsets: np.ndarray
+) -> list[int]:
     """One node per joint in the skeleton's hierarchy (defaults = frame 0: local rotations
     `quats0` (22, 4), root translation `root0`), pelvis at the scene root; their indices."""
     joint_nodes = []
     for j, name in enumerate(JOINT_NAMES):
         trans = root0 if PARENTS[j] < 0 else offsets[j]
-        node = {"name": name, "translation": [float(x) for x in trans],
-                "rotation": [float(x) for x in unit32(quats0[j])]}  # fmt: skip
+        node = {
+            "name": name,
+            "translation": [float(x) for x in trans],
+            "rotation": [float(x) for x in unit32(quats0[j])],
+        }
         joint_nodes.append(w.node(node, root=PARENTS[j] < 0))
     for j, p in enumerate(PARENTS):
         if p >= 0:
@@ -206,8 +210,14 @@ def _add_skin(w: GlbWriter, joint_nodes: list[int], offsets: np.ndarray) -> int:
     rest position (rest global rotations are the identity)."""
     ibm = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
     ibm[:, :3, 3] = -rest_positions(offsets)
-    return w.skin({"name": "skeleton", "joints": joint_nodes, "skeleton": joint_nodes[0],
-                   "inverseBindMatrices": w.accessor(ibm.astype(np.float32))})  # fmt: skip
+    return w.skin(
+        {
+            "name": "skeleton",
+            "joints": joint_nodes,
+            "skeleton": joint_nodes[0],
+            "inverseBindMatrices": w.accessor(ibm.astype(np.float32)),
+        }
+    )
 
 
 def _add_body_mesh(w: GlbWriter, body, offsets: np.ndarray, skin: int) -> int:
@@ -231,16 +241,19 @@ def _add_body_mesh(w: GlbWriter, body, offsets: np.ndarray, skin: int) -> int:
     return w.node({"name": "body", "mesh": w.mesh("body", prim), "skin": skin})
 
 
-def _add_animation(w: GlbWriter, joint_nodes: list[int], quats: np.ndarray, root: np.ndarray,
-                   fps: float) -> int:  # fmt: skip
+def _add_animation(
+    w: GlbWriter, joint_nodes: list[int], quats: np.ndarray, root: np.ndarray, fps: float
+) -> int:
     """Animation `motion`: root translation + all local rotations, one LINEAR key per frame."""
     times = w.accessor((np.arange(len(root)) / fps).astype(np.float32), minmax=True)
-    samplers = [{"input": times, "output": w.accessor(root.astype(np.float32)),
-                 "interpolation": "LINEAR"}]  # fmt: skip
+    samplers = [
+        {"input": times, "output": w.accessor(root.astype(np.float32)), "interpolation": "LINEAR"}
+    ]
     channels = [{"sampler": 0, "target": {"node": joint_nodes[0], "path": "translation"}}]
     for j in range(NUM_JOINTS):
-        samplers.append({"input": times, "output": w.accessor(unit32(quats[:, j])),
-                         "interpolation": "LINEAR"})  # fmt: skip
+        samplers.append(
+            {"input": times, "output": w.accessor(unit32(quats[:, j])), "interpolation": "LINEAR"}
+        )
         channels.append({"sampler": j + 1, "target": {"node": joint_nodes[j], "path": "rotation"}})
     return w.animation({"name": "motion", "samplers": samplers, "channels": channels})
 
@@ -255,7 +268,8 @@ class _JointMaterials:
     def __call__(self, name: str) -> int:
         if name not in self.materials:
             self.materials[name] = self.w.material(
-                f"marker_{name}", JOINT_COLORS.get(name, _OTHER_COLOR), roughness=0.4)  # fmt: skip
+                f"marker_{name}", JOINT_COLORS.get(name, _OTHER_COLOR), roughness=0.4
+            )
         return self.materials[name]
 
 
@@ -274,18 +288,26 @@ def _add_goal_markers(w: GlbWriter, goals: list[dict], material: _JointMaterials
     for goal in goals:
         joint = str(goal["joint"])
         if joint not in sphere_mesh:
-            sphere_mesh[joint] = w.mesh(f"goal_{joint}", {
-                "attributes": sphere_attrs, "indices": sphere_idx,
-                "material": material(joint), "mode": TRIANGLES})  # fmt: skip
+            sphere_mesh[joint] = w.mesh(
+                f"goal_{joint}",
+                {
+                    "attributes": sphere_attrs,
+                    "indices": sphere_idx,
+                    "material": material(joint),
+                    "mode": TRIANGLES,
+                },
+            )
         k = seen.get(joint, 0)
         seen[joint] = k + 1
         frame = goal.get("frame")
-        w.node({
-            "name": f"goal_{joint}" + (f"_{k}" if k else ""),
-            "mesh": sphere_mesh[joint],
-            "translation": [float(x) for x in goal["position"]],
-            "extras": {"joint": joint, "frame": frame if frame is None else int(frame)},
-        })  # fmt: skip
+        w.node(
+            {
+                "name": f"goal_{joint}" + (f"_{k}" if k else ""),
+                "mesh": sphere_mesh[joint],
+                "translation": [float(x) for x in goal["position"]],
+                "extras": {"joint": joint, "frame": frame if frame is None else int(frame)},
+            }
+        )
 
 
 def _add_key_joint_paths(w: GlbWriter, key_joints: dict, material: _JointMaterials) -> None:
@@ -294,10 +316,18 @@ def _add_key_joint_paths(w: GlbWriter, key_joints: dict, material: _JointMateria
         pts = np.asarray(track, dtype=np.float32).reshape(-1, 3)
         if len(pts) < 2:
             continue
-        prim = {"attributes": {"POSITION": w.accessor(pts, ARRAY_BUFFER, minmax=True)},
-                "material": material(name), "mode": LINE_STRIP}  # fmt: skip
-        w.node({"name": f"keyjoints_{name}", "mesh": w.mesh(f"keyjoints_{name}", prim),
-                "extras": {"joint": name}})  # fmt: skip
+        prim = {
+            "attributes": {"POSITION": w.accessor(pts, ARRAY_BUFFER, minmax=True)},
+            "material": material(name),
+            "mode": LINE_STRIP,
+        }
+        w.node(
+            {
+                "name": f"keyjoints_{name}",
+                "mesh": w.mesh(f"keyjoints_{name}", prim),
+                "extras": {"joint": name},
+            }
+        )
 
 
 # ----------------------------------------------------------------------------- public
@@ -362,8 +392,13 @@ def _add_scene(w: GlbWriter, scene, max_triangles: int) -> int:
         "material": w.material("scene", SCENE_COLOR, roughness=0.9, double_sided=True),
         "mode": TRIANGLES,
     }
-    return w.node({"name": "scene_mesh", "mesh": w.mesh("scene_mesh", prim),
-                   "extras": {"triangles": len(sf), "vertices": len(sv)}})  # fmt: skip
+    return w.node(
+        {
+            "name": "scene_mesh",
+            "mesh": w.mesh("scene_mesh", prim),
+            "extras": {"triangles": len(sf), "vertices": len(sv)},
+        }
+    )
 
 
 __all__ = ["JOINT_COLORS", "decimate", "motion_offsets", "motion_to_glb", "scene_to_glb"]

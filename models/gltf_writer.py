@@ -17,8 +17,12 @@ GENERATOR = "goalmotion models.gltf"
 FLOAT, UBYTE, USHORT, UINT = 5126, 5121, 5123, 5125
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 TRIANGLES, LINE_STRIP = 4, 3
-_COMPONENT = {np.dtype(np.float32): FLOAT, np.dtype(np.uint8): UBYTE,
-              np.dtype(np.uint16): USHORT, np.dtype(np.uint32): UINT}  # fmt: skip
+_COMPONENT = {
+    np.dtype(np.float32): FLOAT,
+    np.dtype(np.uint8): UBYTE,
+    np.dtype(np.uint16): USHORT,
+    np.dtype(np.uint32): UINT,
+}
 _TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 
 
@@ -52,9 +56,14 @@ class GlbWriter:
         return i
 
     def material(self, name: str, color, roughness: float = 0.7, double_sided: bool = False):
-        mat = {"name": name, "pbrMetallicRoughness": {
-            "baseColorFactor": [float(c) for c in color], "metallicFactor": 0.0,
-            "roughnessFactor": roughness}}  # fmt: skip
+        mat = {
+            "name": name,
+            "pbrMetallicRoughness": {
+                "baseColorFactor": [float(c) for c in color],
+                "metallicFactor": 0.0,
+                "roughnessFactor": roughness,
+            },
+        }
         if double_sided:
             mat["doubleSided"] = True
         return self._add("materials", mat)

@@ -44,20 +44,29 @@ def _skew(v: torch.Tensor) -> torch.Tensor:
     return torch.stack([o, -z, y, z, o, -x, -y, x, o], dim=-1).unflatten(-1, (3, 3))
 
 
-def solve_ik(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-             target_joints: list[int], targets: torch.Tensor, active: torch.Tensor | None = None,
-             iters: int = 4, damping: float = 1e-3) -> torch.Tensor:  # fmt: skip
+def solve_ik(
+    rot: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    target_joints: list[int],
+    targets: torch.Tensor,
+    active: torch.Tensor | None = None,
+    iters: int = 4,
+    damping: float = 1e-3,
+) -> torch.Tensor:
     """rot (..., 22, 3, 3) local rotations, root (..., 3), targets (..., T, 3) for
     `target_joints`, active (..., T) in [0, 1] (None: all) -> new local rotations."""
     if not target_joints:
         return rot
     var = sorted({j for t in target_joints for j in chain(t)})
     parents = [PARENTS[j] for j in var]
-    cost = torch.tensor([SPINE_COST if JOINT_NAMES[j] in SPINE else 1.0 for j in var],
-                        dtype=rot.dtype).repeat_interleave(3)  # fmt: skip
+    cost = torch.tensor(
+        [SPINE_COST if JOINT_NAMES[j] in SPINE else 1.0 for j in var], dtype=rot.dtype
+    ).repeat_interleave(3)
     # which variable moves which target
-    moves = torch.tensor([[float(j in chain(t)) for j in var] for t in target_joints],
-                         dtype=rot.dtype)  # fmt: skip
+    moves = torch.tensor(
+        [[float(j in chain(t)) for j in var] for t in target_joints], dtype=rot.dtype
+    )
     act = torch.ones(targets.shape[:-1], dtype=rot.dtype) if active is None else active
     n_t, n_v = len(target_joints), len(var)
     eye = torch.eye(3 * n_t, dtype=rot.dtype)

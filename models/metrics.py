@@ -24,9 +24,16 @@ SKATE_HEIGHT_M = 0.05
 SKATE_STEP_M = 0.025
 
 
-def penetration_per_frame(env: Environment, frame: Frame, body: BodyModel,
-                          samples: SurfaceSamples, rot6d: torch.Tensor, root: torch.Tensor,
-                          offsets: torch.Tensor, floor_band_m: float = 0.03) -> np.ndarray:
+def penetration_per_frame(
+    env: Environment,
+    frame: Frame,
+    body: BodyModel,
+    samples: SurfaceSamples,
+    rot6d: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    floor_band_m: float = 0.03,
+) -> np.ndarray:
     """(F,) deepest penetration (m, >= 0) per frame; canonical motion, world scene."""
     with torch.no_grad():
         pts = body.skin_surface_points(samples, rot6d, root, offsets)  # (F, P, 3)

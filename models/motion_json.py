@@ -17,10 +17,20 @@ from models.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 from models.skinned_metrics import skinned_report
 
 
-def motion_json(env: Environment, frame: Frame, body: BodyModel, rot6d: torch.Tensor,
-                root: torch.Tensor, offsets: torch.Tensor, kf: torch.Tensor,
-                joints: tuple[str, ...], goals: list[tuple[str, int, np.ndarray]],
-                req: JobRequest, index: int, versions: dict) -> dict:  # fmt: skip
+def motion_json(
+    env: Environment,
+    frame: Frame,
+    body: BodyModel,
+    rot6d: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    kf: torch.Tensor,
+    joints: tuple[str, ...],
+    goals: list[tuple[str, int, np.ndarray]],
+    req: JobRequest,
+    index: int,
+    versions: dict,
+) -> dict:
     """One motion: rot6d (N, 22, 6) local and root (N, 3) canonical, kf (N, K, 9) Stage 1's
     key-joint features, goals (joint, frame, world position)."""
     rot = sixd_to_matrix(rot6d)

@@ -87,8 +87,15 @@ class GenerateResult:
 
 
 class Pipeline:
-    def __init__(self, stage1: dict, stage2, body: BodyModel, start_pose: dict,
-                 scene_config: SceneConfig, threads: int | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        stage1: dict,
+        stage2,
+        body: BodyModel,
+        start_pose: dict,
+        scene_config: SceneConfig,
+        threads: int | None = None,
+    ) -> None:
         self.stage1 = stage1  # task -> Stage1Sampler
         self.stage2 = stage2
         self.body = body
@@ -101,8 +108,12 @@ class Pipeline:
         self.versions: dict = {}
 
     @classmethod
-    def load(cls, settings: ModelSettings | None = None, threads: int | None = None,
-             checkpoint_dir: Path | None = None) -> Pipeline:  # fmt: skip
+    def load(
+        cls,
+        settings: ModelSettings | None = None,
+        threads: int | None = None,
+        checkpoint_dir: Path | None = None,
+    ) -> Pipeline:
         s = settings or get_settings()
         if threads:
             torch.set_num_threads(threads)
@@ -129,9 +140,11 @@ class Pipeline:
     def validate(self, scene: Scene | Environment, req: JobRequest) -> Prepared:
         env = scene if isinstance(scene, Environment) else SceneEnvironment(scene)
         if req.task not in self.stage1:
-            raise PipelineError("task_unavailable",
-                                f"task {req.task!r} has no trained model yet; available: "
-                                f"{', '.join(self.tasks)}", "task")  # fmt: skip
+            raise PipelineError(
+                "task_unavailable",
+                f"task {req.task!r} has no trained model yet; available: {', '.join(self.tasks)}",
+                "task",
+            )
         joints = TASK_KEY_JOINTS[req.task]
         try:
             offsets = self.body.offsets_for_height(req.body.height_m, req.body.segment_scales)
@@ -139,15 +152,20 @@ class Pipeline:
             raise PipelineError("invalid_body", str(e), "body.segment_scales") from e
         for name, sc in (req.body.segment_scales or {}).items():
             if not 0.8 <= sc <= 1.25:
-                raise PipelineError("invalid_body", f"segment scale {name}={sc} is outside "
-                                    "0.8..1.25", f"body.segment_scales.{name}")  # fmt: skip
+                raise PipelineError(
+                    "invalid_body",
+                    f"segment scale {name}={sc} is outside 0.8..1.25",
+                    f"body.segment_scales.{name}",
+                )
         try:
             start = np.asarray(env.validate_start(tuple(req.start.position)), dtype=np.float64)
         except SceneError as e:
-            raise PipelineError(getattr(e, "reason", e.code) or e.code,
-                                f"start: {e.detail}", "start.position") from e  # fmt: skip
-        frame = Frame((float(start[0]), float(start[1]), float(start[2])),
-                      math.radians(req.start.facing_deg))  # fmt: skip
+            raise PipelineError(
+                getattr(e, "reason", e.code) or e.code, f"start: {e.detail}", "start.position"
+            ) from e
+        frame = Frame(
+            (float(start[0]), float(start[1]), float(start[2])), math.radians(req.start.facing_deg)
+        )
         rot6d, root = self._start_pose(req, offsets)
         clearance = self._sole_height(sixd_to_matrix(rot6d), offsets)[1]
         goals = []
@@ -155,23 +173,34 @@ class Pipeline:
         for i, g in enumerate(req.goals):
             where = f"goals[{i}]"
             if g.joint not in joints:
-                raise PipelineError("invalid_goal", f"{where}: joint {g.joint!r} is not a key "
-                                    f"joint of {req.task} ({', '.join(joints)})",
-                                    f"{where}.joint")  # fmt: skip
+                raise PipelineError(
+                    "invalid_goal",
+                    f"{where}: joint {g.joint!r} is not a key "
+                    f"joint of {req.task} ({', '.join(joints)})",
+                    f"{where}.joint",
+                )
             f = req.frames - 1 if g.frame is None else g.frame
             if not 1 <= f <= req.frames - 1:
-                raise PipelineError("invalid_goal", f"{where}: frame {f} is outside "
-                                    f"1..{req.frames - 1}", f"{where}.frame")  # fmt: skip
+                raise PipelineError(
+                    "invalid_goal",
+                    f"{where}: frame {f} is outside 1..{req.frames - 1}",
+                    f"{where}.frame",
+                )
             pos = np.asarray(g.position, dtype=np.float64)
             if not np.all(np.isfinite(pos)):
-                raise PipelineError("invalid_goal", f"{where}: position is not finite",
-                                    f"{where}.position")  # fmt: skip
+                raise PipelineError(
+                    "invalid_goal", f"{where}: position is not finite", f"{where}.position"
+                )
             horiz = float(np.linalg.norm((pos - start)[[0, 2]]))
             limit = MAX_WALK_SPEED * f / FPS + ARM_REACH_M
             if horiz > limit:
-                raise PipelineError("too_far", f"{where}: the goal is {horiz:.2f} m from the "
-                                    f"start; in {f / FPS:.1f} s a person gets about {limit:.1f}"
-                                    " m (give more frames)", f"{where}.position")  # fmt: skip
+                raise PipelineError(
+                    "too_far",
+                    f"{where}: the goal is {horiz:.2f} m from the "
+                    f"start; in {f / FPS:.1f} s a person gets about {limit:.1f}"
+                    " m (give more frames)",
+                    f"{where}.position",
+                )
             goals.append((g.joint, f, pos))
         # the suggestive path of the task's goal joint is the reachability check
         gj = GOAL_JOINT.get(req.task)
@@ -179,21 +208,25 @@ class Pipeline:
         if last:
             jf = self._start_key_features(rot6d, root, offsets, (gj,))[0, 0, :3].numpy()
             try:
-                env.end_effector_path(frame.to_world(jf.astype(np.float64)), last[-1][2], 120,
-                                      height)  # fmt: skip
+                env.end_effector_path(
+                    frame.to_world(jf.astype(np.float64)), last[-1][2], 120, height
+                )
             except (Unreachable, InvalidStart) as e:
                 i = next(k for k, g in enumerate(goals) if g is last[-1])
-                raise PipelineError(e.reason or "unreachable", f"goals[{i}]: {e.detail}",
-                                    f"goals[{i}].position") from e  # fmt: skip
+                raise PipelineError(
+                    e.reason or "unreachable", f"goals[{i}]: {e.detail}", f"goals[{i}].position"
+                ) from e
         return Prepared(frame, offsets, rot6d, root, goals, start, clearance)
 
-    def _start_pose(self, req: JobRequest, offsets: np.ndarray
-                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    def _start_pose(
+        self, req: JobRequest, offsets: np.ndarray
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         if req.start.pose_6d is not None:
             r = torch.tensor(req.start.pose_6d, dtype=torch.float32)
             if r.shape != (22, 6) or not torch.isfinite(r).all():
-                raise PipelineError("invalid_start", "start.pose_6d must be 22 x 6 finite "
-                                    "numbers", "start.pose_6d")  # fmt: skip
+                raise PipelineError(
+                    "invalid_start", "start.pose_6d must be 22 x 6 finite numbers", "start.pose_6d"
+                )
         else:
             r = torch.tensor(self.start_pose["rotations_6d"], dtype=torch.float32)
         m = sixd_to_matrix(r)
@@ -204,8 +237,9 @@ class Pipeline:
         m[0] = yaw_matrix(-yaw) @ m[0]
         return matrix_to_6d(m), torch.tensor([0.0, self._sole_height(m, offsets)[0], 0.0])
 
-    def _sole_height(self, rot: torch.Tensor, offsets: np.ndarray
-                     ) -> tuple[float, tuple[float, float, float, float]]:  # fmt: skip
+    def _sole_height(
+        self, rot: torch.Tensor, offsets: np.ndarray
+    ) -> tuple[float, tuple[float, float, float, float]]:
         """For a pose (22, 3, 3) on this body: the root height that puts its lowest vertex on
         the floor, and each foot joint's height above its foot's sole (FEET order)."""
         off = torch.as_tensor(offsets, dtype=torch.float32)
@@ -220,24 +254,30 @@ class Pipeline:
         return float(-verts[:, 1].min()), tuple(clear)  # type: ignore[return-value]
 
     @staticmethod
-    def _ground_bound(joints: tuple[str, ...], prep: Prepared, guidance: GuidanceConfig
-                      ) -> tuple[int | None, float | None]:  # fmt: skip
-        """The pelvis index among the key joints and its highest canonical y: standing height
-        (the start pose's, its lowest vertex on the floor) + `ground_rise_m`; off for a task
-        without a pelvis key joint."""
-        if "pelvis" not in joints or guidance.w_ground <= 0:
+    def _ground_bound(
+        joints: tuple[str, ...], prep: Prepared, guidance: GuidanceConfig
+    ) -> tuple[int | None, float | None]:
+        """The pelvis index among the key joints (None without one) and its highest canonical
+        y: standing height (the start pose's, its lowest vertex on the floor) +
+        `ground_rise_m` (None with the grounding term off)."""
+        if "pelvis" not in joints:
             return None, None
-        return joints.index("pelvis"), float(prep.start_root[1]) + guidance.ground_rise_m
+        bound = float(prep.start_root[1]) + guidance.ground_rise_m
+        return joints.index("pelvis"), bound if guidance.w_ground > 0 else None
 
     def _start_key_features(self, rot6d, root, offsets, joints) -> torch.Tensor:
         pos, grot = fk(sixd_to_matrix(rot6d)[None], root[None], torch.as_tensor(offsets).float())
         return key_joint_features(pos, grot, joints)  # (1, K, 9)
 
     # ------------------------------------------------------------------ generation
-    def generate(self, scene: Scene | Environment, req: JobRequest,
-                 progress: Callable[[ProgressEvent], None] | None = None,
-                 cancel: Callable[[], bool] | None = None,
-                 prepared: Prepared | None = None) -> GenerateResult:  # fmt: skip
+    def generate(
+        self,
+        scene: Scene | Environment,
+        req: JobRequest,
+        progress: Callable[[ProgressEvent], None] | None = None,
+        cancel: Callable[[], bool] | None = None,
+        prepared: Prepared | None = None,
+    ) -> GenerateResult:
         t_all = time.perf_counter()
         env = scene if isinstance(scene, Environment) else SceneEnvironment(scene)
         prep = prepared or self.validate(env, req)
@@ -255,17 +295,30 @@ class Pipeline:
                     raise JobCanceled("canceled")
                 if progress is not None:
                     progress(ProgressEvent(stage, i, n))
+
             return cb
 
         # ---- Stage 1
         t0 = time.perf_counter()
-        start_feats = self._start_key_features(prep.start_rot6d, prep.start_root, offsets,
-                                               joints)[0]  # (K, 9)  # fmt: skip
-        goals = [Goal(joints.index(j), _to_stage1_frame(f, req.frames, n1),
-                      frame.to_canonical(p)) for j, f, p in prep.goals]  # fmt: skip
+        start_feats = self._start_key_features(prep.start_rot6d, prep.start_root, offsets, joints)[
+            0
+        ]  # (K, 9)
+        goals = [
+            Goal(joints.index(j), _to_stage1_frame(f, req.frames, n1), frame.to_canonical(p))
+            for j, f, p in prep.goals
+        ]
         guidance = opt.guidance.model_copy(update={"collision": opt.collision_guidance})
-        objective = Objective(guidance, env, frame, s1.box_mlp, shape, start_feats, goals,
-                              *self._ground_bound(joints, prep, guidance))  # fmt: skip
+        objective = Objective(
+            guidance,
+            env,
+            frame,
+            s1.box_mlp,
+            shape,
+            start_feats,
+            goals,
+            *self._ground_bound(joints, prep, guidance),
+            pelvis_min_y=float(prep.start_root[1]) - guidance.ground_drop_m,
+        )
         hint = None
         gj = GOAL_JOINT.get(req.task)
         path_info: dict = {}
@@ -273,24 +326,34 @@ class Pipeline:
             g_last = [g for g in goals if joints[g.joint] == gj]
             if g_last:
                 k = joints.index(gj)
-                cond = path_condition(env, frame, start_feats[k, :3].numpy().astype(np.float64),
-                                      g_last[-1].position, n1, self.basis,
-                                      self.scene_config.bps_path_samples,
-                                      req.body.height_m)  # fmt: skip
-                hint = s1.model.hint(torch.from_numpy(cond.path)[None],
-                                     torch.from_numpy(cond.bps)[None])  # fmt: skip
+                cond = path_condition(
+                    env,
+                    frame,
+                    start_feats[k, :3].numpy().astype(np.float64),
+                    g_last[-1].position,
+                    n1,
+                    self.basis,
+                    self.scene_config.bps_path_samples,
+                    req.body.height_m,
+                )
+                hint = s1.model.hint(
+                    torch.from_numpy(cond.path)[None], torch.from_numpy(cond.bps)[None]
+                )
                 path_info = {"path": frame.to_world(cond.path.astype(np.float64)).tolist()}
         n_draw = max(req.samples, opt.best_of)
-        res1 = s1.sample(objective, n1, n_draw, opt.stage1_steps, opt.sampler, hint,
-                         req.seed, report("stage1"))  # fmt: skip
+        res1 = s1.sample(
+            objective, n1, n_draw, opt.stage1_steps, opt.sampler, hint, req.seed, report("stage1")
+        )
         keep = res1.order[: req.samples]
         kf = res1.features[keep]  # (S, n1, K, 9)
         kf = _resample_features(kf, req.frames)
         t_s1 = time.perf_counter() - t0
         if progress is not None:
             best = kf[0]
-            preview = {j: frame.to_world(best[:, i, :3].numpy().astype(np.float64)).round(4)
-                       .tolist() for i, j in enumerate(joints)}  # fmt: skip
+            preview = {
+                j: frame.to_world(best[:, i, :3].numpy().astype(np.float64)).round(4).tolist()
+                for i, j in enumerate(joints)
+            }
             progress(ProgressEvent("stage1", opt.stage1_steps, opt.stage1_steps, preview))
 
         # ---- Stage 2
@@ -300,14 +363,23 @@ class Pipeline:
         for i, j in enumerate(joints):
             full[:, :, ALL_KEY_JOINTS.index(j)] = kf[:, :, i]
             mask[ALL_KEY_JOINTS.index(j)] = 1.0
-        res2 = self.stage2.sample(shape, off_t, req.frames, full, mask, len(keep),
-                                  opt.stage2_steps, opt.sampler, req.seed + 1,
-                                  projection=ProjectionConfig(clearance=prep.sole_clearance)
-                                  if opt.projection else None,
-                                  collision=BodyCollision(env, frame, self.body, self.samples)
-                                  if opt.body_collision else None,
-                                  start=(prep.start_rot6d, prep.start_root),
-                                  progress=report("stage2"))  # fmt: skip
+        res2 = self.stage2.sample(
+            shape,
+            off_t,
+            req.frames,
+            full,
+            mask,
+            len(keep),
+            opt.stage2_steps,
+            opt.sampler,
+            req.seed + 1,
+            projection=ProjectionConfig(clearance=prep.sole_clearance) if opt.projection else None,
+            collision=BodyCollision(env, frame, self.body, self.samples)
+            if opt.body_collision
+            else None,
+            start=(prep.start_rot6d, prep.start_root),
+            progress=report("stage2"),
+        )
         rot6d, root = res2.rot6d, res2.root
         if opt.polish:
             rot6d, root = polish(rot6d, root, off_t, kf, joints)
@@ -319,19 +391,40 @@ class Pipeline:
         t0 = time.perf_counter()
         motions = []
         for s in range(len(keep)):
-            motions.append(motion_json(env, frame, self.body, rot6d[s], root[s], off_t, kf[s],
-                                       joints, prep.goals, req, s, self.versions))  # fmt: skip
+            motions.append(
+                motion_json(
+                    env,
+                    frame,
+                    self.body,
+                    rot6d[s],
+                    root[s],
+                    off_t,
+                    kf[s],
+                    joints,
+                    prep.goals,
+                    req,
+                    s,
+                    self.versions,
+                )
+            )
             if progress is not None:
                 progress(ProgressEvent("metrics", s + 1, len(keep)))
         t_m = time.perf_counter() - t0
         total = time.perf_counter() - t_all
-        seconds = {"stage1": round(t_s1, 4), "stage2": round(t_s2, 4), "metrics": round(t_m, 4),
-                   "total": round(total, 4)}  # fmt: skip
+        seconds = {
+            "stage1": round(t_s1, 4),
+            "stage2": round(t_s2, 4),
+            "metrics": round(t_m, 4),
+            "total": round(total, 4),
+        }
         for m in motions:
             m["metrics"]["seconds"] = seconds
             m["suggestive_path"] = path_info.get("path")
-        return GenerateResult(motions, seconds, {"stage1_report": {
-            k: v[keep].tolist() for k, v in res1.report.items()}})  # fmt: skip
+        return GenerateResult(
+            motions,
+            seconds,
+            {"stage1_report": {k: v[keep].tolist() for k, v in res1.report.items()}},
+        )
 
 
 def _card_version(path: Path) -> str:

@@ -10,9 +10,15 @@ from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX
 
 
-def polish(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, kf: torch.Tensor,
-           joints: tuple[str, ...], steps: int = 40, lr: float = 0.01
-           ) -> tuple[torch.Tensor, torch.Tensor]:
+def polish(
+    rot6d: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    kf: torch.Tensor,
+    joints: tuple[str, ...],
+    steps: int = 40,
+    lr: float = 0.01,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """IK polish: Adam steps on the 6D rotations and root so that FK puts the key joints on
     Stage 1's trajectory, with a penalty on departing from the sampled motion (strong on the
     root, so that the arms and spine do the work and the feet stay planted)."""
@@ -24,8 +30,11 @@ def polish(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, kf: t
     for _ in range(steps):
         with torch.enable_grad():
             pos, _ = fk(sixd_to_matrix(r), t, offsets)
-            loss = ((pos[..., ids, :] - target).square().sum(-1).mean()
-                    + 0.1 * (r - rot6d).square().mean() + 10.0 * (t - root).square().mean())
+            loss = (
+                (pos[..., ids, :] - target).square().sum(-1).mean()
+                + 0.1 * (r - rot6d).square().mean()
+                + 10.0 * (t - root).square().mean()
+            )
             opt.zero_grad()
             loss.backward()
         opt.step()

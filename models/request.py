@@ -32,9 +32,10 @@ class GuidanceConfig(BaseModel):
     scale: float = Field(0.5, description="Step size of the x_0 correction (normalized units).")
     max_step: float = Field(0.5, description="Clip on the x_0 correction's per-entry size.")
     through_denoiser: bool = Field(
-        True, description="Guidance gradient through the denoiser (d L / d x_t, the "
+        True,
+        description="Guidance gradient through the denoiser (d L / d x_t, the "
         "paper's); off: d L / d x_0 on the estimate itself (no backward pass).",
-    )  # fmt: skip
+    )
     guide_after: float = Field(
         0.0, description="Fraction of the denoising steps run before guidance starts."
     )
@@ -43,23 +44,35 @@ class GuidanceConfig(BaseModel):
     )
     refine_lr: float = Field(0.02, description="Step size (m) of the final refinement.")
     smooth_sigma: float = Field(
-        2.5, ge=0.0, le=10.0, description="Gaussian low-pass (frames) of the final x_0 before "
-        "the refinement (0: off)."
-    )  # fmt: skip
+        2.5,
+        ge=0.0,
+        le=10.0,
+        description="Gaussian low-pass (frames) of the final x_0 before the refinement (0: off).",
+    )
     w_smooth: float = Field(50.0, description="Acceleration penalty of the refinement.")
     impute: bool = Field(True, description="Overwrite the start frame of x_0 with the start.")
     condition_on_goals: bool = Field(
         True, description="Also give the goals to the denoiser's inpainting condition."
     )
     w_ground: float = Field(
-        50.0, description="Weight of the grounding term: the pelvis key joint no higher than "
+        50.0,
+        description="Weight of the grounding term: the pelvis key joint no higher than "
         "the standing start's pelvis plus `ground_rise_m` (the body reaches up with its arm and "
         "on its toes; it does not levitate).",
-    )  # fmt: skip
+    )
+    ground_drop_m: float = Field(
+        0.35,
+        ge=0.0,
+        le=1.5,
+        description="How far the pelvis may sink below its standing "
+        "height (a crouch; lower is a kneel, with a knee through the floor on the way).",
+    )
     ground_rise_m: float = Field(
-        0.06, ge=0.0, le=0.5, description="How far the pelvis may rise above its standing "
-        "height (rising on the toes)."
-    )  # fmt: skip
+        0.06,
+        ge=0.0,
+        le=0.5,
+        description="How far the pelvis may rise above its standing height (rising on the toes).",
+    )
     collision_frame_stride: int = Field(
         2, ge=1, description="Guide the collision term on every k-th frame."
     )
@@ -71,15 +84,18 @@ class GuidanceConfig(BaseModel):
 class StartSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     position: list[float] = Field(
-        ..., min_length=2, max_length=3,
+        ...,
+        min_length=2,
+        max_length=3,
         description="[x, z] or [x, y, z] on the floor (m); y is replaced by the floor height.",
         examples=[[0.0, 0.0, 0.0]],
-    )  # fmt: skip
+    )
     facing_deg: float = Field(0.0, description="Yaw about +Y: 0 faces +Z, 90 faces +X.")
     pose_6d: list[list[float]] | None = Field(
-        None, description="Optional initial pose: 22 local 6D rotations (root's yaw is "
+        None,
+        description="Optional initial pose: 22 local 6D rotations (root's yaw is "
         "replaced by facing_deg); default a relaxed standing pose.",
-    )  # fmt: skip
+    )
 
 
 class GoalSpec(BaseModel):
@@ -106,21 +122,25 @@ class Options(BaseModel):
     path_feature: bool = Field(True, description="Use the suggestive-path ControlNet branch.")
     collision_guidance: bool = Field(True, description="Use the collision guidance term.")
     projection: bool = Field(
-        True, description="Stage 2 key-joint projection: IK on every x_0 estimate puts the "
+        True,
+        description="Stage 2 key-joint projection: IK on every x_0 estimate puts the "
         "key joints on Stage 1's and holds planted feet (models/stage2/projection.py).",
-    )  # fmt: skip
+    )
     body_collision: bool = Field(
-        True, description="Stage 2 body-scene collision guidance on the last steps "
+        True,
+        description="Stage 2 body-scene collision guidance on the last steps "
         "(models/stage2/collision.py).",
-    )  # fmt: skip
+    )
     grounding: bool = Field(
-        True, description="Feet on the floor, measured on the skinned mesh: no foot vertex "
+        True,
+        description="Feet on the floor, measured on the skinned mesh: no foot vertex "
         "below it, and a foot on it in every frame (models/stage2/grounding.py).",
-    )  # fmt: skip
+    )
     polish: bool = Field(
-        False, description="IK polish after sampling: gradient steps that put FK of the "
+        False,
+        description="IK polish after sampling: gradient steps that put FK of the "
         "body on the Stage 1 key joints.",
-    )  # fmt: skip
+    )
     guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
 
 
@@ -165,9 +185,10 @@ class MotionMetrics(BaseModel):
         ..., description="Per goal: distance (m) of its joint from the goal at its frame."
     )
     max_penetration_m: float = Field(
-        ..., description="Deepest vertex of the skinned body inside the scene's exact geometry "
+        ...,
+        description="Deepest vertex of the skinned body inside the scene's exact geometry "
         "or below the floor (m), over all frames.",
-    )  # fmt: skip
+    )
     collision_frame_ratio: float = Field(
         ..., description="Share of frames with a vertex more than 5 cm inside the scene."
     )

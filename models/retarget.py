@@ -55,14 +55,30 @@ MB_JOINTS = {
 }
 # Raw amc2bvh output uses the ASF bone names; same hierarchy as mb.
 _ASF_NAMES = {
-    "Hips": "hip", "LeftUpLeg": "lfemur", "RightUpLeg": "rfemur", "LowerBack": "lowerback",
-    "LeftLeg": "ltibia", "RightLeg": "rtibia", "Spine": "upperback", "LeftFoot": "lfoot",
-    "RightFoot": "rfoot", "Spine1": "thorax", "LeftToeBase": "ltoes", "RightToeBase": "rtoes",
-    "Neck": "lowerneck", "LeftShoulder": "lclavicle", "RightShoulder": "rclavicle",
-    "Neck1": "upperneck", "Head": "head", "LeftArm": "lhumerus", "RightArm": "rhumerus",
-    "LeftForeArm": "lradius", "RightForeArm": "rradius", "LeftHand": "lwrist",
+    "Hips": "hip",
+    "LeftUpLeg": "lfemur",
+    "RightUpLeg": "rfemur",
+    "LowerBack": "lowerback",
+    "LeftLeg": "ltibia",
+    "RightLeg": "rtibia",
+    "Spine": "upperback",
+    "LeftFoot": "lfoot",
+    "RightFoot": "rfoot",
+    "Spine1": "thorax",
+    "LeftToeBase": "ltoes",
+    "RightToeBase": "rtoes",
+    "Neck": "lowerneck",
+    "LeftShoulder": "lclavicle",
+    "RightShoulder": "rclavicle",
+    "Neck1": "upperneck",
+    "Head": "head",
+    "LeftArm": "lhumerus",
+    "RightArm": "rhumerus",
+    "LeftForeArm": "lradius",
+    "RightForeArm": "rradius",
+    "LeftHand": "lwrist",
     "RightHand": "rwrist",
-}  # fmt: skip
+}
 _ASF = {k: (_ASF_NAMES[p], _ASF_NAMES[r]) for k, (p, r) in MB_JOINTS.items()}
 _DAZ = {
     "pelvis": ("hip", "hip"),

@@ -10,14 +10,53 @@ from __future__ import annotations
 import numpy as np
 
 JOINT_NAMES: tuple[str, ...] = (
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist",
-)  # fmt: skip
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+)
 PARENTS: tuple[int, ...] = (
-    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19,
-)  # fmt: skip
+    -1,
+    0,
+    0,
+    0,
+    1,
+    2,
+    3,
+    4,
+    5,
+    6,
+    7,
+    8,
+    9,
+    9,
+    9,
+    12,
+    13,
+    14,
+    16,
+    17,
+    18,
+    19,
+)
 NUM_JOINTS = len(JOINT_NAMES)
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
 
@@ -27,8 +66,12 @@ MIRROR: tuple[int, ...] = tuple(
     for n in JOINT_NAMES
 )
 
-FEET = (JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"],
-        JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"])  # fmt: skip
+FEET = (
+    JOINT_INDEX["left_ankle"],
+    JOINT_INDEX["right_ankle"],
+    JOINT_INDEX["left_foot"],
+    JOINT_INDEX["right_foot"],
+)
 
 # Canonical rest direction of the bone parent -> joint (unit vectors, T-pose, facing +Z).
 _CANON = {

@@ -55,8 +55,7 @@ class SkinnedReport:
 
     @property
     def grounded(self) -> bool:
-        return (self.unsupported_ratio <= MAX_UNSUPPORTED
-                and self.below_floor_m <= MAX_BELOW_FLOOR_M)  # fmt: skip
+        return self.unsupported_ratio <= MAX_UNSUPPORTED and self.below_floor_m <= MAX_BELOW_FLOOR_M
 
     def as_dict(self) -> dict:
         return {
@@ -78,10 +77,12 @@ def _exact(scene) -> object:
     from models.scene.sdf import SignedDistance
 
     kind = np.asarray(scene.arrays["face_kind"]).astype(np.int32)
-    parts = Parts(np.asarray(scene.faces, dtype=np.int64), kind, np.arange(kind.max() + 1,
-                  dtype=np.uint8))  # fmt: skip
-    return SignedDistance(np.asarray(scene.vertices), parts, scene.floor, scene.config,
-                          voxel=scene.spec.voxel)  # fmt: skip
+    parts = Parts(
+        np.asarray(scene.faces, dtype=np.int64), kind, np.arange(kind.max() + 1, dtype=np.uint8)
+    )
+    return SignedDistance(
+        np.asarray(scene.vertices), parts, scene.floor, scene.config, voxel=scene.spec.voxel
+    )
 
 
 def exact_sdf(env: Environment, points: np.ndarray) -> np.ndarray:
@@ -93,16 +94,23 @@ def exact_sdf(env: Environment, points: np.ndarray) -> np.ndarray:
     raise TypeError(f"no exact SDF for {type(env).__name__}")
 
 
-def skinned_world_vertices(body: BodyModel, frame: Frame, rot6d: torch.Tensor,
-                           root: torch.Tensor, offsets: torch.Tensor) -> np.ndarray:  # fmt: skip
+def skinned_world_vertices(
+    body: BodyModel, frame: Frame, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
+) -> np.ndarray:
     """(F, V, 3) world vertices of a canonical motion."""
     with torch.no_grad():
         v = body.skin(rot6d, root, offsets)
     return frame.to_world(v.double().numpy())
 
 
-def skinned_report(env: Environment, frame: Frame, body: BodyModel, rot6d: torch.Tensor,
-                   root: torch.Tensor, offsets: torch.Tensor) -> SkinnedReport:  # fmt: skip
+def skinned_report(
+    env: Environment,
+    frame: Frame,
+    body: BodyModel,
+    rot6d: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+) -> SkinnedReport:
     """The report of a canonical motion on `body` in `env` (world)."""
     verts = skinned_world_vertices(body, frame, rot6d, root, offsets)
     return vertex_report(env, verts, foot_vertex_ids(body))
@@ -128,8 +136,10 @@ def vertex_report(env: Environment, verts: np.ndarray, feet: list[np.ndarray]) -
     soles = np.stack([h[:, ids].min(1) for ids in feet], -1)  # (F, 2)
     lowest = h.min(1)
     return SkinnedReport(
-        penetration=depth.max(1), grid_penetration=grid_depth.max(1),
+        penetration=depth.max(1),
+        grid_penetration=grid_depth.max(1),
         below_floor_m=float(max(0.0, -lowest.min())),
         unsupported_ratio=float((soles.min(1) > SUPPORT_M).mean()),
-        max_hover_m=float(max(0.0, lowest.max())), start_sole_m=float(lowest[0]),
-    )  # fmt: skip
+        max_hover_m=float(max(0.0, lowest.max())),
+        start_sole_m=float(lowest[0]),
+    )

@@ -25,8 +25,9 @@ START_POSE_PATH = CHECKPOINT_DIR / "start_pose.json"
 
 def leg_length(offsets: np.ndarray) -> float:
     o = np.asarray(offsets)
-    return float(np.linalg.norm(o[JOINT_INDEX["right_knee"]])
-                 + np.linalg.norm(o[JOINT_INDEX["right_ankle"]]))  # fmt: skip
+    return float(
+        np.linalg.norm(o[JOINT_INDEX["right_knee"]]) + np.linalg.norm(o[JOINT_INDEX["right_ankle"]])
+    )
 
 
 def compute_start_pose(data: MotionData) -> dict:
@@ -41,9 +42,12 @@ def compute_start_pose(data: MotionData) -> dict:
     return {
         "rotations_6d": b["rot6d"][pick, 0].tolist(),
         "root_height_over_leg": float(b["root"][pick, 0, 1]) / leg_length(offsets),
-        "source": {"clip": data.clips[int(sampler.index[pick, 0])]["name"],
-                   "frame": int(sampler.index[pick, 1]), "candidates": len(still)},
-    }  # fmt: skip
+        "source": {
+            "clip": data.clips[int(sampler.index[pick, 0])]["name"],
+            "frame": int(sampler.index[pick, 1]),
+            "candidates": len(still),
+        },
+    }
 
 
 def load_start_pose(path: Path = START_POSE_PATH) -> dict:

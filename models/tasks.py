@@ -35,27 +35,42 @@ _LIMBS = ("left_wrist", "right_wrist", "left_foot", "right_foot")
 
 TASKS: dict[str, TaskSpec] = {
     "reach": TaskSpec(
-        "reach", ("pelvis", "right_wrist"), ("right_wrist",), "last", "right_wrist",
+        "reach",
+        ("pelvis", "right_wrist"),
+        ("right_wrist",),
+        "last",
+        "right_wrist",
         "Walk to and put the right hand on a point.",
     ),
     "climb": TaskSpec(
-        "climb", _LIMBS, _LIMBS, "first_and_last", None,
+        "climb",
+        _LIMBS,
+        _LIMBS,
+        "first_and_last",
+        None,
         "Both hands and both feet on holds at the first and the last frame.",
     ),
     "contact": TaskSpec(
-        "contact", _LIMBS, _LIMBS, "any", None,
+        "contact",
+        _LIMBS,
+        _LIMBS,
+        "any",
+        None,
         "Hands and feet on given points at given frames.",
     ),
     "sit": TaskSpec(
-        "sit", ("pelvis", "left_wrist", "right_wrist"), ("pelvis", "left_wrist", "right_wrist"),
-        "last", None, "Pelvis on a seat point, hands on given points, at the last frame.",
+        "sit",
+        ("pelvis", "left_wrist", "right_wrist"),
+        ("pelvis", "left_wrist", "right_wrist"),
+        "last",
+        None,
+        "Pelvis on a seat point, hands on given points, at the last frame.",
     ),
-}  # fmt: skip
+}
 
 TaskName = Literal["reach", "climb", "contact", "sit"]
 TASK_KEY_JOINTS: dict[str, tuple[str, ...]] = {n: t.key_joints for n, t in TASKS.items()}
 # the joint whose last-frame goal defines a task's main goal (reachability, ranking, episodes)
 GOAL_JOINT: dict[str, str] = {n: t.path_joint for n, t in TASKS.items() if t.path_joint}
 # the union of every task's key joints: Stage 2's conditioning channels, in this order
-ALL_KEY_JOINTS: tuple[str, ...] = ("pelvis", "left_wrist", "right_wrist", "left_foot",
-                                   "right_foot")  # fmt: skip
+ALL_KEY_JOINTS: tuple[str, ...] = ("pelvis", "left_wrist", "right_wrist", "left_foot", "right_foot")

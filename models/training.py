@@ -37,17 +37,24 @@ class EMA:
     @torch.no_grad()
     def update(self, model: nn.Module, step: int) -> None:
         d = min(self.decay, (1 + step) / (10 + step))  # warm-up: average less at first
-        for e, p in zip(self.model.state_dict().values(), model.state_dict().values(),
-                        strict=True):  # fmt: skip
+        for e, p in zip(self.model.state_dict().values(), model.state_dict().values(), strict=True):
             if e.dtype.is_floating_point:
                 e.mul_(d).add_(p.detach(), alpha=1 - d)
             else:
                 e.copy_(p)
 
 
-def train_loop(model: nn.Module, loss_fn: Callable[[int], tuple[torch.Tensor, dict]],
-               max_steps: int, max_minutes: float, lr: float = 2e-4, warmup: int = 200,
-               ema_decay: float = 0.999, log_every: int = 50, log=print) -> tuple[EMA, list]:
+def train_loop(
+    model: nn.Module,
+    loss_fn: Callable[[int], tuple[torch.Tensor, dict]],
+    max_steps: int,
+    max_minutes: float,
+    lr: float = 2e-4,
+    warmup: int = 200,
+    ema_decay: float = 0.999,
+    log_every: int = 50,
+    log=print,
+) -> tuple[EMA, list]:
     """Train until `max_steps` or `max_minutes`, whichever comes first; returns the EMA and
     the history [{step, seconds, loss, ...}] averaged over each logging interval."""
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=0.0)
@@ -77,14 +84,22 @@ def train_loop(model: nn.Module, loss_fn: Callable[[int], tuple[torch.Tensor, di
         n_acc += 1
         step += 1
         if step % log_every == 0:
-            row = {"step": step, "seconds": round(time.perf_counter() - t0, 1),
-                   **{k: v / n_acc for k, v in acc.items()}}  # fmt: skip
+            row = {
+                "step": step,
+                "seconds": round(time.perf_counter() - t0, 1),
+                **{k: v / n_acc for k, v in acc.items()},
+            }
             history.append(row)
             log(json.dumps(row))
             acc, n_acc = {}, 0
     if n_acc:
-        history.append({"step": step, "seconds": round(time.perf_counter() - t0, 1),
-                        **{k: v / n_acc for k, v in acc.items()}})  # fmt: skip
+        history.append(
+            {
+                "step": step,
+                "seconds": round(time.perf_counter() - t0, 1),
+                **{k: v / n_acc for k, v in acc.items()},
+            }
+        )
     return ema, history
 
 
@@ -113,21 +128,33 @@ def loss_png(history: list[dict], path: Path, title: str) -> Path:
 
 def git_commit() -> str:
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=PROJECT_ROOT, text=True,
-                             capture_output=True, check=True)  # fmt: skip
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=PROJECT_ROOT,
+            text=True,
+            capture_output=True,
+            check=True,
+        )
         return out.stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
 
-def save_checkpoint(path: Path, kind: str, config: dict, state_dict: dict, extra: dict,
-                    card: dict) -> None:  # fmt: skip
+def save_checkpoint(
+    path: Path, kind: str, config: dict, state_dict: dict, extra: dict, card: dict
+) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     torch.save({"kind": kind, "config": config, "state_dict": state_dict, "extra": extra}, tmp)
     tmp.replace(path)
-    card = {"checkpoint": path.name, "kind": kind, "command": " ".join(sys.argv),
-            "commit": git_commit(), "bytes": path.stat().st_size, **card}  # fmt: skip
+    card = {
+        "checkpoint": path.name,
+        "kind": kind,
+        "command": " ".join(sys.argv),
+        "commit": git_commit(),
+        "bytes": path.stat().st_size,
+        **card,
+    }
     path.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
 
 

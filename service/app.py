@@ -41,9 +41,7 @@ TAGS = [
 ]
 
 
-def create_app(
-    settings: ServiceSettings | None = None, backend: Backend | None = None
-) -> FastAPI:
+def create_app(settings: ServiceSettings | None = None, backend: Backend | None = None) -> FastAPI:
     settings = settings or get_service_settings()
     backend = backend or backend_for(settings)
 
@@ -61,7 +59,10 @@ def create_app(
             await ctx.aredis.aclose()
 
     app = FastAPI(
-        title="goalmotion", version="1.0.0", description=DESCRIPTION, openapi_tags=TAGS,
+        title="goalmotion",
+        version="1.0.0",
+        description=DESCRIPTION,
+        openapi_tags=TAGS,
         lifespan=lifespan,
     )
     problems.install(app)
@@ -77,10 +78,13 @@ def create_app(
     if web.is_dir() and (web / "index.html").exists():
         app.mount("/", StaticFiles(directory=web, html=True), name="web")
     else:
+
         @app.get("/", include_in_schema=False)
         async def index():
-            return JSONResponse({"service": "goalmotion", "api": "/v1", "docs": "/docs",
-                                 "openapi": "/openapi.json"})
+            return JSONResponse(
+                {"service": "goalmotion", "api": "/v1", "docs": "/docs", "openapi": "/openapi.json"}
+            )
+
     return app
 
 
@@ -98,7 +102,10 @@ def _openapi(app: FastAPI) -> dict:
     from fastapi.openapi.utils import get_openapi
 
     schema = get_openapi(
-        title=app.title, version=app.version, description=app.description, routes=app.routes,
+        title=app.title,
+        version=app.version,
+        description=app.description,
+        routes=app.routes,
         tags=app.openapi_tags,
     )
     comps = schema.setdefault("components", {}).setdefault("schemas", {})

@@ -84,8 +84,12 @@ class EmbeddedBackend:
         from worker.worker import WorkerThreads
 
         self.threads = WorkerThreads(
-            settings, lambda: fakeredis.FakeRedis(server=self.server), self.n_workers,
-            prefix="embedded", preload=settings.preload_pipeline)
+            settings,
+            lambda: fakeredis.FakeRedis(server=self.server),
+            self.n_workers,
+            prefix="embedded",
+            preload=settings.preload_pipeline,
+        )
         self.threads.start()
 
     def stop(self) -> None:

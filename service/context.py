@@ -53,9 +53,12 @@ class ServiceContext:
         try:
             return await anyio.to_thread.run_sync(get_pipeline, self.settings)
         except Exception as e:
-            raise ProblemError(503, "pipeline_unavailable", "the motion models failed to load "
-                               f"({type(e).__name__}: {e}); see the server log",
-                               headers={"Retry-After": "30"}) from None
+            raise ProblemError(
+                503,
+                "pipeline_unavailable",
+                f"the motion models failed to load ({type(e).__name__}: {e}); see the server log",
+                headers={"Retry-After": "30"},
+            ) from None
 
     def live_workers(self) -> int:
         """Workers of our queues whose last heartbeat is recent (a positive count is cached

@@ -50,28 +50,33 @@ async def render_metrics(ctx: ServiceContext) -> tuple[bytes, str]:
     hists = dict(zip(HISTOGRAMS, res[4:], strict=True))
     stats = {k.decode(): int(v) for k, v in stats.items()}
 
-    jobs = GaugeMetricFamily("goalmotion_jobs", "Jobs by state (queued / running now; "
-                             "final states counted since the data began).", labels=["state"])
+    jobs = GaugeMetricFamily(
+        "goalmotion_jobs",
+        "Jobs by state (queued / running now; final states counted since the data began).",
+        labels=["state"],
+    )
     jobs.add_metric(["queued"], depth_jobs)
     jobs.add_metric(["running"], running)
     for state in ("succeeded", "failed", "canceled"):
         jobs.add_metric([state], stats.get(state, 0))
-    depth = GaugeMetricFamily("goalmotion_queue_depth", "Jobs waiting per queue.",
-                              labels=["queue"])
+    depth = GaugeMetricFamily("goalmotion_queue_depth", "Jobs waiting per queue.", labels=["queue"])
     depth.add_metric([jobs_q.name], depth_jobs)
     depth.add_metric([scenes_q.name], depth_scenes)
     workers = GaugeMetricFamily("goalmotion_workers", "Workers with a recent heartbeat.")
     workers.add_metric([], await anyio.to_thread.run_sync(ctx.live_workers))
 
     families: list[Metric] = [jobs, depth, workers]
-    for metric, help_text in (("job_seconds", "Sampler time of whole jobs (s)."),
-                              ("queue_wait_seconds", "Submit-to-start time (s).")):
+    for metric, help_text in (
+        ("job_seconds", "Sampler time of whole jobs (s)."),
+        ("queue_wait_seconds", "Submit-to-start time (s)."),
+    ):
         buckets, total, _ = read_histogram(hists[metric], metric)
         h = HistogramMetricFamily(f"goalmotion_{metric}", help_text)
         h.add_metric([], buckets, total)
         families.append(h)
-    stage = HistogramMetricFamily("goalmotion_sampler_seconds", "Sampler time by stage (s).",
-                                  labels=["stage"])
+    stage = HistogramMetricFamily(
+        "goalmotion_sampler_seconds", "Sampler time by stage (s).", labels=["stage"]
+    )
     for name in HISTOGRAMS:
         if name.startswith("sampler_seconds:"):
             buckets, total, _ = read_histogram(hists[name], name)

@@ -28,7 +28,7 @@ PROBLEM_JSON = "application/problem+json"
 
 
 class FieldError(BaseModel):
-    loc: list[str | int] = Field(description="Where in the request: e.g. [\"body\", \"goals\", 0].")
+    loc: list[str | int] = Field(description='Where in the request: e.g. ["body", "goals", 0].')
     msg: str = Field(description="What is wrong with it.")
     type: str = Field(description="Machine-readable error type.")
 
@@ -38,12 +38,19 @@ class Problem(BaseModel):
 
     model_config = ConfigDict(
         extra="allow",
-        json_schema_extra={"examples": [{
-            "type": TYPE_BASE + "unreachable_goal", "title": "Unprocessable Content",
-            "status": 422, "code": "unreachable_goal",
-            "detail": "goals[0]: right_wrist at [2.0, 1.0, 1.5] is 0.12 m inside an obstacle",
-            "field": "goals[0].position",
-        }]},
+        json_schema_extra={
+            "examples": [
+                {
+                    "type": TYPE_BASE + "unreachable_goal",
+                    "title": "Unprocessable Content",
+                    "status": 422,
+                    "code": "unreachable_goal",
+                    "detail": "goals[0]: right_wrist at [2.0, 1.0, 1.5] is 0.12 m inside an "
+                    "obstacle",
+                    "field": "goals[0].position",
+                }
+            ]
+        },
     )
 
     type: str = Field("about:blank", description="URI naming the problem type.")
@@ -62,8 +69,14 @@ class ProblemError(Exception):
     """Raise anywhere in a route; becomes a problem+json response."""
 
     def __init__(
-        self, status: int, code: str, detail: str, *, field: str | None = None,
-        headers: dict[str, str] | None = None, **extra: Any,
+        self,
+        status: int,
+        code: str,
+        detail: str,
+        *,
+        field: str | None = None,
+        headers: dict[str, str] | None = None,
+        **extra: Any,
     ) -> None:
         super().__init__(detail)
         self.status, self.code, self.detail, self.field = status, code, detail, field
@@ -72,12 +85,18 @@ class ProblemError(Exception):
 
 
 def problem_response(
-    status: int, code: str, detail: str, instance: str | None = None,
-    headers: Mapping[str, str] | None = None, **extra: Any,
+    status: int,
+    code: str,
+    detail: str,
+    instance: str | None = None,
+    headers: Mapping[str, str] | None = None,
+    **extra: Any,
 ) -> JSONResponse:
     return JSONResponse(
-        problem_body(status, code, detail, instance=instance, **extra), status_code=status,
-        media_type=PROBLEM_JSON, headers=headers,
+        problem_body(status, code, detail, instance=instance, **extra),
+        status_code=status,
+        media_type=PROBLEM_JSON,
+        headers=headers,
     )
 
 
@@ -92,15 +111,26 @@ def _loc_str(loc: tuple | list) -> str:
 
 
 _STATUS_CODES = {
-    404: "not_found", 405: "method_not_allowed", 406: "not_acceptable", 409: "conflict",
-    410: "gone", 413: "payload_too_large", 415: "unsupported_media_type", 400: "bad_request",
+    404: "not_found",
+    405: "method_not_allowed",
+    406: "not_acceptable",
+    409: "conflict",
+    410: "gone",
+    413: "payload_too_large",
+    415: "unsupported_media_type",
+    400: "bad_request",
 }
 
 
 async def _problem_error(request: Request, exc: ProblemError) -> JSONResponse:
     return problem_response(
-        exc.status, exc.code, exc.detail, request.url.path, headers=exc.headers,
-        field=exc.field, **exc.extra,
+        exc.status,
+        exc.code,
+        exc.detail,
+        request.url.path,
+        headers=exc.headers,
+        field=exc.field,
+        **exc.extra,
     )
 
 
@@ -109,8 +139,14 @@ async def _validation_error(request: Request, exc: RequestValidationError) -> JS
     for e in exc.errors():
         full = list(e.get("loc", ()))
         loc = full[1:] if full[:1] == ["body"] and len(full) > 1 else full
-        errors.append({"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
-                       "type": e.get("type", "value_error"), "_path": _loc_str(loc)})
+        errors.append(
+            {
+                "loc": list(e.get("loc", ())),
+                "msg": e.get("msg", ""),
+                "type": e.get("type", "value_error"),
+                "_path": _loc_str(loc),
+            }
+        )
     parts = [f"{e['_path']}: {e['msg']}" if e["_path"] else e["msg"] for e in errors[:5]]
     more = f" (and {len(errors) - 5} more)" if len(errors) > 5 else ""
     detail = "; ".join(parts) + more if parts else "the request is not valid"
@@ -136,15 +172,20 @@ async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResp
 async def _redis_down(request: Request, exc: Exception) -> JSONResponse:
     log.warning("Redis error on %s %s: %s", request.method, request.url.path, exc)
     return problem_response(
-        503, "redis_unavailable", f"the job store (Redis) does not answer: {exc}",
-        request.url.path, headers={"Retry-After": "5"},
+        503,
+        "redis_unavailable",
+        f"the job store (Redis) does not answer: {exc}",
+        request.url.path,
+        headers={"Retry-After": "5"},
     )
 
 
 async def _unhandled(request: Request, exc: Exception) -> JSONResponse:
     log.exception("unhandled error on %s %s", request.method, request.url.path)
     return problem_response(
-        500, "internal_error", "the server failed to answer this request; it has been logged",
+        500,
+        "internal_error",
+        "the server failed to answer this request; it has been logged",
         request.url.path,
     )
 
@@ -163,7 +204,7 @@ _DESCRIPTIONS = {
     404: "No such resource.",
     405: "Method not allowed.",
     409: "Conflict with the resource's state (e.g. results of a job that has not succeeded, "
-         "a scene that is still processing).",
+    "a scene that is still processing).",
     410: "Gone: the job finished longer ago than the result TTL.",
     413: "Upload larger than the limit, or a scene with too many triangles.",
     415: "Unsupported media type or scene file format.",

@@ -28,8 +28,12 @@ BUILD_SCENE = "worker.jobs.build_scene"  # the RQ function (by name: no import o
 
 
 def scene_resource(scene_id: str, rec: dict) -> dict:
-    out = {"id": scene_id, "status": rec.get("status", "processing"),
-           "created_at": iso(rec.get("created_at")), "links": {"self": f"/v1/scenes/{scene_id}"}}
+    out = {
+        "id": scene_id,
+        "status": rec.get("status", "processing"),
+        "created_at": iso(rec.get("created_at")),
+        "links": {"self": f"/v1/scenes/{scene_id}"},
+    }
     for k in ("source", "triangles", "bounds", "floor", "grid", "error"):
         if rec.get(k) is not None:
             out[k] = rec[k]
@@ -52,15 +56,17 @@ async def load_scene_record(ctx: ServiceContext, scene_id: str) -> dict | None:
     return rec
 
 
-async def ingest_mesh(ctx: ServiceContext, path: Path, up_axis: str, scale: float,
-                      field: str) -> SceneMesh:
-    """Parse, weld and hash a mesh file (the cheap part of ingest); a refused mesh is a
-    problem on `field`."""
+async def ingest_mesh(
+    ctx: ServiceContext, path: Path | list[Path], up_axis: str, scale: float, field: str
+) -> SceneMesh:
+    """Parse, weld and hash a mesh file, or a mesh with the files it references (the cheap
+    part of ingest); a refused mesh is a problem on `field` (with the error's extras, e.g.
+    `missing`: the files a glTF needs that were not given)."""
     try:
-        return await anyio.to_thread.run_sync(ingest, path, ctx.scenes.cache.config, up_axis,
-                                              scale)
+        return await anyio.to_thread.run_sync(ingest, path, ctx.scenes.cache.config, up_axis, scale)
     except SceneError as e:
-        raise ProblemError(e.status, e.code, e.detail, field=field) from None
+        extra: dict[str, Any] = dict(e.extra)
+        raise ProblemError(e.status, e.code, e.detail, field=field, **extra) from None
 
 
 def stage_mesh(store: BlobStore, mesh: SceneMesh) -> None:
@@ -75,8 +81,9 @@ def stage_mesh(store: BlobStore, mesh: SceneMesh) -> None:
         staged.unlink(missing_ok=True)
 
 
-async def register_scene(ctx: ServiceContext, mesh: SceneMesh,
-                         source: dict[str, Any] | None = None) -> JSONResponse:
+async def register_scene(
+    ctx: ServiceContext, mesh: SceneMesh, source: dict[str, Any] | None = None
+) -> JSONResponse:
     """The scene resource of an ingested mesh: 200 with the scene that has its content
     address, or 201 with a new `processing` one whose build is queued. `source` replaces the
     mesh's own source description in the record."""
@@ -89,13 +96,25 @@ async def register_scene(ctx: ServiceContext, mesh: SceneMesh,
     if not await ctx.aredis.hsetnx(key, "status", "processing") and not existing:
         rec = await load_scene_record(ctx, scene_id)  # a concurrent request won
         return JSONResponse(scene_resource(scene_id, rec or {}), status_code=200, headers=headers)
-    rec = {"status": "processing", "created_at": now(), "source": source or mesh.source,
-           "triangles": len(mesh.faces), "bounds": mesh.bounds.round(5).tolist()}
+    rec = {
+        "status": "processing",
+        "created_at": now(),
+        "source": source or mesh.source,
+        "triangles": len(mesh.faces),
+        "bounds": mesh.bounds.round(5).tolist(),
+    }
     await ctx.aredis.hdel(key, "error")
     await ctx.aredis.hset(key, mapping=encode_fields(rec))
     await anyio.to_thread.run_sync(stage_mesh, ctx.store, mesh)
     s = ctx.settings
-    await anyio.to_thread.run_sync(lambda: ctx.scenes_queue.enqueue_call(
-        BUILD_SCENE, args=(scene_id,), job_id=f"scene-{scene_id}", timeout=s.job_timeout_s,
-        result_ttl=60, failure_ttl=24 * 3600))
+    await anyio.to_thread.run_sync(
+        lambda: ctx.scenes_queue.enqueue_call(
+            BUILD_SCENE,
+            args=(scene_id,),
+            job_id=f"scene-{scene_id}",
+            timeout=s.job_timeout_s,
+            result_ttl=60,
+            failure_ttl=24 * 3600,
+        )
+    )
     return JSONResponse(scene_resource(scene_id, rec), status_code=201, headers=headers)

@@ -54,21 +54,33 @@ class SceneGrid(BaseModel):
 
 
 class SceneResource(BaseModel):
-    model_config = ConfigDict(json_schema_extra={"examples": [{
-        "id": "3f9c0c5e...", "status": "ready", "created_at": "2026-11-02T10:00:00Z",
-        "triangles": 84, "bounds": [[-2.5, 0.0, -2.5], [2.5, 2.6, 2.5]],
-        "floor": {"y": 0.0, "kind": "mesh", "coverage": 1.0},
-        "links": {"self": "/v1/scenes/3f9c0c5e..."},
-    }]})
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": "3f9c0c5e...",
+                    "status": "ready",
+                    "created_at": "2026-11-02T10:00:00Z",
+                    "triangles": 84,
+                    "bounds": [[-2.5, 0.0, -2.5], [2.5, 2.6, 2.5]],
+                    "floor": {"y": 0.0, "kind": "mesh", "coverage": 1.0},
+                    "links": {"self": "/v1/scenes/3f9c0c5e..."},
+                }
+            ]
+        }
+    )
 
     id: str = Field(description="Content address (sha256 of the canonical geometry).")
-    status: SceneStatus = Field(description="`processing` while a worker builds the SDF grid, "
-                                "walkable map and BPS basis; then `ready` or `failed`.")
+    status: SceneStatus = Field(
+        description="`processing` while a worker builds the SDF grid, "
+        "walkable map and BPS basis; then `ready` or `failed`."
+    )
     created_at: datetime | None = Field(None, description="When it was first uploaded.")
     source: SceneSource | None = Field(None, description="What was uploaded.")
     triangles: int | None = Field(None, description="Triangles of the canonical mesh.")
-    bounds: list[list[float]] | None = Field(None, description="[[min x, y, z], [max x, y, z]] "
-                                              "in meters, +Y up.")
+    bounds: list[list[float]] | None = Field(
+        None, description="[[min x, y, z], [max x, y, z]] in meters, +Y up."
+    )
     floor: SceneFloor | None = Field(None, description="Detected floor (when ready).")
     grid: SceneGrid | None = Field(None, description="SDF grid (when ready).")
     error: Problem | None = Field(None, description="Why the build failed (when failed).")
@@ -77,8 +89,10 @@ class SceneResource(BaseModel):
 
 # ------------------------------------------------------------------------------------ jobs
 class Progress(BaseModel):
-    stage: Stage = Field(description="Where the job is: `queued`, `stage1` (key joints), "
-                         "`stage2` (full body), `metrics`, `done`.")
+    stage: Stage = Field(
+        description="Where the job is: `queued`, `stage1` (key joints), "
+        "`stage2` (full body), `metrics`, `done`."
+    )
     step: int = Field(0, description="Sampler step within the stage.")
     total: int = Field(0, description="Sampler steps of the stage.")
     fraction: float = Field(0.0, description="Rough overall fraction done, 0..1.")
@@ -91,23 +105,39 @@ class JobLinks(BaseModel):
     motion_json: str | None = Field(None, description="Best motion, DESIGN.md JSON (succeeded).")
     motion_bvh: str | None = Field(None, description="Best motion as BVH (succeeded).")
     motion_glb: str | None = Field(None, description="Best motion as glTF binary (succeeded).")
+    motion_npz: str | None = Field(None, description="Best motion as AMASS-style npz (succeeded).")
 
 
 class SampleSummary(BaseModel):
     index: int = Field(description="Sample index, best first (`?sample=` of the result routes).")
     seed: int | None = Field(None, description="Seed of this sample.")
-    metrics: dict[str, Any] = Field(description="dist_to_goal_m, max_penetration_m, "
-                                    "collision_frame_ratio, foot_skating_ratio, seconds.")
+    metrics: dict[str, Any] = Field(
+        description="dist_to_goal_m, max_penetration_m, "
+        "collision_frame_ratio, foot_skating_ratio, seconds."
+    )
 
 
 class JobResource(BaseModel):
-    model_config = ConfigDict(json_schema_extra={"examples": [{
-        "id": "0b6f1c...", "status": "running", "scene_id": "3f9c0c5e...", "task": "reach",
-        "created_at": "2026-11-02T10:00:00Z", "attempts": 1,
-        "progress": {"stage": "stage2", "step": 12, "total": 50, "fraction": 0.46},
-        "links": {"self": "/v1/jobs/0b6f1c...", "events": "/v1/jobs/0b6f1c.../events",
-                  "cancel": "/v1/jobs/0b6f1c.../cancel"},
-    }]})
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": "0b6f1c...",
+                    "status": "running",
+                    "scene_id": "3f9c0c5e...",
+                    "task": "reach",
+                    "created_at": "2026-11-02T10:00:00Z",
+                    "attempts": 1,
+                    "progress": {"stage": "stage2", "step": 12, "total": 50, "fraction": 0.46},
+                    "links": {
+                        "self": "/v1/jobs/0b6f1c...",
+                        "events": "/v1/jobs/0b6f1c.../events",
+                        "cancel": "/v1/jobs/0b6f1c.../cancel",
+                    },
+                }
+            ]
+        }
+    )
 
     id: str = Field(description="Job id.")
     status: JobStatus = Field(description="queued | running | succeeded | failed | canceled.")
@@ -121,8 +151,10 @@ class JobResource(BaseModel):
     progress: Progress
     metrics: dict[str, Any] | None = Field(None, description="Metrics of the best sample.")
     samples: list[SampleSummary] | None = Field(None, description="Every sample, best first.")
-    seconds: dict[str, float] | None = Field(None, description="Time per stage and in total "
-                                             "(stage1, stage2, metrics, total, queue_wait).")
+    seconds: dict[str, float] | None = Field(
+        None,
+        description="Time per stage and in total (stage1, stage2, metrics, total, queue_wait).",
+    )
     error: Problem | None = Field(None, description="Why it failed (status failed).")
     links: JobLinks
 
@@ -130,29 +162,50 @@ class JobResource(BaseModel):
 # ----------------------------------------------------------------------------------- tasks
 class TaskInfo(BaseModel):
     name: TaskName = Field(description="The task (a job's `task`).")
-    key_joints: list[str] = Field(description="Stage 1's key joints, in feature order (the "
-                                  "joints of a `preview` event).")
+    key_joints: list[str] = Field(
+        description="Stage 1's key joints, in feature order (the joints of a `preview` event)."
+    )
     goal_joints: list[str] = Field(description="Joints a goal of this task may name.")
-    goal_frames: GoalFrames = Field(description="When its goals apply: `last` frame, "
-                                    "`first_and_last`, or `any` frame a goal names.")
-    path_joint: str | None = Field(description="The joint whose suggestive path (A*) "
-                                   "conditions Stage 1, if the task has one.")
+    goal_frames: GoalFrames = Field(
+        description="When its goals apply: `last` frame, "
+        "`first_and_last`, or `any` frame a goal names."
+    )
+    path_joint: str | None = Field(
+        description="The joint whose suggestive path (A*) conditions Stage 1, if the task has one."
+    )
     summary: str = Field(description="What the task does, for a person.")
 
 
 class TaskCatalog(BaseModel):
-    model_config = ConfigDict(json_schema_extra={"examples": [{
-        "tasks": [{"name": "reach", "key_joints": ["pelvis", "right_wrist"],
-                   "goal_joints": ["right_wrist"], "goal_frames": "last",
-                   "path_joint": "right_wrist",
-                   "summary": "Walk to and put the right hand on a point."}],
-        "stage_spans": {"stage1": [0.0, 0.35], "stage2": [0.35, 0.95], "metrics": [0.95, 1.0]},
-    }]})
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "tasks": [
+                        {
+                            "name": "reach",
+                            "key_joints": ["pelvis", "right_wrist"],
+                            "goal_joints": ["right_wrist"],
+                            "goal_frames": "last",
+                            "path_joint": "right_wrist",
+                            "summary": "Walk to and put the right hand on a point.",
+                        }
+                    ],
+                    "stage_spans": {
+                        "stage1": [0.0, 0.35],
+                        "stage2": [0.35, 0.95],
+                        "metrics": [0.95, 1.0],
+                    },
+                }
+            ]
+        }
+    )
 
     tasks: list[TaskInfo] = Field(description="Every task of the task table.")
     stage_spans: dict[str, tuple[float, float]] = Field(
         description="The share of a job's progress each sampler stage covers, [start, end]: "
-        "step k of n in a stage is `start + (end - start) * k / n` (a progress `fraction`).")
+        "step k of n in a stage is `start + (end - start) * k / n` (a progress `fraction`)."
+    )
 
 
 class Health(BaseModel):

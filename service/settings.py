@@ -33,8 +33,9 @@ class ServiceSettings(JobSettings):
         _SCENE_DEFAULTS.max_file_bytes, description="Largest scene upload (bytes); 413 past it."
     )
     upload_dir: Path | None = Field(
-        None, description="Where uploads are spooled while they stream in. Default: the scene "
-        "cache's tmp/ folder (same filesystem, so nothing is copied twice)."
+        None,
+        description="Where uploads are spooled while they stream in. Default: the scene "
+        "cache's tmp/ folder (same filesystem, so nothing is copied twice).",
     )
 
     # ---- HTTP ----

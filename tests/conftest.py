@@ -57,26 +57,40 @@ class GoalmotionProcesses:
         self.logs = logs
         self.procs: list[subprocess.Popen] = []
 
-    def start(self, command: str, *args: str, env: dict[str, str] | None = None,
-              log: Path | None = None) -> subprocess.Popen:
+    def start(
+        self, command: str, *args: str, env: dict[str, str] | None = None, log: Path | None = None
+    ) -> subprocess.Popen:
         """Start `goalmotion <command> <args>` with the test environment minus REDIS_URL (the
         embedded mode) plus `env`; stdout and stderr are appended to `log`."""
-        full = {k: v for k, v in os.environ.items()
-                if k not in ("REDIS_URL", "GOALMOTION_REDIS_URL")}
-        full["PYTHONPATH"] = os.pathsep.join(filter(None, [str(PROJECT_ROOT),
-                                                           full.get("PYTHONPATH")]))
+        full = {
+            k: v for k, v in os.environ.items() if k not in ("REDIS_URL", "GOALMOTION_REDIS_URL")
+        }
+        full["PYTHONPATH"] = os.pathsep.join(
+            filter(None, [str(PROJECT_ROOT), full.get("PYTHONPATH")])
+        )
         full |= env or {}
         log = log or self.logs / f"{command}.log"
         with log.open("a") as fh:
-            proc = subprocess.Popen([*self.COMMAND, command, *args], cwd=PROJECT_ROOT, env=full,
-                                    stdout=fh, stderr=subprocess.STDOUT)
+            proc = subprocess.Popen(
+                [*self.COMMAND, command, *args],
+                cwd=PROJECT_ROOT,
+                env=full,
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+            )
         proc.log = log  # type: ignore[attr-defined]
         self.procs.append(proc)
         return proc
 
     @contextlib.contextmanager
-    def serve(self, *args: str, env: dict[str, str] | None = None, ready: str = "/healthz",
-              log: Path | None = None, timeout: float = 90.0) -> Iterator[str]:
+    def serve(
+        self,
+        *args: str,
+        env: dict[str, str] | None = None,
+        ready: str = "/healthz",
+        log: Path | None = None,
+        timeout: float = 90.0,
+    ) -> Iterator[str]:
         """`goalmotion serve` on a free port; yields its URL once `ready` answers 200, stops it
         on exit."""
         import httpx
@@ -90,16 +104,20 @@ class GoalmotionProcesses:
             deadline = time.monotonic() + timeout
             while True:
                 if proc.poll() is not None:
-                    raise RuntimeError(f"goalmotion serve exited ({proc.returncode}):\n"
-                                       f"{proc.log.read_text()[-3000:]}")
+                    raise RuntimeError(
+                        f"goalmotion serve exited ({proc.returncode}):\n"
+                        f"{proc.log.read_text()[-3000:]}"
+                    )
                 try:
                     if httpx.get(url + ready, timeout=1.0).status_code == 200:
                         break
                 except httpx.HTTPError:
                     pass
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"goalmotion serve did not start in {timeout:.0f} s:\n"
-                                       f"{proc.log.read_text()[-3000:]}")
+                    raise RuntimeError(
+                        f"goalmotion serve did not start in {timeout:.0f} s:\n"
+                        f"{proc.log.read_text()[-3000:]}"
+                    )
                 time.sleep(0.2)
             yield url
         finally:

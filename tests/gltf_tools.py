@@ -106,11 +106,20 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) XYZW -> (..., 3, 3)."""
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-    ], axis=-1).reshape(*q.shape[:-1], 3, 3)  # fmt: skip
+    return np.stack(
+        [
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - z * w),
+            2 * (x * z + y * w),
+            2 * (x * y + z * w),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - x * w),
+            2 * (x * z - y * w),
+            2 * (y * z + x * w),
+            1 - 2 * (x * x + y * y),
+        ],
+        axis=-1,
+    ).reshape(*q.shape[:-1], 3, 3)
 
 
 # ----------------------------------------------------------------------------- node tools
@@ -125,8 +134,13 @@ def node_tools() -> str | None:
     if not (WEB_DIR / "node_modules" / "gltf-validator").exists():
         if shutil.which("npm") is None:
             return "npm is not installed"
-        proc = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=WEB_DIR,
-                              capture_output=True, text=True, timeout=600)  # fmt: skip
+        proc = subprocess.run(
+            ["npm", "ci", "--no-audit", "--no-fund"],
+            cwd=WEB_DIR,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         if proc.returncode != 0:
             raise RuntimeError(f"npm ci failed in {WEB_DIR}:\n{proc.stdout}\n{proc.stderr}")
     return None
@@ -141,8 +155,12 @@ def require_node_tools() -> None:
 def validate(*paths: Path) -> list[dict]:
     """Run the glTF-Validator on files; one report dict per file (errors, warnings, messages)."""
     require_node_tools()
-    proc = subprocess.run(["node", str(VALIDATE_SCRIPT), *map(str, paths)], capture_output=True,
-                          text=True, timeout=120)  # fmt: skip
+    proc = subprocess.run(
+        ["node", str(VALIDATE_SCRIPT), *map(str, paths)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     if proc.returncode not in (0, 1) or not proc.stdout.strip():
         raise RuntimeError(f"validator failed ({proc.returncode}): {proc.stderr}")
     return [json.loads(line) for line in proc.stdout.splitlines() if line.strip()]

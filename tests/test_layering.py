@@ -57,7 +57,8 @@ def test_the_request_schema_and_task_table_import_without_torch():
         "assert 'torch' not in sys.modules\n"
         "print(len(TASKS))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], cwd=PROJECT_ROOT, capture_output=True,
-                         text=True, timeout=60)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "4"

@@ -82,9 +82,13 @@ def run_job(job_id: str) -> str:
         req = JobRequest.model_validate(rec["request"])
         scene = ctx.scenes.get(rec["scene_id"])
         if scene is None:
-            rec_w.fail(422, "scene_not_found",
-                       f"scene {rec['scene_id']} is no longer in the scene cache; upload it "
-                       "again and resubmit", "scene_id")
+            rec_w.fail(
+                422,
+                "scene_not_found",
+                f"scene {rec['scene_id']} is no longer in the scene cache; upload it "
+                "again and resubmit",
+                "scene_id",
+            )
             return "failed"
         pipe = get_pipeline(ctx.settings)
 
@@ -120,14 +124,18 @@ def on_job_failure(job, connection, exc_type, exc_value, tb) -> None:
     rec = rec_w.read()
     if not rec or rec.get("status") in TERMINAL:
         return
-    reason = "the worker running it stopped responding" if exc_type is not None and \
-        exc_type.__name__ == "AbandonedJobError" else f"{getattr(exc_type, '__name__', '?')}"
+    reason = (
+        "the worker running it stopped responding"
+        if exc_type is not None and exc_type.__name__ == "AbandonedJobError"
+        else f"{getattr(exc_type, '__name__', '?')}"
+    )
     left = int(job.retries_left or 0)
     if left > 0:
         rec_w.requeued(reason, left - 1)
     else:
-        rec_w.fail(500, "worker_lost",
-                   f"{reason}; tried {rec.get('attempts', 0)} time(s), no retries left")
+        rec_w.fail(
+            500, "worker_lost", f"{reason}; tried {rec.get('attempts', 0)} time(s), no retries left"
+        )
 
 
 # ------------------------------------------------------------------------------ scenes
@@ -147,16 +155,21 @@ def build_scene(scene_id: str) -> str:
                 raise SceneError("the uploaded mesh was lost before it was built; upload again")
         else:
             scene, _ = ctx.scenes.cache.get_or_build_mesh(mesh)
-        r.hset(key, mapping=encode_fields({"status": "ready", "ready_at": now(),
-                                           **scene_summary(scene)}))
+        r.hset(
+            key,
+            mapping=encode_fields({"status": "ready", "ready_at": now(), **scene_summary(scene)}),
+        )
         store.delete(mesh_blob_key(scene_id))
         return "ready"
     except SceneError as e:
         err = problem_body(e.status, e.code, e.detail, title="Scene failed")
     except Exception as e:
         log.error("scene %s failed:\n%s", scene_id, traceback.format_exc())
-        err = problem_body(500, "internal_error",
-                           f"building the scene failed: {type(e).__name__}: {e}",
-                           title="Scene failed")
+        err = problem_body(
+            500,
+            "internal_error",
+            f"building the scene failed: {type(e).__name__}: {e}",
+            title="Scene failed",
+        )
     r.hset(key, mapping=encode_fields({"status": "failed", "error": err}))
     return "failed"

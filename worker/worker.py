@@ -51,8 +51,9 @@ class GoalmotionWorker(SimpleWorker):
 
     def execute_job(self, job: Job, queue: Queue) -> None:
         stop = threading.Event()
-        beat = threading.Thread(target=self._lease, args=(job, stop), daemon=True,
-                                name=f"lease-{job.id[:8]}")
+        beat = threading.Thread(
+            target=self._lease, args=(job, stop), daemon=True, name=f"lease-{job.id[:8]}"
+        )
         beat.start()
         try:
             super().execute_job(job, queue)
@@ -98,8 +99,15 @@ class WorkerThreads:
     from `connect`; named `<prefix>-<i>`. With `preload`, a thread loads the pipeline before
     it takes jobs (a failure is logged; its jobs fail until the pipeline loads)."""
 
-    def __init__(self, settings: JobSettings, connect: Callable[[], Redis], count: int, *,
-                 prefix: str = "embedded", preload: bool = False) -> None:
+    def __init__(
+        self,
+        settings: JobSettings,
+        connect: Callable[[], Redis],
+        count: int,
+        *,
+        prefix: str = "embedded",
+        preload: bool = False,
+    ) -> None:
         self.settings, self.connect, self.count = settings, connect, count
         self.prefix, self.preload = prefix, preload
         self.workers: list[ThreadWorker] = []
@@ -108,10 +116,10 @@ class WorkerThreads:
     def start(self) -> None:
         jobs.configure(self.settings)
         for i in range(self.count):
-            w = ThreadWorker.for_settings(self.settings, self.connect(),
-                                          name=f"{self.prefix}-{i}")
-            t = threading.Thread(target=self._run, args=(w,), daemon=True,
-                                 name=f"{self.prefix}-worker-{i}")
+            w = ThreadWorker.for_settings(self.settings, self.connect(), name=f"{self.prefix}-{i}")
+            t = threading.Thread(
+                target=self._run, args=(w,), daemon=True, name=f"{self.prefix}-worker-{i}"
+            )
             self.workers.append(w)
             self.threads.append(t)
             t.start()

@@ -24,8 +24,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mesh", type=Path, help="upload this mesh instead of a sample scene")
     ap.add_argument("--start", type=float, nargs=2, default=(0.0, 0.9), metavar=("X", "Z"))
     ap.add_argument("--facing", type=float, default=180.0, help="degrees, 0 faces +Z")
-    ap.add_argument("--goal", type=float, nargs=3, default=(0.15, 0.82, 0.1),
-                    metavar=("X", "Y", "Z"), help="right-wrist goal (m)")  # fmt: skip
+    ap.add_argument(
+        "--goal",
+        type=float,
+        nargs=3,
+        default=(0.15, 0.82, 0.1),
+        metavar=("X", "Y", "Z"),
+        help="right-wrist goal (m)",
+    )
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("artifacts/example"))
@@ -35,24 +41,37 @@ def main(argv: list[str] | None = None) -> int:
         try:
             scene = gm.upload_scene(args.mesh) if args.mesh else gm.use_sample_scene(args.scene)
             print(f"scene {scene.id[:12]} ready: {scene.triangles} triangles", file=sys.stderr)
-            job = gm.submit(scene.id, "reach", start=([args.start[0], 0.0, args.start[1]],
-                            args.facing), goals=[("right_wrist", args.goal)],
-                            seconds=args.seconds, seed=args.seed)  # fmt: skip
+            job = gm.submit(
+                scene.id,
+                "reach",
+                start=([args.start[0], 0.0, args.start[1]], args.facing),
+                goals=[("right_wrist", args.goal)],
+                seconds=args.seconds,
+                seed=args.seed,
+            )
 
             def show(event) -> None:
                 if event.event == "progress":
                     d = event.data
-                    print(f"\r{d['stage']:>7} {d['step']:>3}/{d['total']:<3} "
-                          f"{100 * d['fraction']:5.1f}%", end="", file=sys.stderr)  # fmt: skip
+                    print(
+                        f"\r{d['stage']:>7} {d['step']:>3}/{d['total']:<3} "
+                        f"{100 * d['fraction']:5.1f}%",
+                        end="",
+                        file=sys.stderr,
+                    )
                 elif event.event == "preview":
-                    print("\n  stage-1 key joints:", ", ".join(event.data["key_joints"]),
-                          file=sys.stderr)  # fmt: skip
+                    print(
+                        "\n  stage-1 key joints:",
+                        ", ".join(event.data["key_joints"]),
+                        file=sys.stderr,
+                    )
 
             job = gm.wait(job.id, on_event=show)
             print(file=sys.stderr)
         except ApiError as e:
-            print(f"error: {e.detail}" + (f" (field {e.field})" if e.field else ""),
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"error: {e.detail}" + (f" (field {e.field})" if e.field else ""), file=sys.stderr
+            )
             return 1
         except JobFailed as e:
             print(f"error: {e}", file=sys.stderr)

@@ -4,6 +4,9 @@
 
     with GoalMotionClient("http://127.0.0.1:8000") as gm:
         scene = gm.upload_scene("room.glb")                 # waits until the scene is ready
+        # a glTF with its .bin and textures: several files, or the folder that holds them
+        shelf = gm.upload_scene(["shelf.gltf", "shelf.bin", "textures/wood.jpg"])
+        shelf = gm.upload_scene("scenes/shelf/")
         job = gm.submit(scene.id, "reach", start=([0, 0, 0], 0.0),
                         goals=[("right_wrist", [0.4, 1.0, 0.6])], seconds=4)
         for event in gm.events(job.id):                     # Server-Sent Events
@@ -30,7 +33,23 @@ from typing import Any, Literal, TypedDict
 import httpx
 
 Task = str  # a task name: `GoalMotionClient.tasks()` lists the service's
-Format = Literal["json", "bvh", "glb"]
+Format = Literal["json", "bvh", "glb", "npz"]
+FORMATS = ("json", "bvh", "glb", "npz")
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".zip")
+# files a mesh references (glTF buffers and textures, OBJ materials): sent along with it
+SIDE_SUFFIXES = (
+    ".bin",
+    ".png",
+    ".jpg",
+    ".jpeg",
+    ".webp",
+    ".ktx2",
+    ".dds",
+    ".tga",
+    ".bmp",
+    ".gif",
+    ".mtl",
+)
 TERMINAL = frozenset({"succeeded", "failed", "canceled"})
 FPS = 30
 
@@ -44,6 +63,7 @@ __all__ = [
     "Scene",
     "StartSpec",
     "TaskInfo",
+    "upload_parts",
 ]
 
 
@@ -92,8 +112,15 @@ class Scene:
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Scene:
-        return cls(d["id"], d.get("status", "processing"), d.get("triangles"), d.get("bounds"),
-                   d.get("floor"), d.get("error"), d)  # fmt: skip
+        return cls(
+            d["id"],
+            d.get("status", "processing"),
+            d.get("triangles"),
+            d.get("bounds"),
+            d.get("floor"),
+            d.get("error"),
+            d,
+        )
 
 
 @dataclass(frozen=True)
@@ -114,9 +141,17 @@ class Job:
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Job:
-        return cls(d["id"], d.get("status", "queued"), d.get("progress") or {},
-                   d.get("metrics"), d.get("samples"), d.get("seconds"), d.get("error"),
-                   d.get("links") or {}, d)  # fmt: skip
+        return cls(
+            d["id"],
+            d.get("status", "queued"),
+            d.get("progress") or {},
+            d.get("metrics"),
+            d.get("samples"),
+            d.get("seconds"),
+            d.get("error"),
+            d.get("links") or {},
+            d,
+        )
 
 
 @dataclass(frozen=True)
@@ -132,9 +167,14 @@ class TaskInfo:
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TaskInfo:
-        return cls(d["name"], tuple(d.get("key_joints", ())), tuple(d.get("goal_joints", ())),
-                   d.get("goal_frames", "last"), d.get("path_joint"),
-                   d.get("summary", ""))  # fmt: skip
+        return cls(
+            d["name"],
+            tuple(d.get("key_joints", ())),
+            tuple(d.get("goal_joints", ())),
+            d.get("goal_frames", "last"),
+            d.get("path_joint"),
+            d.get("summary", ""),
+        )
 
 
 @dataclass(frozen=True)
@@ -170,6 +210,41 @@ def _sse(lines: Iterator[str]) -> Iterator[tuple[str, str | None, str]]:
         yield event, last_id, "\n".join(data)
 
 
+def upload_parts(path: str | Path | Sequence[str | Path]) -> list[tuple[str, Path]]:
+    """(part file name, path) of each file an upload sends. Of several files, one under the
+    folder of the first mesh file is named by its path relative to that folder (so a glTF's
+    `textures/wood.jpg` arrives as such), any other by its base name (the service then matches
+    references by base name). A folder sends its mesh and side files (`MESH_SUFFIXES`,
+    `SIDE_SUFFIXES`; other files, e.g. a LICENSE, are left out) named relative to it."""
+    paths = [Path(path)] if isinstance(path, str | Path) else [Path(p) for p in path]
+    if not paths:
+        raise ValueError("no file to upload")
+    if len(paths) == 1 and paths[0].is_dir():
+        folder = paths[0]
+        found = sorted(
+            p
+            for p in folder.rglob("*")
+            if p.is_file() and p.suffix.lower() in MESH_SUFFIXES + SIDE_SUFFIXES
+        )
+        if not any(p.suffix.lower() in MESH_SUFFIXES for p in found):
+            raise ValueError(f"{folder} holds no mesh file ({', '.join(MESH_SUFFIXES)})")
+        return [(p.relative_to(folder).as_posix(), p) for p in found]
+    for p in paths:
+        if not p.is_file():
+            raise FileNotFoundError(p)
+    meshes = [p for p in paths if p.suffix.lower() in MESH_SUFFIXES]
+    home = (meshes or paths)[0].resolve().parent
+    return [
+        (
+            p.resolve().relative_to(home).as_posix()
+            if p.resolve().is_relative_to(home)
+            else p.name,
+            p,
+        )
+        for p in paths
+    ]
+
+
 class GoalMotionClient:
     """Client of one goalmotion service. Use as a context manager (or call `close`)."""
 
@@ -180,8 +255,9 @@ class GoalMotionClient:
         transport: httpx.BaseTransport | None = None,
         headers: dict[str, str] | None = None,
     ) -> None:
-        self.http = httpx.Client(base_url=base_url.rstrip("/"), timeout=timeout,
-                                 transport=transport, headers=headers)  # fmt: skip
+        self.http = httpx.Client(
+            base_url=base_url.rstrip("/"), timeout=timeout, transport=transport, headers=headers
+        )
         self._catalog: dict[str, Any] | None = None
 
     def __enter__(self) -> GoalMotionClient:
@@ -226,18 +302,30 @@ class GoalMotionClient:
     # ------------------------------------------------------------------ scenes
     def upload_scene(
         self,
-        path: str | Path,
+        path: str | Path | Sequence[str | Path],
         up_axis: Literal["y", "z"] = "y",
         scale: float = 1.0,
         wait: bool = True,
         timeout: float = 300.0,
     ) -> Scene:
-        """Upload a mesh file (OBJ, PLY, STL, GLB, glTF or zip); with `wait`, return once the
-        scene is built (`ready`). Raises ApiError for refused uploads or failed builds."""
-        p = Path(path)
-        with p.open("rb") as fh:
-            d = self._json("POST", "/v1/scenes", files={"file": (p.name, fh)},
-                           data={"up_axis": up_axis, "scale": str(scale)})  # fmt: skip
+        """Upload a scene: a mesh file (OBJ, PLY, STL, GLB, glTF or zip), several files (a
+        .gltf with its .bin buffers and textures, each a `file` part), or a folder (its mesh and
+        side files, sent with their paths relative to it). With `wait`, return once the scene is
+        built (`ready`). Raises ApiError for refused uploads or failed builds."""
+        parts = upload_parts(path)
+        handles = []
+        try:
+            files = []
+            for name, p in parts:
+                fh = p.open("rb")
+                handles.append(fh)
+                files.append(("file", (name, fh)))
+            d = self._json(
+                "POST", "/v1/scenes", files=files, data={"up_axis": up_axis, "scale": str(scale)}
+            )
+        finally:
+            for fh in handles:
+                fh.close()
         scene = Scene.from_json(d)
         return self.wait_scene(scene.id, timeout) if wait else scene
 
@@ -297,8 +385,14 @@ class GoalMotionClient:
                 goal_list.append(item)
             else:
                 goal_list.append(dict(g))
-        body: dict[str, Any] = {"scene_id": scene_id, "task": task, "start": dict(start),
-                                "goals": goal_list, "samples": samples, "seed": seed}  # fmt: skip
+        body: dict[str, Any] = {
+            "scene_id": scene_id,
+            "task": task,
+            "start": dict(start),
+            "goals": goal_list,
+            "samples": samples,
+            "seed": seed,
+        }
         if seconds is not None and frames is None:
             frames = round(seconds * FPS)
         if frames is not None:
@@ -327,8 +421,12 @@ class GoalMotionClient:
             if last_event_id:
                 headers["Last-Event-ID"] = last_event_id
             try:
-                with self.http.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers,
-                                      timeout=httpx.Timeout(30.0, read=None)) as resp:  # fmt: skip
+                with self.http.stream(
+                    "GET",
+                    f"/v1/jobs/{job_id}/events",
+                    headers=headers,
+                    timeout=httpx.Timeout(30.0, read=None),
+                ) as resp:
                     if not resp.is_success:
                         resp.read()
                         self._check(resp)
@@ -338,8 +436,9 @@ class GoalMotionClient:
                             payload = json.loads(data)
                         except ValueError:
                             payload = {"raw": data}
-                        yield Event(name, eid, payload if isinstance(payload, dict) else
-                                    {"value": payload})  # fmt: skip
+                        yield Event(
+                            name, eid, payload if isinstance(payload, dict) else {"value": payload}
+                        )
                         if name in TERMINAL:
                             return
                 return  # the server ended the stream
@@ -377,10 +476,10 @@ class GoalMotionClient:
     def download(
         self, job_id: str, fmt: Format = "json", path: str | Path | None = None, sample: int = 0
     ) -> bytes | Path:
-        """A result file (`json`, `bvh` or `glb`) of sample `sample` (0 = best); written to
-        `path` when given (returns the path), else returned as bytes."""
-        if fmt not in ("json", "bvh", "glb"):
-            raise ValueError(f"fmt must be json, bvh or glb, not {fmt!r}")
+        """A result file (`json`, `bvh`, `glb` or `npz`: AMASS-style arrays) of sample `sample`
+        (0 = best); written to `path` when given (returns the path), else returned as bytes."""
+        if fmt not in FORMATS:
+            raise ValueError(f"fmt must be one of {', '.join(FORMATS)}, not {fmt!r}")
         params = {"sample": sample} if sample else None
         resp = self._check(self.http.get(f"/v1/jobs/{job_id}/motion.{fmt}", params=params))
         if path is None:

@@ -17,8 +17,17 @@ from models.rotations import yaw_matrix
 from models.skeleton import JOINT_INDEX
 
 # Vertices dominated by these joints form the lower-body box; the rest the upper-body box.
-LOWER_JOINTS = ("pelvis", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle",
-                "right_ankle", "left_foot", "right_foot")  # fmt: skip
+LOWER_JOINTS = (
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+    "left_foot",
+    "right_foot",
+)
 BOX_NAMES = ("upper", "lower")
 UPPER, LOWER = 0, 1
 

@@ -139,8 +139,9 @@ class BodyModel:
     def dense_weights(self) -> np.ndarray:
         """(V, 22) skin weights as a dense matrix."""
         out = np.zeros((self.num_vertices, NUM_JOINTS))
-        np.add.at(out, (np.arange(self.num_vertices)[:, None], self.joint_indices),
-                  self.vertex_weights)  # fmt: skip
+        np.add.at(
+            out, (np.arange(self.num_vertices)[:, None], self.joint_indices), self.vertex_weights
+        )
         return out
 
     @cached_property
@@ -284,8 +285,9 @@ class BodyModel:
     ) -> torch.Tensor:
         """Posed surface samples (..., n, 3), skinning only the vertices they need."""
         rot = sixd_to_matrix(rotations) if rotations.shape[-1] == 6 else rotations
-        off = torch.as_tensor(self.rest_offsets if offsets is None else offsets,
-                              dtype=rot.dtype, device=rot.device)  # fmt: skip
+        off = torch.as_tensor(
+            self.rest_offsets if offsets is None else offsets, dtype=rot.dtype, device=rot.device
+        )
         positions, global_rot = fk(rot, root_translation.to(rot.dtype), off)
         return self.surface_points_from_globals(samples, global_rot, positions, off)
 

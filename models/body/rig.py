@@ -85,8 +85,16 @@ BONE_TO_JOINT: dict[str, str] = {
 
 # Joints whose bone is swung onto the canonical direction when posing the A-pose mesh into our
 # T-pose (the rotation applies to the joint's own bone, i.e. to the vertices it carries).
-_SWUNG = ("left_hip", "right_hip", "left_knee", "right_knee",
-          "left_shoulder", "right_shoulder", "left_elbow", "right_elbow")  # fmt: skip
+_SWUNG = (
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+)
 # Joints whose vertices keep the parent's A-to-T rotation (the hands follow the forearms).
 _FOLLOW_PARENT = ("left_wrist", "right_wrist")
 

@@ -26,8 +26,8 @@ from models.skeleton import JOINT_NAMES, PARENTS
 def compare(mb: Clip, daz: Clip) -> dict:
     """Compare two clips of one take at the source rate, aligned on source frame numbers."""
     shift = daz.first_source_frame - mb.first_source_frame
-    mb_rot, mb_pos = mb.local_rot[max(shift, 0):], mb.positions[max(shift, 0):]
-    daz_rot, daz_pos = daz.local_rot[max(-shift, 0):], daz.positions[max(-shift, 0):]
+    mb_rot, mb_pos = mb.local_rot[max(shift, 0) :], mb.positions[max(shift, 0) :]
+    daz_rot, daz_pos = daz.local_rot[max(-shift, 0) :], daz.positions[max(-shift, 0) :]
     n = min(len(mb_pos), len(daz_pos))
     a = mb_pos[:n] - mb_pos[:n, :1]
     b = daz_pos[:n] - daz_pos[:n, :1]
@@ -46,14 +46,18 @@ def compare(mb: Clip, daz: Clip) -> dict:
     return {
         "take": mb.name,
         "bone_angle_deg": float(angle.mean()),
-        "bone_angle_per_bone_deg": dict(zip([JOINT_NAMES[k] for k, o in zip(kids, ok,
-            strict=True) if o], angle.mean(0).round(2).tolist(), strict=True)),
+        "bone_angle_per_bone_deg": dict(
+            zip(
+                [JOINT_NAMES[k] for k, o in zip(kids, ok, strict=True) if o],
+                angle.mean(0).round(2).tolist(),
+                strict=True,
+            )
+        ),
         "frames": n,
         "frames_trimmed": [mb.first_source_frame, daz.first_source_frame],
         "position_m": float(pos_err.mean()),
         "pose_m": float(pose_err.mean()),
-        "pose_per_joint_m": dict(zip(JOINT_NAMES, pose_err.mean(0).round(4).tolist(),
-                                     strict=True)),
+        "pose_per_joint_m": dict(zip(JOINT_NAMES, pose_err.mean(0).round(4).tolist(), strict=True)),
     }
 
 

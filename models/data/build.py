@@ -124,19 +124,32 @@ def build(mocap_dir: Path, cache_dir: Path, workers: int = 2, force: bool = Fals
         pos.append(clip.positions.astype(np.float32))
         contacts.append(foot_contacts(clip.positions, FPS))
         offsets.append(clip.offsets.astype(np.float32))
-        metas.append({
-            "name": clip.name, "subject": clip.info.subject, "source": clip.source,
-            "category": clip.info.category, "tags": list(clip.info.tags),
-            "description": clip.info.description, "split": split_of(clip.name, split),
-            "path": str(Path(clip.path).relative_to(mocap_dir)), "frames": clip.frames,
-        })  # fmt: skip
+        metas.append(
+            {
+                "name": clip.name,
+                "subject": clip.info.subject,
+                "source": clip.source,
+                "category": clip.info.category,
+                "tags": list(clip.info.tags),
+                "description": clip.info.description,
+                "split": split_of(clip.name, split),
+                "path": str(Path(clip.path).relative_to(mocap_dir)),
+                "frames": clip.frames,
+            }
+        )
     lengths = np.array([len(r) for r in root])
     data = MotionData(
-        rot6d=np.concatenate(rot6d), root=np.concatenate(root), positions=np.concatenate(pos),
-        contacts=np.concatenate(contacts), starts=np.concatenate([[0], np.cumsum(lengths)[:-1]]),
-        lengths=lengths, offsets=np.stack(offsets), clips=metas,
-        build_seconds=time.perf_counter() - t0, key=key,
-    )  # fmt: skip
+        rot6d=np.concatenate(rot6d),
+        root=np.concatenate(root),
+        positions=np.concatenate(pos),
+        contacts=np.concatenate(contacts),
+        starts=np.concatenate([[0], np.cumsum(lengths)[:-1]]),
+        lengths=lengths,
+        offsets=np.stack(offsets),
+        clips=metas,
+        build_seconds=time.perf_counter() - t0,
+        key=key,
+    )
     save(data, folder)
     return data
 
@@ -147,8 +160,13 @@ def save(data: MotionData, folder: Path) -> None:
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".tmp-"))
     for name in _ARRAYS:
         np.save(tmp / f"{name}.npy", getattr(data, name))
-    meta = {"clips": data.clips, "build_seconds": data.build_seconds, "key": data.key,
-            "fps": FPS, "build_version": BUILD_VERSION}  # fmt: skip
+    meta = {
+        "clips": data.clips,
+        "build_seconds": data.build_seconds,
+        "key": data.key,
+        "fps": FPS,
+        "build_version": BUILD_VERSION,
+    }
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
     if folder.exists():  # a forced rebuild replaces the old entry
         old = folder.with_name(f".old-{folder.name}-{os.getpid()}")
@@ -163,5 +181,6 @@ def save(data: MotionData, folder: Path) -> None:
 def load(folder: Path) -> MotionData:
     meta = json.loads((folder / "meta.json").read_text())
     arrays = {n: np.load(folder / f"{n}.npy", mmap_mode="r") for n in _ARRAYS}
-    return MotionData(**arrays, clips=meta["clips"], build_seconds=meta["build_seconds"],
-                      key=meta["key"])  # fmt: skip
+    return MotionData(
+        **arrays, clips=meta["clips"], build_seconds=meta["build_seconds"], key=meta["key"]
+    )

@@ -50,12 +50,14 @@ def data_card(data: MotionData) -> dict:
     }
 
 
-def contact_sheet(data: MotionData, path: Path, names: list[str] | None = None,
-                  poses_per_clip: int = 8) -> Path:  # fmt: skip
+def contact_sheet(
+    data: MotionData, path: Path, names: list[str] | None = None, poses_per_clip: int = 8
+) -> Path:
     """Side-view stick figures over time, one row per clip, drawn from the stored positions."""
     all_names = [c["name"] for c in data.clips]
-    names = names or [n for n in ("01_02", "02_01", "09_01", "13_10", "14_07", "16_01")
-                      if n in all_names]  # fmt: skip
+    names = names or [
+        n for n in ("01_02", "02_01", "09_01", "13_10", "14_07", "16_01") if n in all_names
+    ]
     fig, axes = plt.subplots(len(names), 1, figsize=(14, 2.6 * len(names)), squeeze=False)
     for ax, name in zip(axes[:, 0], names, strict=True):
         c = all_names.index(name)
@@ -74,12 +76,14 @@ def contact_sheet(data: MotionData, path: Path, names: list[str] | None = None,
         ax.set_aspect("equal")
         ax.set_ylim(-0.25, 2.2)
         meta = data.clips[c]
-        ax.set_title(f"{name} ({meta['source']}, {meta['description']}) — world x-y, "
-                     "red = left", fontsize=9, loc="left")  # fmt: skip
+        ax.set_title(
+            f"{name} ({meta['source']}, {meta['description']}) — world x-y, red = left",
+            fontsize=9,
+            loc="left",
+        )
         ax.set_xticks([])
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
-

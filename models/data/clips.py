@@ -88,8 +88,9 @@ def load_clip(path: Path, info: TakeInfo, fps: float = FPS) -> Clip:
     bvh = read_bvh(path)
     rt = retarget(bvh)
     a, b = edge_trim(rt.positions, info.fps)
-    rot, root, pos = resample(rt.local_rot[a:b], rt.root_translation[a:b], rt.positions[a:b],
-                              info.fps, fps)  # fmt: skip
+    rot, root, pos = resample(
+        rt.local_rot[a:b], rt.root_translation[a:b], rt.positions[a:b], info.fps, fps
+    )
     floor = floor_height(pos)
     root = root.copy()
     pos = pos.copy()

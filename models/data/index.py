@@ -51,8 +51,10 @@ def read_index(path: Path) -> dict[str, TakeInfo]:
     with path.open(newline="") as fh:
         for row in csv.DictReader(fh):
             info = TakeInfo(
-                int(row["Subject"]), int(row["Trial #"]), row["Motion Description"],
+                int(row["Subject"]),
+                int(row["Trial #"]),
+                row["Motion Description"],
                 float(row["framerate"]),
-            )  # fmt: skip
+            )
             out[info.name] = info
     return out

@@ -28,8 +28,13 @@ _CONTACT_MIRROR = [1, 0, 3, 2]
 _REFLECT = torch.diag(torch.tensor([-1.0, 1.0, 1.0]))
 
 
-def window_index(data: MotionData, split: str, length: int = WINDOW_FRAMES,
-                 stride: int = WINDOW_STRIDE, grounded: bool = False) -> np.ndarray:  # fmt: skip
+def window_index(
+    data: MotionData,
+    split: str,
+    length: int = WINDOW_FRAMES,
+    stride: int = WINDOW_STRIDE,
+    grounded: bool = False,
+) -> np.ndarray:
     """(W, 2) array of (clip, start frame) for every window of a split; `grounded` keeps only
     the windows with a foot on the floor in nearly every frame (`models.data.support`)."""
     rows = []
@@ -42,8 +47,12 @@ def window_index(data: MotionData, split: str, length: int = WINDOW_FRAMES,
     return np.array(rows, dtype=np.int64).reshape(-1, 2)
 
 
-def mirror(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-           contacts: torch.Tensor | None = None):  # fmt: skip
+def mirror(
+    rot: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    contacts: torch.Tensor | None = None,
+):
     """Left/right mirror about the x = 0 plane: x -> -x, left and right joints swapped.
 
     rot (..., F, 22, 3, 3) local; root (..., F, 3); offsets (..., 22, 3). A rotation R becomes
@@ -84,8 +93,7 @@ class WindowSampler:
     grounded: bool = False
 
     def __post_init__(self) -> None:
-        self.index = window_index(self.data, self.split, self.length, self.stride,
-                                  self.grounded)  # fmt: skip
+        self.index = window_index(self.data, self.split, self.length, self.stride, self.grounded)
 
     def __len__(self) -> int:
         return len(self.index)
@@ -123,8 +131,13 @@ class WindowSampler:
         return self.batch(rows, generator)
 
 
-def feature_stats(data: MotionData, split: str = "train", length: int = WINDOW_FRAMES,
-                  stride: int = WINDOW_STRIDE, chunk: int = 256) -> dict[str, dict]:  # fmt: skip
+def feature_stats(
+    data: MotionData,
+    split: str = "train",
+    length: int = WINDOW_FRAMES,
+    stride: int = WINDOW_STRIDE,
+    chunk: int = 256,
+) -> dict[str, dict]:
     """Per-feature mean and std over every (unaugmented) window of a split."""
     sampler = WindowSampler(data, split, length, stride, mirror_prob=0.0)
     keys = ("rot6d", "root", "positions", "contacts")

@@ -11,8 +11,7 @@ from models.diffusion.scheduler import Scheduler
 SCHEDULER_KINDS = ("ddim", "ddpm")
 
 
-def make_scheduler(kind: str, schedule: NoiseSchedule, steps: int, eta: float = 0.0
-                   ) -> Scheduler:  # fmt: skip
+def make_scheduler(kind: str, schedule: NoiseSchedule, steps: int, eta: float = 0.0) -> Scheduler:
     """A sampler over `steps` evenly spaced timesteps of `schedule`: "ddim" (eta: its noise
     scale, 0 = deterministic) or "ddpm" (respaced when steps < T; eta is not used)."""
     if kind == "ddim":

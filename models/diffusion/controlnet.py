@@ -36,15 +36,24 @@ class ControlBranch(nn.Module):
         self.encoder = enc
         widths = base.skip_channels
         self.hint = nn.Sequential(
-            nn.Conv1d(hint_channels, hint_width, 3, padding=1), Mish(),
-            nn.Conv1d(hint_width, hint_width, 3, padding=1), Mish(),
+            nn.Conv1d(hint_channels, hint_width, 3, padding=1),
+            Mish(),
+            nn.Conv1d(hint_width, hint_width, 3, padding=1),
+            Mish(),
             zero_conv(hint_width, widths[0]),
-        )  # fmt: skip
-        self.zero = nn.ModuleList([zero_conv(w, w) for w in widths] +
-                                  [zero_conv(widths[-1], widths[-1])])  # fmt: skip
+        )
+        self.zero = nn.ModuleList(
+            [zero_conv(w, w) for w in widths] + [zero_conv(widths[-1], widths[-1])]
+        )
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor | None,
-                hint: torch.Tensor, scale: torch.Tensor | None = None) -> list[torch.Tensor]:
+    def forward(
+        self,
+        x: torch.Tensor,
+        t: torch.Tensor,
+        cond: torch.Tensor | None,
+        hint: torch.Tensor,
+        scale: torch.Tensor | None = None,
+    ) -> list[torch.Tensor]:
         emb = self.encoder.embed(t, cond)
         h, skips = self.encoder.encode(x, emb, added=self.hint(hint))
         out = [z(s) for z, s in zip(self.zero, [*skips, h], strict=True)]

@@ -22,8 +22,9 @@ class DDIMStepOutput(StepOutput):
 
 
 class DDIMScheduler(Scheduler):
-    def __init__(self, schedule: NoiseSchedule, num_inference_steps: int = 50,
-                 eta: float = 0.0) -> None:  # fmt: skip
+    def __init__(
+        self, schedule: NoiseSchedule, num_inference_steps: int = 50, eta: float = 0.0
+    ) -> None:
         super().__init__(schedule, num_inference_steps)
         self.eta = eta
 
@@ -31,8 +32,13 @@ class DDIMScheduler(Scheduler):
         i = self.timesteps.index(t)
         return self.timesteps[i + 1] if i + 1 < len(self.timesteps) else -1
 
-    def step(self, pred_x0: torch.Tensor, t: int, x_t: torch.Tensor,
-             generator: torch.Generator | None = None) -> DDIMStepOutput:  # fmt: skip
+    def step(
+        self,
+        pred_x0: torch.Tensor,
+        t: int,
+        x_t: torch.Tensor,
+        generator: torch.Generator | None = None,
+    ) -> DDIMStepOutput:
         s = self.schedule
         t_prev = self.prev_timestep(t)
         abar = s.alphas_cumprod[t]
@@ -42,6 +48,7 @@ class DDIMScheduler(Scheduler):
         dir_coef = (1 - abar_prev - sigma**2).clamp_min(0).sqrt()
         prev = abar_prev.sqrt().to(x_t.dtype) * pred_x0 + dir_coef.to(x_t.dtype) * eps
         if t_prev >= 0 and self.eta > 0:
-            prev = prev + sigma.to(x_t.dtype) * torch.randn(x_t.shape, generator=generator,
-                                                            dtype=x_t.dtype)  # fmt: skip
+            prev = prev + sigma.to(x_t.dtype) * torch.randn(
+                x_t.shape, generator=generator, dtype=x_t.dtype
+            )
         return DDIMStepOutput(prev_sample=prev, pred_x0=pred_x0, sigma=sigma)

@@ -30,11 +30,13 @@ class DDPMScheduler(Scheduler):
     def __init__(self, schedule: NoiseSchedule, num_inference_steps: int | None = None) -> None:
         n = schedule.num_steps if num_inference_steps is None else num_inference_steps
         super().__init__(schedule, n)
-        self._prev = {t: (self.timesteps[i + 1] if i + 1 < n else -1)
-                      for i, t in enumerate(self.timesteps)}  # fmt: skip
+        self._prev = {
+            t: (self.timesteps[i + 1] if i + 1 < n else -1) for i, t in enumerate(self.timesteps)
+        }
 
-    def posterior(self, x_t: torch.Tensor, x0: torch.Tensor, t: int
-                  ) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    def posterior(
+        self, x_t: torch.Tensor, x0: torch.Tensor, t: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         s = self.schedule
         t_prev = self._prev.get(t, t - 1)
         abar = s.alphas_cumprod[t]
@@ -45,8 +47,13 @@ class DDPMScheduler(Scheduler):
         var = ((1 - abar_prev) / (1 - abar) * beta).to(x_t.dtype)
         return c0 * x0 + ct * x_t, var
 
-    def step(self, pred_x0: torch.Tensor, t: int, x_t: torch.Tensor,
-             generator: torch.Generator | None = None) -> DDPMStepOutput:  # fmt: skip
+    def step(
+        self,
+        pred_x0: torch.Tensor,
+        t: int,
+        x_t: torch.Tensor,
+        generator: torch.Generator | None = None,
+    ) -> DDPMStepOutput:
         mean, var = self.posterior(x_t, pred_x0, t)
         if self._prev.get(t, t - 1) >= 0:
             noise = torch.randn(x_t.shape, generator=generator, dtype=x_t.dtype)

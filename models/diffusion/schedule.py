@@ -37,8 +37,9 @@ class NoiseSchedule:
         return (x_t - a.sqrt() * x0) / (1 - a).sqrt()
 
 
-def cosine_schedule(num_steps: int = 1000, s: float = 0.008, max_beta: float = 0.999
-                    ) -> NoiseSchedule:  # fmt: skip
+def cosine_schedule(
+    num_steps: int = 1000, s: float = 0.008, max_beta: float = 0.999
+) -> NoiseSchedule:
     """abar(t) = f(t) / f(0), f(t) = cos^2(((t / T) + s) / (1 + s) * pi / 2); betas clipped."""
 
     def f(t: float) -> float:

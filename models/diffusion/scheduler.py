@@ -32,6 +32,11 @@ class Scheduler(ABC):
         self.timesteps = [round(float(t)) for t in steps]
 
     @abstractmethod
-    def step(self, pred_x0: torch.Tensor, t: int, x_t: torch.Tensor,
-             generator: torch.Generator | None = None) -> StepOutput:  # fmt: skip
+    def step(
+        self,
+        pred_x0: torch.Tensor,
+        t: int,
+        x_t: torch.Tensor,
+        generator: torch.Generator | None = None,
+    ) -> StepOutput:
         """x_t and the x_0 estimate at timestep t -> the sample at the next kept timestep."""

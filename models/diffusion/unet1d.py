@@ -49,15 +49,22 @@ class ResBlock1d(nn.Module):
 
 
 class UNet1d(nn.Module):
-    def __init__(self, in_channels: int, out_channels: int | None = None, base: int = 64,
-                 mults: tuple[int, ...] = (1, 2, 4), cond_dim: int = 0,
-                 emb_dim: int = 256) -> None:  # fmt: skip
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int | None = None,
+        base: int = 64,
+        mults: tuple[int, ...] = (1, 2, 4),
+        cond_dim: int = 0,
+        emb_dim: int = 256,
+    ) -> None:
         super().__init__()
         out_channels = out_channels or in_channels
         self.emb_dim = emb_dim
         self.levels = len(mults)
-        self.time_mlp = nn.Sequential(nn.Linear(emb_dim, emb_dim), Mish(),
-                                      nn.Linear(emb_dim, emb_dim))  # fmt: skip
+        self.time_mlp = nn.Sequential(
+            nn.Linear(emb_dim, emb_dim), Mish(), nn.Linear(emb_dim, emb_dim)
+        )
         self.cond_mlp = nn.Linear(cond_dim, emb_dim) if cond_dim else None
         widths = [base * m for m in mults]
         self.inp = nn.Conv1d(in_channels, widths[0], 5, padding=2)
@@ -65,16 +72,23 @@ class UNet1d(nn.Module):
         c = widths[0]
         for i, w in enumerate(widths):
             pool = nn.Conv1d(w, w, 3, stride=2, padding=1) if i < len(widths) - 1 else None
-            self.down.append(nn.ModuleList([ResBlock1d(c, w, emb_dim), ResBlock1d(w, w, emb_dim),
-                                            pool or nn.Identity()]))  # fmt: skip
+            self.down.append(
+                nn.ModuleList(
+                    [ResBlock1d(c, w, emb_dim), ResBlock1d(w, w, emb_dim), pool or nn.Identity()]
+                )
+            )
             c = w
         self.mid = nn.ModuleList([ResBlock1d(c, c, emb_dim), ResBlock1d(c, c, emb_dim)])
         self.up = nn.ModuleList()
         for i, w in reversed(list(enumerate(widths))):
-            upsample = nn.ConvTranspose1d(c, c, 4, stride=2, padding=1) if i < len(widths) - 1 \
-                else nn.Identity()  # fmt: skip
-            self.up.append(nn.ModuleList([upsample, ResBlock1d(c + w, w, emb_dim),
-                                          ResBlock1d(w, w, emb_dim)]))  # fmt: skip
+            upsample = (
+                nn.ConvTranspose1d(c, c, 4, stride=2, padding=1)
+                if i < len(widths) - 1
+                else nn.Identity()
+            )
+            self.up.append(
+                nn.ModuleList([upsample, ResBlock1d(c + w, w, emb_dim), ResBlock1d(w, w, emb_dim)])
+            )
             c = w
         self.out = nn.Conv1d(c, out_channels, 1)
         self.skip_channels = widths
@@ -85,8 +99,9 @@ class UNet1d(nn.Module):
             emb = emb + self.cond_mlp(cond)
         return emb
 
-    def encode(self, x: torch.Tensor, emb: torch.Tensor, added: torch.Tensor | None = None
-               ) -> tuple[torch.Tensor, list[torch.Tensor]]:  # fmt: skip
+    def encode(
+        self, x: torch.Tensor, emb: torch.Tensor, added: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """Encoder pass; `added` (B, widths[0], N) is summed after the input conv (the
         ControlNet hint)."""
         h = self.inp(x)
@@ -101,13 +116,19 @@ class UNet1d(nn.Module):
             h = block(h, emb)
         return h, skips
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor | None = None,
-                control: list[torch.Tensor] | None = None) -> torch.Tensor:  # fmt: skip
+    def forward(
+        self,
+        x: torch.Tensor,
+        t: torch.Tensor,
+        cond: torch.Tensor | None = None,
+        control: list[torch.Tensor] | None = None,
+    ) -> torch.Tensor:
         """x (B, C, N), t (B,), cond (B, cond_dim); control: residuals added to the skips
         (and, as its last element, to the bottleneck), as a ControlNet branch produces."""
         if x.shape[-1] % (2 ** (self.levels - 1)):
-            raise ValueError(f"sequence length {x.shape[-1]} not divisible by "
-                             f"{2 ** (self.levels - 1)}")  # fmt: skip
+            raise ValueError(
+                f"sequence length {x.shape[-1]} not divisible by {2 ** (self.levels - 1)}"
+            )
         emb = self.embed(t, cond)
         h, skips = self.encode(x, emb)
         if control is not None:

@@ -10,10 +10,10 @@ mesh's bounds). Features have shape [n_samples, n_basis], meters,
 float32, row i for the i-th placement, column j for basis point j.
 """
 
-import igl
 import numpy as np
 
 from models.scene.grid import OpenFloor
+from models.scene.surfaces import Surfaces
 from models.scene.walkable import Floor
 
 
@@ -42,22 +42,24 @@ def resample_polyline(points: np.ndarray, n: int) -> np.ndarray:
 class BpsEncoder:
     """Distances from a basis placed along a path to the nearest scene surface."""
 
-    def __init__(self, basis: np.ndarray, vertices: np.ndarray, faces: np.ndarray, floor: Floor,
-                 open_floor: OpenFloor | None = None):  # fmt: skip
+    def __init__(
+        self,
+        basis: np.ndarray,
+        vertices: np.ndarray,
+        faces: np.ndarray,
+        floor: Floor,
+        open_floor: OpenFloor | None = None,
+        surfaces: Surfaces | None = None,
+    ):
         self.basis = np.asarray(basis, dtype=np.float64)
-        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
-        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        self.surfaces = surfaces or Surfaces(vertices, faces)
+        self.vertices, self.faces = self.surfaces.vertices, self.surfaces.faces
         self.floor = floor
         self.open_floor = open_floor
-        self._tree: igl.AABB | None = None
 
     def distances(self, points: np.ndarray) -> np.ndarray:
-        if self._tree is None:
-            self._tree = igl.AABB()
-            self._tree.init(self.vertices, self.faces)
         q = np.ascontiguousarray(points.reshape(-1, 3), dtype=np.float64)
-        d2, _, _ = self._tree.squared_distance(self.vertices, self.faces, q)
-        d = np.sqrt(d2)
+        d = np.sqrt(self.surfaces.squared_distance(q))
         if self.floor.kind == "implicit":
             d = np.minimum(d, np.abs(q[:, 1] - self.floor.y))
         elif self.open_floor is not None:  # a mesh floor continues beyond the mesh's bounds

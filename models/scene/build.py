@@ -52,8 +52,11 @@ def build_scene(mesh: SceneMesh, config: SceneConfig, with_accuracy: bool = True
         "parts": parts.counts(),
         "floor": {"y": floor.y, "kind": floor.kind, "coverage": floor.coverage},
         "grid": {
-            "origin": list(spec.origin), "voxel": spec.voxel, "shape": list(spec.shape),
-            "voxel_requested": config.voxel_size_m, "voxel_coarsened": coarsened,
+            "origin": list(spec.origin),
+            "voxel": spec.voxel,
+            "shape": list(spec.shape),
+            "voxel_requested": config.voxel_size_m,
+            "voxel_coarsened": coarsened,
         },
         "accuracy": acc,
         "timings": timings,

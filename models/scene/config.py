@@ -30,8 +30,9 @@ class SceneConfig(BaseModel):
 
     # ---- geometry canonicalization ----
     weld_tolerance_m: float = Field(
-        1e-5, description="Vertices are snapped to this grid and merged (weld); also the "
-        "quantum of the content address, so re-exports of one scene hash alike."
+        1e-5,
+        description="Vertices are snapped to this grid and merged (weld); also the "
+        "quantum of the content address, so re-exports of one scene hash alike.",
     )
 
     # ---- SDF grid ----
@@ -41,16 +42,19 @@ class SceneConfig(BaseModel):
         2.5, description="The grid reaches at least this high above the floor (a body's space)."
     )
     max_grid_cells: int = Field(
-        4_000_000, description="Cap on SDF grid points; larger scenes get a coarser voxel, "
-        "chosen automatically and reported as `voxel_coarsened`."
+        4_000_000,
+        description="Cap on SDF grid points; larger scenes get a coarser voxel, "
+        "chosen automatically and reported as `voxel_coarsened`.",
     )
     exact_band_m: float = Field(
-        0.25, description="Exact point-mesh distance at grid points this close to a surface; "
-        "farther ones are upsampled from a 2x coarser exact lattice (0 = exact everywhere)."
+        0.25,
+        description="Exact point-mesh distance at grid points this close to a surface; "
+        "farther ones are upsampled from a 2x coarser exact lattice (0 = exact everywhere).",
     )
     thin_thickness_m: float = Field(
-        0.02, description="Open sheets (single-sided walls, curtains, planes) become slabs this "
-        "thick, or one voxel if thicker: SDF = unsigned distance - thickness / 2."
+        0.02,
+        description="Open sheets (single-sided walls, curtains, planes) become slabs this "
+        "thick, or one voxel if thicker: SDF = unsigned distance - thickness / 2.",
     )
     probe_samples: int = Field(64, description="Surface probes per part for classification.")
     probe_offset_m: float = Field(
@@ -63,16 +67,19 @@ class SceneConfig(BaseModel):
         1.9, description="... and this tall is a room shell: its inside is free space."
     )
     sign_far_samples: int = Field(
-        64, description="Winding-number samples per far-from-surface region, in addition to "
-        "the lattice (see `sdf.py`)."
+        64,
+        description="Winding-number samples per far-from-surface region, in addition to "
+        "the lattice (see `sdf.py`).",
     )
     sign_lattice_m: float = Field(
-        0.16, description="Spacing of the lattice on which far regions' winding numbers are "
-        "evaluated (every 4th point at 4 cm; every 2nd at least)."
+        0.16,
+        description="Spacing of the lattice on which far regions' winding numbers are "
+        "evaluated (every 4th point at 4 cm; every 2nd at least).",
     )
     accuracy_points: int = Field(
-        20_000, description="Random points within `accuracy_band_m` of surfaces used to report "
-        "the grid's error against per-point exact evaluation."
+        20_000,
+        description="Random points within `accuracy_band_m` of surfaces used to report "
+        "the grid's error against per-point exact evaluation.",
     )
     accuracy_band_m: float = Field(0.5, description="Distance band of the accuracy report.")
 
@@ -80,21 +87,24 @@ class SceneConfig(BaseModel):
     floor_normal_min_y: float = Field(0.9, description="Faces this upward-facing can be floor.")
     floor_bin_m: float = Field(0.02, description="Height histogram bin for floor detection.")
     floor_min_coverage: float = Field(
-        0.2, description="A floor covers at least this fraction of the scene footprint; "
-        "otherwise the scene stands on an implicit floor plane at its lowest point."
+        0.2,
+        description="A floor covers at least this fraction of the scene footprint; "
+        "otherwise the scene stands on an implicit floor plane at its lowest point.",
     )
     floor_min_area_m2: float = Field(
         6.0, description="... and at least this area, so furniture tops are not floors."
     )
     implicit_floor_pad_m: float = Field(
-        1.5, description="Extra horizontal border around free-standing objects (implicit floor) "
-        "so that a character can stand next to them."
+        1.5,
+        description="Extra horizontal border around free-standing objects (implicit floor) "
+        "so that a character can stand next to them.",
     )
     open_floor_extent_m: float = Field(
-        20.0, description="A scene without a room shell stands on an open floor: free floor "
+        20.0,
+        description="A scene without a room shell stands on an open floor: free floor "
         "continues this far (horizontally) beyond the SDF grid, so starts and paths may lie "
         "there; farther is `outside_scene`. 20 m covers the longest request (12 s at 1.5 m/s "
-        "plus arm reach), so the duration check (`too_far`) is what refuses far starts."
+        "plus arm reach), so the duration check (`too_far`) is what refuses far starts.",
     )
     body_height_m: float = Field(1.8, description="Top of the body capsule above the floor.")
     step_height_m: float = Field(0.15, description="Obstacles lower than this can be stepped on.")
@@ -139,11 +149,29 @@ class SceneConfig(BaseModel):
         return hashlib.sha256(blob.encode()).hexdigest()
 
 
-_BUILD_FIELDS = frozenset({
-    "weld_tolerance_m", "voxel_size_m", "grid_margin_m", "grid_min_height_m", "max_grid_cells",
-    "thin_thickness_m", "exact_band_m", "probe_samples", "probe_offset_m",
-    "enclosure_min_horizontal_m", "enclosure_min_height_m", "sign_far_samples",
-    "sign_lattice_m", "accuracy_band_m", "floor_normal_min_y", "floor_bin_m",
-    "floor_min_coverage", "floor_min_area_m2", "implicit_floor_pad_m", "bps_points",
-    "bps_radius_m", "bps_seed",
-})
+_BUILD_FIELDS = frozenset(
+    {
+        "weld_tolerance_m",
+        "voxel_size_m",
+        "grid_margin_m",
+        "grid_min_height_m",
+        "max_grid_cells",
+        "thin_thickness_m",
+        "exact_band_m",
+        "probe_samples",
+        "probe_offset_m",
+        "enclosure_min_horizontal_m",
+        "enclosure_min_height_m",
+        "sign_far_samples",
+        "sign_lattice_m",
+        "accuracy_band_m",
+        "floor_normal_min_y",
+        "floor_bin_m",
+        "floor_min_coverage",
+        "floor_min_area_m2",
+        "implicit_floor_pad_m",
+        "bps_points",
+        "bps_radius_m",
+        "bps_seed",
+    }
+)

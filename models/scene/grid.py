@@ -107,8 +107,12 @@ class SdfGrid:
             shape_f = torch.tensor(self.spec.shape, dtype=torch.float32)
             origin = torch.tensor(self.spec.origin, dtype=torch.float32)
             of = self.open_floor
-            floor = None if of is None else torch.tensor(
-                [of.y, of.lo[0], of.lo[1], of.hi[0], of.hi[1]], dtype=torch.float32
+            floor = (
+                None
+                if of is None
+                else torch.tensor(
+                    [of.y, of.lo[0], of.lo[1], of.hi[0], of.hi[1]], dtype=torch.float32
+                )
             )
             self._torch[device] = tuple(
                 None if t is None else t.to(device)

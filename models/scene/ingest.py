@@ -3,6 +3,9 @@ validated triangle mesh in meters, +Y up, and its content address.
 
 Steps: size / format checks, safe zip extraction (member count, expanded size counted while
 streaming, so lying headers do not help a zip bomb), trimesh load with materials skipped, the
+files a glTF references (its `buffers[].uri`) found among the files given (see `_SideFiles`: by
+relative path, else by base name, never outside their folder; a missing buffer is
+`MissingFile`, a missing texture is no matter since materials are skipped), the
 scene graph flattened with its node transforms, Z-up rotated to +Y up, unit scale applied, then
 canonicalization: vertices snapped to a `weld_tolerance_m` grid and merged (weld), degenerate and
 duplicate faces dropped, vertices sorted and faces rotated / sorted. The content address is the
@@ -12,12 +15,15 @@ coordinates, is a cache hit.
 """
 
 import hashlib
+import json
 import logging
+import os
 import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
+from urllib.parse import unquote
 
 import numpy as np
 import trimesh
@@ -41,8 +47,27 @@ log = logging.getLogger(__name__)
 
 MESH_FORMATS = {".obj": "obj", ".ply": "ply", ".stl": "stl", ".glb": "glb", ".gltf": "gltf"}
 SUPPORTED = (*MESH_FORMATS, ".zip")
+# files a mesh may reference (glTF buffers and images, OBJ materials): accepted next to a mesh
+SIDE_FORMATS = (
+    ".bin",
+    ".png",
+    ".jpg",
+    ".jpeg",
+    ".webp",
+    ".ktx2",
+    ".dds",
+    ".tga",
+    ".bmp",
+    ".gif",
+    ".mtl",
+)
 _SKIP_MATERIALS = {"obj", "glb", "gltf"}
 _Z_UP_TO_Y_UP = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])  # (x, y, z) -> (x, z, -y)
+
+
+class MissingFile(Unreadable):
+    """A glTF references a buffer that is not among the files given (code `unreadable`);
+    `extra["missing"]` names them."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +89,9 @@ def ingest(
 ) -> SceneMesh:
     """Load, validate and canonicalize one scene from one or more files (merged into one scene).
 
+    Every mesh file (or zip) of `paths` is part of the scene; the other paths (`SIDE_FORMATS`:
+    a glTF's .bin buffers and textures) are the files the meshes may reference.
+
     Raises a `SceneError` subclass with a code and a human detail for every refusal.
     """
     paths = [Path(p) for p in ([paths] if isinstance(paths, str | Path) else paths)]
@@ -74,13 +102,15 @@ def ingest(
     if not paths:
         raise InvalidParameter("no file given")
 
+    meshes, side = _split(paths, config)
+    root = Path(os.path.commonpath([p.resolve().parent for p in (*meshes, *side)]))
     chunks: list[tuple[np.ndarray, np.ndarray]] = []
     formats: list[str] = []
-    for path in paths:
-        for fmt, mesh_path in _mesh_files(path, config, formats):
-            chunks.extend(_load_triangles(mesh_path, fmt))
+    for path in meshes:
+        for fmt, mesh_path, files in _mesh_files(path, config, formats, root, side):
+            chunks.extend(_load_triangles(mesh_path, fmt, files))
     raw_faces = sum(len(f) for _, f in chunks)
-    names = ", ".join(p.name for p in paths)
+    names = ", ".join(p.name for p in meshes)
     if raw_faces == 0:
         raise EmptyScene(f"{names} holds no triangles (empty file, or only points / lines)")
     if raw_faces > config.max_triangles:
@@ -112,8 +142,13 @@ def ingest(
         )
     key = content_address(keys, faces, config)
     source = {
-        "files": [p.name for p in paths], "formats": formats, "raw_triangles": raw_faces,
-        "triangles": len(faces), "vertices": len(verts), "up_axis": up_axis, "scale": scale,
+        "files": [p.name for p in paths],
+        "formats": formats,
+        "raw_triangles": raw_faces,
+        "triangles": len(faces),
+        "vertices": len(verts),
+        "up_axis": up_axis,
+        "scale": scale,
     }
     return SceneMesh(vertices=verts, faces=faces, key=key, source=source)
 
@@ -149,25 +184,41 @@ def content_address(keys: np.ndarray, faces: np.ndarray, config: SceneConfig) ->
 
 
 # ---------------------------------------------------------------------------------- loading
-def _mesh_files(path: Path, config: SceneConfig, formats: list[str]):
-    """Yield (format, path) for one upload; a zip is extracted to a temporary folder first and
-    every mesh file in it is part of the scene (the folder lives until the caller is done)."""
-    if not path.is_file():
-        raise Unreadable(f"{path.name}: no such file")
-    suffix = path.suffix.lower()
-    if suffix not in SUPPORTED:
-        raise UnsupportedFormat(
-            f"{path.name}: unsupported format {suffix or '(none)'}; "
-            f"supported: {', '.join(SUPPORTED)} (glTF with its .bin / textures as a .zip)"
+def _split(paths: list[Path], config: SceneConfig) -> tuple[list[Path], list[Path]]:
+    """(mesh files and zips, side files) of `paths`, after format and size checks."""
+    meshes, side = [], []
+    for path in paths:
+        if not path.is_file():
+            raise Unreadable(f"{path.name}: no such file")
+        suffix = path.suffix.lower()
+        if suffix not in SUPPORTED and suffix not in SIDE_FORMATS:
+            raise UnsupportedFormat(
+                f"{path.name}: unsupported format {suffix or '(none)'}; supported: "
+                f"{', '.join(SUPPORTED)} (a glTF's .bin / textures with it, or all in a .zip)"
+            )
+        size = path.stat().st_size
+        if size > config.max_file_bytes:
+            raise FileTooLarge(
+                f"{path.name} is {size:,} bytes; the limit is {config.max_file_bytes:,}"
+            )
+        (meshes if suffix in SUPPORTED else side).append(path)
+    if not meshes:
+        raise EmptyScene(
+            f"no mesh file among {', '.join(p.name for p in paths)} (one of {', '.join(SUPPORTED)})"
         )
-    size = path.stat().st_size
-    if size > config.max_file_bytes:
-        raise FileTooLarge(f"{path.name} is {size:,} bytes; the limit is {config.max_file_bytes:,}")
-    if size == 0:
+    return meshes, side
+
+
+def _mesh_files(path: Path, config: SceneConfig, formats: list[str], root: Path, side: list[Path]):
+    """Yield (format, path, side files) for one mesh file or zip; a zip is extracted to a
+    temporary folder first and every mesh file in it is part of the scene (the folder lives until
+    the caller is done), its other members the files they may reference."""
+    suffix = path.suffix.lower()
+    if path.stat().st_size == 0:
         raise EmptyScene(f"{path.name} is an empty file")
     if suffix != ".zip":
         formats.append(MESH_FORMATS[suffix])
-        yield MESH_FORMATS[suffix], path
+        yield MESH_FORMATS[suffix], path, _SideFiles(root, side)
         return
     tmp = Path(tempfile.mkdtemp(prefix="goalmotion-zip-"))
     try:
@@ -175,11 +226,83 @@ def _mesh_files(path: Path, config: SceneConfig, formats: list[str]):
         found = [m for m in members if m.suffix.lower() in MESH_FORMATS]
         if not found:
             raise EmptyScene(f"{path.name} holds no mesh file ({', '.join(MESH_FORMATS)})")
+        files = _SideFiles(tmp.resolve(), members)
         for m in found:
             formats.append(f"zip:{MESH_FORMATS[m.suffix.lower()]}")
-            yield MESH_FORMATS[m.suffix.lower()], m
+            yield MESH_FORMATS[m.suffix.lower()], m, files
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+class _SideFiles(trimesh.resolvers.Resolver):
+    """The trimesh resolver of a mesh's referenced files: a name is looked up relative to the
+    referencing file (URL-decoded or not) but only inside `root` (the upload folder, the
+    extracted zip), else by its base name among `pool` (an upload's parts may carry only base
+    names: `textures/wood.jpg` is found as `wood.jpg`)."""
+
+    def __init__(self, root: Path, pool: list[Path], base: Path | None = None) -> None:
+        self.root = root.resolve()
+        self.pool = sorted(p.resolve() for p in pool)
+        self.base = base
+
+    def at(self, base: Path) -> "_SideFiles":
+        return _SideFiles(self.root, self.pool, base.resolve())
+
+    def find(self, name: str) -> Path | None:
+        name = name.strip()
+        for cand in dict.fromkeys((name, unquote(name))):
+            try:
+                path = ((self.base or self.root) / cand.lstrip("/")).resolve()
+                if path.is_relative_to(self.root) and path.is_file():
+                    return path
+            except (OSError, ValueError):  # a NUL byte, a name too long: not a file here
+                continue
+        for cand in dict.fromkeys((name, unquote(name))):
+            base = PurePosixPath(cand.replace("\\", "/")).name
+            hits = [p for p in self.pool if p.name == base]
+            if hits:
+                return hits[0]
+        return None
+
+    def get(self, key: str) -> bytes:
+        path = self.find(key)
+        if path is None:
+            raise FileNotFoundError(key)
+        return path.read_bytes()
+
+    def keys(self):
+        return [
+            p.relative_to(self.root).as_posix() for p in self.pool if p.is_relative_to(self.root)
+        ]
+
+    def namespaced(self, namespace: str) -> "_SideFiles":
+        return self.at((self.base or self.root) / namespace)
+
+    def write(self, name: str, data) -> None:
+        raise NotImplementedError("ingest reads only")
+
+
+def _check_references(path: Path, files: _SideFiles) -> None:
+    """Refuse a glTF whose buffers are not among the files (textures may be missing: materials
+    are skipped); a file that is not JSON is left to trimesh to refuse."""
+    try:
+        doc = json.loads(path.read_bytes())
+    except (ValueError, OSError):
+        return
+    buffers = doc.get("buffers") if isinstance(doc, dict) else None
+    missing = []
+    for buf in buffers if isinstance(buffers, list) else []:
+        uri = buf.get("uri") if isinstance(buf, dict) else None
+        if isinstance(uri, str) and not uri.startswith("data:") and files.find(uri) is None:
+            missing.append(uri)
+    if missing:
+        missing = [m[:200] for m in dict.fromkeys(missing)][:20]
+        many = len(missing) > 1
+        raise MissingFile(
+            f"{path.name} needs {', '.join(missing)} (its binary buffer{'s' if many else ''}), "
+            f"which {'are' if many else 'is'} not among the files given",
+            missing=missing,
+        )
 
 
 def _extract_zip(path: Path, dest: Path, config: SceneConfig) -> list[Path]:
@@ -227,11 +350,18 @@ def _extract_zip(path: Path, dest: Path, config: SceneConfig) -> list[Path]:
     return out
 
 
-def _load_triangles(path: Path, fmt: str) -> list[tuple[np.ndarray, np.ndarray]]:
+def _load_triangles(
+    path: Path, fmt: str, files: _SideFiles | None = None
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """trimesh load, scene graph flattened with node transforms; returns (vertices, faces)."""
+    files = (files or _SideFiles(path.parent, [])).at(path.parent)
+    if fmt == "gltf":
+        _check_references(path, files)
     kwargs = {"skip_materials": True} if fmt in _SKIP_MATERIALS else {}
     try:
-        loaded = trimesh.load(path, file_type=fmt, force="scene", process=False, **kwargs)
+        loaded = trimesh.load(
+            path, file_type=fmt, force="scene", process=False, resolver=files, **kwargs
+        )
     except Exception as exc:  # trimesh raises anything from KeyError to struct.error
         message = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
         raise Unreadable(f"could not read {path.name} as {fmt.upper()}: {message}") from None

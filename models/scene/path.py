@@ -25,6 +25,7 @@ from models.scene.bps import resample_polyline
 from models.scene.config import SceneConfig
 from models.scene.errors import InvalidStart, Unreachable
 from models.scene.grid import SdfGrid
+from models.scene.surfaces import Surfaces
 from models.scene.walkable import Floor, WalkableMap
 
 
@@ -51,8 +52,10 @@ def astar(free: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]) -> tu
     grid = padded.reshape(-1).tobytes()
     steps = [s for s in np.ndindex(*(3,) * nd) if any(v != 1 for v in s)]
     moves = [
-        (sum((v - 1) * st for v, st in zip(s, strides, strict=True)),
-         math.sqrt(sum((v - 1) ** 2 for v in s)))
+        (
+            sum((v - 1) * st for v, st in zip(s, strides, strict=True)),
+            math.sqrt(sum((v - 1) ** 2 for v in s)),
+        )
         for s in steps
     ]
 
@@ -110,6 +113,10 @@ def astar(free: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]) -> tu
     return out[::-1], expanded
 
 
+_SIGHT_EPS_M = 1e-3  # slack of the sight-line test (float16 grid values, trilinear lookups)
+_SIGHT_BATCH = 48  # attach candidates tested per batch, nearest first
+_SIGHT_SKIP_M = 2e-3  # a sight line is tested against the mesh from this far off its endpoint
+
 OPEN_FLOOR_MARGIN_M = 1.0
 """Beyond the grid (open floor), the planners' lattices are padded to cover the start and the
 goal plus this much: room for a standing spot within reach of the goal and a detour."""
@@ -134,8 +141,11 @@ class _Nodes:
 class PathPlanner:
     """End-effector (3D) and root (2D) suggestive paths in one scene."""
 
-    def __init__(self, grid: SdfGrid, floor: Floor, config: SceneConfig) -> None:
+    def __init__(
+        self, grid: SdfGrid, floor: Floor, config: SceneConfig, surfaces: Surfaces | None = None
+    ) -> None:
         self.grid, self.floor, self.config = grid, floor, config
+        self.surfaces = surfaces  # the mesh, for sight lines (None: the grid alone)
         self.stride = max(1, round(config.path_voxel_m / grid.spec.voxel))
         self.node_voxel = self.stride * grid.spec.voxel
         values = np.asarray(
@@ -143,8 +153,9 @@ class PathPlanner:
         )
         of = grid.open_floor
         if of is not None:  # the node values are `grid.sample`'s, open-floor bound included
-            x, y, z = (grid.spec.origin[d] + self.node_voxel * np.arange(values.shape[d])
-                       for d in range(3))  # fmt: skip
+            x, y, z = (
+                grid.spec.origin[d] + self.node_voxel * np.arange(values.shape[d]) for d in range(3)
+            )
             off = of.off_mesh(x[:, None], z[None])[:, None, :]
             values = np.where(off, np.minimum(values, (y - of.y)[None, :, None]), values)
             values = values.astype(np.float32)
@@ -227,24 +238,93 @@ class PathPlanner:
         offset = 0 if nodes is None else nodes.offset
         return np.asarray(self.grid.spec.origin) + self.node_voxel * (np.asarray(idx) - offset)
 
+    def _slack(self, p: np.ndarray) -> float:
+        """How far from an endpoint (start or goal) its sight lines may cross surfaces: the
+        goal tolerance if it lies in an obstacle's material (so it may leave that obstacle,
+        either way), else 0 (it may not cross any surface, however thin). In material: by the
+        mesh's parts (`Surfaces.in_material`) within the goal tolerance of the mesh, which
+        sees walls and doors too thin for the grid; by the grid's sign without a mesh."""
+        tol = self.config.goal_tolerance_m
+        if self.surfaces is None:
+            return tol if float(self.grid.sample(p[None])[0]) < 0 else 0.0
+        if self.surfaces.squared_distance(p[None])[0] > tol**2:
+            return 0.0
+        return tol if bool(self.surfaces.in_material(p[None])[0]) else 0.0
+
+    def _mesh_clear(self, a: np.ndarray, b: np.ndarray, trim_a=0.0, trim_b=0.0) -> np.ndarray:
+        """Whether segments a -> b cross none of the mesh's triangles (always True without a
+        mesh), testing from `trim_a` after a to `trim_b` before b (an endpoint's slack, see
+        `_slack`, plus `_SIGHT_SKIP_M` for the surface it touches)."""
+        a, b = np.broadcast_arrays(np.asarray(a, np.float64), np.asarray(b, np.float64))
+        if self.surfaces is None or len(a) == 0:
+            return np.ones(len(a), dtype=bool)
+        trim_a, trim_b = (
+            np.broadcast_to(np.asarray(t, np.float64), (len(a),))[:, None] for t in (trim_a, trim_b)
+        )
+        length = np.linalg.norm(b - a, axis=1, keepdims=True)
+        u = (b - a) / np.maximum(length, 1e-12)
+        short = (length <= trim_a + trim_b)[:, 0]
+        return short | self.surfaces.segments_clear(a + u * trim_a, b - u * trim_b)
+
     def _attach(
-        self, p: np.ndarray, free: np.ndarray, nodes: _Nodes | None = None
-    ) -> tuple[int, ...] | None:
-        """Nearest free node within the attach radius of point p."""
-        offset = np.zeros(3) if nodes is None else nodes.offset
-        u = (p - np.asarray(self.grid.spec.origin)) / self.node_voxel + offset
-        r = math.ceil(self.config.attach_radius_m / self.node_voxel) + 1
+        self, p: np.ndarray, free: np.ndarray, labels: np.ndarray, nodes: _Nodes
+    ) -> tuple[dict[int, tuple[tuple[int, ...], float]], float]:
+        """The components p may join (see `_attach_options`) and the slack used: its own (see
+        `_slack`), or, if it sees no free node at all that way (wedged between surfaces), the
+        goal tolerance: then it joins whatever lies within the tolerance beyond them."""
+        slack = self._slack(p)
+        options = self._attach_options(p, free, labels, nodes, slack)
+        if not options and slack < self.config.goal_tolerance_m:
+            slack = self.config.goal_tolerance_m
+            options = self._attach_options(p, free, labels, nodes, slack)
+        return options, slack
+
+    def _attach_options(
+        self, p: np.ndarray, free: np.ndarray, labels: np.ndarray, nodes: _Nodes, slack: float
+    ) -> dict[int, tuple[tuple[int, ...], float]]:
+        """For each free-space component with a node within the attach radius of p and in
+        sight of p: its nearest such node and the distance to it. In sight: the grid's SDF is
+        at least -goal_tolerance along the segment (it holds the floor plane and closes open
+        containers) and the segment crosses no triangle of the mesh beyond `slack` of p (the
+        mesh resolves the walls and doors too thin for the grid)."""
+        nv, cfg = self.node_voxel, self.config
+        u = (p - np.asarray(self.grid.spec.origin)) / nv + nodes.offset
+        r = math.ceil(cfg.attach_radius_m / nv) + 1
         lo = np.maximum(np.floor(u).astype(int) - r, 0)
         hi = np.minimum(np.floor(u).astype(int) + r + 2, free.shape)
         win = free[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
         cand = np.argwhere(win) + lo
-        if len(cand) == 0:
-            return None
         dist = np.linalg.norm(self._node_pos(cand, nodes) - p, axis=1)
-        best = int(np.argmin(dist))
-        if dist[best] > self.config.attach_radius_m + self.node_voxel:
-            return None
-        return tuple(int(v) for v in cand[best])
+        keep = dist <= cfg.attach_radius_m + nv
+        cand, dist = cand[keep], dist[keep]
+        order = np.argsort(dist, kind="stable")
+        cand, dist = cand[order], dist[order]
+        lab = labels[tuple(cand.T)]
+        todo = set(lab.tolist())
+        out: dict[int, tuple[tuple[int, ...], float]] = {}
+        step = 0.25 * self.grid.spec.voxel
+        n_t = max(2, math.ceil((cfg.attach_radius_m + nv) / step) + 1)
+        t = np.linspace(0.0, 1.0, n_t)
+        i = 0
+        while todo and i < len(cand):  # nearest first, in batches; most calls need one
+            sl = np.s_[i : i + _SIGHT_BATCH]
+            i += _SIGHT_BATCH
+            c, d, lb = cand[sl], dist[sl], lab[sl]
+            ask = np.isin(lb, list(todo))
+            if not ask.any():
+                continue
+            c, d, lb = c[ask], d[ask], lb[ask]
+            q = self._node_pos(c, nodes)
+            seg = p + t[None, :, None] * (q - p)[:, None, :]  # [B, T, 3]
+            sdf = self.grid.sample(seg)
+            seen = np.all(sdf >= -cfg.goal_tolerance_m - _SIGHT_EPS_M, axis=1)
+            seen[seen] = self._mesh_clear(p[None], q[seen], slack + _SIGHT_SKIP_M)
+            for k in np.flatnonzero(seen):
+                if int(lb[k]) in todo:
+                    todo.discard(int(lb[k]))
+                    out[int(lb[k])] = (tuple(int(v) for v in c[k]), float(d[k]))
+            todo &= set(lab[i:].tolist())  # components with candidates left to try
+        return out
 
     def end_effector_path(
         self,
@@ -281,28 +361,32 @@ class PathPlanner:
             )
         nodes = self._lattice(np.stack([start, goal]))
         free, labels = nodes.free(clearance)
-        a_goal = self._attach(goal, free, nodes)
-        if a_goal is None:
+        # start and goal join the nearest free node in sight of them, of one common component
+        at_goal, goal_slack = self._attach(goal, free, labels, nodes)
+        if not at_goal:
             raise Unreachable(
                 f"{g_txt} is enclosed: no free space with {clearance:.2f} m clearance within "
-                f"{cfg.attach_radius_m:.2f} m of it",
+                f"{cfg.attach_radius_m:.2f} m of it and in sight of it",
                 reason="enclosed",
             )
-        a_start = self._attach(start, free, nodes)
-        if a_start is None:
+        at_start, start_slack = self._attach(start, free, labels, nodes)
+        if not at_start:
             raise InvalidStart(
                 "end-effector start has no free space around it", reason="inside_obstacle"
             )
-        if labels[a_goal] != labels[a_start]:
+        common = at_goal.keys() & at_start.keys()
+        if not common:
             raise Unreachable(
                 f"{g_txt} is enclosed: its free space is not connected to the start's",
                 reason="enclosed",
             )
+        best = min(common, key=lambda c: at_goal[c][1] + at_start[c][1])
+        a_goal, a_start = at_goal[best][0], at_start[best][0]
         nodes_path, expanded = astar(free, a_start, a_goal)
         if not nodes_path:
             raise Unreachable(f"no free-space path to {g_txt}", reason="no_path")
         poly = np.vstack([start, self._node_pos(np.array(nodes_path), nodes), goal])
-        ok = self._segment_ok_3d(clearance, start, goal)
+        ok = self._segment_ok_3d(clearance, (start, start_slack), (goal, goal_slack))
         poly = _smooth(_shortcut(poly, ok), ok, cfg.smoothing_iterations)
         dense = resample_polyline(poly, max(64, 4 * len(poly)))
         sdf = self.grid.sample(dense)
@@ -313,23 +397,35 @@ class PathPlanner:
             min_clearance_m=float(sdf.min()),
             expanded=expanded,
             seconds=time.perf_counter() - t0,
-            info={"node_voxel_m": self.node_voxel, "clearance_m": clearance,
-                  "lattice": list(free.shape)},  # fmt: skip
+            info={
+                "node_voxel_m": self.node_voxel,
+                "clearance_m": clearance,
+                "lattice": list(free.shape),
+            },
         )
 
-    def _segment_ok_3d(self, clearance: float, start: np.ndarray, goal: np.ndarray):
-        """Segment test: SDF >= clearance along it, relaxed near the endpoints (which may lie
-        on surfaces) to SDF >= -goal_tolerance."""
-        step = 0.5 * self.grid.spec.voxel
+    def _segment_ok_3d(self, clearance: float, *ends: tuple[np.ndarray, float]):
+        """Segment test: SDF >= clearance along it, relaxed near the endpoints (start, goal:
+        (point, slack), the slack they attached with, see `_attach`; they may lie on surfaces)
+        to SDF >= -goal_tolerance as their sight lines are; with a mesh, the segment crosses no
+        triangle except within an endpoint's slack."""
+        step = 0.25 * self.grid.spec.voxel
         near = self.config.attach_radius_m + self.node_voxel
 
         def ok(a: np.ndarray, b: np.ndarray) -> bool:
             n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
             pts = a + np.linspace(0, 1, n)[:, None] * (b - a)
-            d_end = np.minimum(np.linalg.norm(pts - start, axis=1),
-                               np.linalg.norm(pts - goal, axis=1))
-            need = np.where(d_end <= near, -self.config.goal_tolerance_m, clearance)
-            return bool(np.all(self.grid.sample(pts) >= need - 1e-6))
+            need = np.full(n, clearance)
+            for e, _ in ends:
+                d_e = np.linalg.norm(pts - e, axis=1)
+                need = np.where(d_e <= near, -self.config.goal_tolerance_m, need)
+            if not np.all(self.grid.sample(pts) >= need - 1e-6):
+                return False
+            trims = [
+                next((sl + _SIGHT_SKIP_M for e, sl in ends if np.array_equal(p, e)), 0.0)
+                for p in (a, b)
+            ]
+            return bool(self._mesh_clear(a[None], b[None], *trims)[0])
 
         return ok
 

@@ -11,6 +11,7 @@ from models.scene.bps import BpsEncoder
 from models.scene.config import SceneConfig
 from models.scene.grid import GridSpec, OpenFloor, SdfGrid
 from models.scene.path import PathPlanner, SuggestivePath
+from models.scene.surfaces import Surfaces
 from models.scene.walkable import Floor, WalkableMap
 
 
@@ -23,8 +24,9 @@ def open_floor(meta: dict) -> OpenFloor | None:
     if meta.get("parts", {}).get("enclosure", 0) > 0:
         return None
     lo, hi = meta["bounds"]
-    return OpenFloor(float(meta["floor"]["y"]), (float(lo[0]), float(lo[2])),
-                     (float(hi[0]), float(hi[2])))  # fmt: skip
+    return OpenFloor(
+        float(meta["floor"]["y"]), (float(lo[0]), float(lo[2])), (float(hi[0]), float(hi[2]))
+    )
 
 
 class Scene:
@@ -74,10 +76,14 @@ class Scene:
 
     @cached_property
     def planner(self) -> PathPlanner:
-        return PathPlanner(self.grid, self.floor, self.config)
+        return PathPlanner(self.grid, self.floor, self.config, self.surfaces)
 
     def end_effector_path(
-        self, start, goal, n_frames: int, body_height_m: float = 1.70,
+        self,
+        start,
+        goal,
+        n_frames: int,
+        body_height_m: float = 1.70,
         clearance: float | None = None,
     ) -> SuggestivePath:
         """3D suggestive path [n_frames, 3]; raises `Unreachable` with a reason."""
@@ -93,7 +99,15 @@ class Scene:
 
     @cached_property
     def bps(self) -> BpsEncoder:
-        return BpsEncoder(self.bps_basis, self.vertices, self.faces, self.floor, self.open_floor)
+        return BpsEncoder(
+            self.bps_basis, self.vertices, self.faces, self.floor, self.open_floor, self.surfaces
+        )
+
+    @cached_property
+    def surfaces(self) -> Surfaces:
+        """The triangles' AABB tree, shared by the BPS features and the planner's sight lines."""
+        thin_half = 0.5 * max(self.config.thin_thickness_m, self.spec.voxel)  # as in sdf.py
+        return Surfaces(self.vertices, self.faces, self.arrays["face_kind"], thin_half)
 
     def bps_features(self, path: np.ndarray, n_samples: int | None = None) -> np.ndarray:
         """[n_samples, n_basis] distances (m) from the basis placed along `path` to the scene."""

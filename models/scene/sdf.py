@@ -75,7 +75,11 @@ class SignedDistance:
     """Exact per-point evaluation of the sign rule and distance (the grid's reference)."""
 
     def __init__(
-        self, vertices: np.ndarray, parts: Parts, floor: Floor, config: SceneConfig,
+        self,
+        vertices: np.ndarray,
+        parts: Parts,
+        floor: Floor,
+        config: SceneConfig,
         voxel: float = 0.0,
     ) -> None:
         # sheets get at least one voxel of thickness, else the grid cannot resolve them
@@ -200,10 +204,18 @@ def _grid_occupancy(sd, pts, d, spec: GridSpec, config: SceneConfig) -> np.ndarr
     # is evaluated exactly where they do not
     lat_occ = occ[lat_flat].reshape([len(a) for a in lattice])
     idx = np.unravel_index(rest, shape)
-    cell = [np.clip(np.searchsorted(a, i, side="right") - 1, 0, len(a) - 2)
-            for a, i in zip(lattice, idx, strict=True)]
-    corners = np.stack([lat_occ[cell[0] + a, cell[1] + b, cell[2] + c]
-                        for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+    cell = [
+        np.clip(np.searchsorted(a, i, side="right") - 1, 0, len(a) - 2)
+        for a, i in zip(lattice, idx, strict=True)
+    ]
+    corners = np.stack(
+        [
+            lat_occ[cell[0] + a, cell[1] + b, cell[2] + c]
+            for a in (0, 1)
+            for b in (0, 1)
+            for c in (0, 1)
+        ]
+    )
     agree = corners.min(0) == corners.max(0)
     occ[rest[agree]] = corners[0, agree]
     unsure = rest[~agree]

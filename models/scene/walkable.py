@@ -141,8 +141,12 @@ class WalkableMap:
         k = np.clip(np.floor(v), 0, nz - 2).astype(np.int64)
         fu, fv = u - i, v - k
         c = self.clearance
-        out = (c[i, k] * (1 - fu) * (1 - fv) + c[i + 1, k] * fu * (1 - fv)
-               + c[i, k + 1] * (1 - fu) * fv + c[i + 1, k + 1] * fu * fv)
+        out = (
+            c[i, k] * (1 - fu) * (1 - fv)
+            + c[i + 1, k] * fu * (1 - fv)
+            + c[i, k + 1] * (1 - fu) * fv
+            + c[i + 1, k + 1] * fu * fv
+        )
         return out, inside
 
     def clearance_at(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -34,8 +34,9 @@ class BoxMLP(nn.Module):
     def __init__(self, n_joints: int, hidden: int = HIDDEN) -> None:
         super().__init__()
         self.n_joints = n_joints
-        self.net = nn.Sequential(nn.Linear(n_joints * 9 + SHAPE_DIM, hidden), Mish(),
-                                 nn.Linear(hidden, 2 * 12))  # fmt: skip
+        self.net = nn.Sequential(
+            nn.Linear(n_joints * 9 + SHAPE_DIM, hidden), Mish(), nn.Linear(hidden, 2 * 12)
+        )
 
     @staticmethod
     def heading(feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -67,8 +68,15 @@ def _frames(data: MotionData, split: str, n: int, rng: np.random.Generator) -> n
     return np.stack([c, np.asarray(data.starts)[c] + f], axis=1)
 
 
-def box_targets(data: MotionData, body: BodyModel, joints: tuple[str, ...], split: str,
-                n: int, seed: int, chunk: int = 256) -> dict[str, torch.Tensor]:  # fmt: skip
+def box_targets(
+    data: MotionData,
+    body: BodyModel,
+    joints: tuple[str, ...],
+    split: str,
+    n: int,
+    seed: int,
+    chunk: int = 256,
+) -> dict[str, torch.Tensor]:
     """Key-joint features, shape vectors and fitted boxes of `n` random frames of a split;
     half of them mirrored."""
     rng = np.random.default_rng(seed)
@@ -100,13 +108,17 @@ def box_iou(a: BodyBoxes, b: BodyBoxes, n: int = 2048, seed: int = 0) -> torch.T
     u = torch.as_tensor(unit_box_points(n, seed), dtype=a.center.dtype)
 
     def pts(bx: BodyBoxes) -> torch.Tensor:  # (..., 2, n, 3)
-        return bx.center[..., None, :] + (bx.half_extents[..., None, :] * u) @ \
-            bx.rotation.transpose(-1, -2)  # fmt: skip
+        return bx.center[..., None, :] + (
+            bx.half_extents[..., None, :] * u
+        ) @ bx.rotation.transpose(-1, -2)
 
     def inside(p: torch.Tensor, bx: BodyBoxes) -> torch.Tensor:  # fraction of p in bx
-        one = BodyBoxes(bx.center[..., :, None, :], bx.half_extents[..., :, None, :],
-                        bx.rotation[..., :, None, :, :])  # fmt: skip
-        loc = (p[..., None, :] - one.center[..., None, :])
+        one = BodyBoxes(
+            bx.center[..., :, None, :],
+            bx.half_extents[..., :, None, :],
+            bx.rotation[..., :, None, :, :],
+        )
+        loc = p[..., None, :] - one.center[..., None, :]
         loc = (one.rotation[..., None, :, :, :].transpose(-1, -2) @ loc[..., None])[..., 0]
         hit = (loc.abs() <= one.half_extents[..., None, :, :] + 1e-9).all(-1)
         return hit.float().mean(-2)[..., 0]
@@ -117,9 +129,16 @@ def box_iou(a: BodyBoxes, b: BodyBoxes, n: int = 2048, seed: int = 0) -> torch.T
     return inter / (va + vb - inter)
 
 
-def train_box_mlp(data: MotionData, body: BodyModel, joints: tuple[str, ...], seed: int = 0,
-                  n_train: int = 16384, n_test: int = 2048, steps: int = 3000,
-                  log=print) -> dict:  # fmt: skip
+def train_box_mlp(
+    data: MotionData,
+    body: BodyModel,
+    joints: tuple[str, ...],
+    seed: int = 0,
+    n_train: int = 16384,
+    n_test: int = 2048,
+    steps: int = 3000,
+    log=print,
+) -> dict:
     t0 = time.perf_counter()
     tr = box_targets(data, body, joints, "train", n_train, seed)
     te = box_targets(data, body, joints, "test", n_test, seed + 1)
@@ -130,9 +149,11 @@ def train_box_mlp(data: MotionData, body: BodyModel, joints: tuple[str, ...], se
     for step in range(steps):
         idx = torch.randint(n_train, (512,), generator=gen)
         pred = mlp(tr["feats"][idx], tr["shape"][idx])
-        loss = ((pred.center - tr["center"][idx]).square().sum(-1).mean()
-                + (pred.half_extents.log() - tr["half"][idx].log()).square().sum(-1).mean()
-                + 0.1 * (pred.rotation - tr["rotation"][idx]).square().sum((-1, -2)).mean())
+        loss = (
+            (pred.center - tr["center"][idx]).square().sum(-1).mean()
+            + (pred.half_extents.log() - tr["half"][idx].log()).square().sum(-1).mean()
+            + 0.1 * (pred.rotation - tr["rotation"][idx]).square().sum((-1, -2)).mean()
+        )
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -147,9 +168,10 @@ def train_box_mlp(data: MotionData, body: BodyModel, joints: tuple[str, ...], se
         "test_iou_upper": round(float(iou[:, 0].mean()), 4),
         "test_iou_lower": round(float(iou[:, 1].mean()), 4),
         "test_center_error_m": round(float(center_err.mean()), 4),
-        "train_frames": n_train, "test_frames": n_test, "steps": steps,
+        "train_frames": n_train,
+        "test_frames": n_test,
+        "steps": steps,
         "seconds": round(time.perf_counter() - t0, 1),
-    }  # fmt: skip
+    }
     log(f"box MLP: {metrics}")
-    return {"state_dict": mlp.state_dict(), "config": {"n_joints": len(joints)},
-            "metrics": metrics}
+    return {"state_dict": mlp.state_dict(), "config": {"n_joints": len(joints)}, "metrics": metrics}

@@ -54,9 +54,15 @@ def make_object(kind: str, rng: np.random.Generator, top: float | None = None) -
     if kind == "table":
         h = top if top is not None else u(0.68, 0.8)
         w, d, t = u(0.4, 0.7), u(0.25, 0.45), 0.02
-        legs = [_box((sx * (w - 0.03), (h - 2 * t) / 2, sz * (d - 0.03)),
-                     (0.025, (h - 2 * t) / 2, 0.025), 0)
-                for sx in (-1, 1) for sz in (-1, 1)]  # fmt: skip
+        legs = [
+            _box(
+                (sx * (w - 0.03), (h - 2 * t) / 2, sz * (d - 0.03)),
+                (0.025, (h - 2 * t) / 2, 0.025),
+                0,
+            )
+            for sx in (-1, 1)
+            for sz in (-1, 1)
+        ]
         return np.stack([_box((0, h - t, 0), (w, t, d), 0), *legs])
     if kind == "wall":
         return _box((0, 1.2, 0), (u(0.75, 1.75), 1.2, 0.05), 0)[None]
@@ -87,9 +93,14 @@ def place(obj: np.ndarray, xz: np.ndarray, yaw: float) -> np.ndarray:
     return out
 
 
-def generate_clutter(body_points: np.ndarray, anchors: np.ndarray, goal: np.ndarray,
-                     types: tuple[str, ...], rng: np.random.Generator,
-                     config: ClutterConfig = ClutterConfig()) -> list[np.ndarray]:  # fmt: skip
+def generate_clutter(
+    body_points: np.ndarray,
+    anchors: np.ndarray,
+    goal: np.ndarray,
+    types: tuple[str, ...],
+    rng: np.random.Generator,
+    config: ClutterConfig = ClutterConfig(),
+) -> list[np.ndarray]:
     """Objects (each boxes (M_i, 7)) around a motion. body_points (P, 3): posed surface samples;
     anchors (A, 3): points the objects crowd (pelvis positions along the motion); goal (3,)."""
     cfg = config
@@ -99,8 +110,9 @@ def generate_clutter(body_points: np.ndarray, anchors: np.ndarray, goal: np.ndar
     for i in range(n_obj):
         support = i == 0 and rng.random() < cfg.support_prob and 0.3 <= goal[1] <= 1.3
         if support:
-            kind = str(rng.choice([k for k in ("crate", "table", "shelf") if k in types]
-                                  or ["crate"]))  # fmt: skip
+            kind = str(
+                rng.choice([k for k in ("crate", "table", "shelf") if k in types] or ["crate"])
+            )
             top = float(goal[1] - rng.uniform(0.02, 0.12))
             obj = make_object("crate" if kind == "shelf" else kind, rng, top=top)
             anchor = goal

@@ -91,8 +91,9 @@ def _build_chunk(args) -> list[dict]:
         sel = np.flatnonzero(mirror_flags == mirrored)
         if len(sel) == 0:
             continue
-        sampler = WindowSampler(data, _STATE["split"], mirror_prob=1.0 if mirrored else 0.0,
-                                **_STATE["windows"])  # fmt: skip
+        sampler = WindowSampler(
+            data, _STATE["split"], mirror_prob=1.0 if mirrored else 0.0, **_STATE["windows"]
+        )
         b = sampler.batch(rows[sel])
         rot = sixd_to_matrix(b["rot6d"])
         pos, grot = fk(rot, b["root"], b["offsets"][:, None])
@@ -101,8 +102,9 @@ def _build_chunk(args) -> list[dict]:
         goal_j = ALL_KEY_JOINTS.index(GOAL_JOINT[task])
         for k, i in enumerate(sel):
             frames = np.arange(0, n, every)
-            pts = body.skin_surface_points(_STATE["samples"], b["rot6d"][k, frames],
-                                           b["root"][k, frames], b["offsets"][k])  # fmt: skip
+            pts = body.skin_surface_points(
+                _STATE["samples"], b["rot6d"][k, frames], b["root"][k, frames], b["offsets"][k]
+            )
             pts = pts.reshape(-1, 3).numpy().astype(np.float64)
             start = feats[k, 0, goal_j, :3].numpy().astype(np.float64)
             goal = feats[k, -1, goal_j, :3].numpy().astype(np.float64)
@@ -116,33 +118,62 @@ def _build_chunk(args) -> list[dict]:
             while True:
                 boxes = np.concatenate(objects) if objects else np.zeros((0, 7))
                 env = BoxEnvironment(boxes, cfg, bounds=(lo, hi), voxel=0.08)
-                cond = path_condition(env, frame, start, goal, n, basis, cfg.bps_path_samples,
-                                      strict=False)  # fmt: skip
+                cond = path_condition(
+                    env, frame, start, goal, n, basis, cfg.bps_path_samples, strict=False
+                )
                 if cond.planned or not objects:
                     break
                 objects = objects[:-1]
             pad = np.zeros((MAX_BOXES, 7))
             m = min(len(boxes), MAX_BOXES)
             pad[:m] = boxes[:m]
-            out.append({
-                "i": int(i), "features": feats[k].numpy(), "shape": b["shape"][k].numpy(),
-                "offsets": b["offsets"][k].numpy(), "path": cond.path, "planned": cond.planned,
-                "bps": cond.bps, "boxes": pad, "n_boxes": m,
-            })  # fmt: skip
+            out.append(
+                {
+                    "i": int(i),
+                    "features": feats[k].numpy(),
+                    "shape": b["shape"][k].numpy(),
+                    "offsets": b["offsets"][k].numpy(),
+                    "path": cond.path,
+                    "planned": cond.planned,
+                    "bps": cond.bps,
+                    "boxes": pad,
+                    "n_boxes": m,
+                }
+            )
     return out
 
 
-def build_episodes(data: MotionData, body: BodyModel, split: str, task: str,
-                   types: tuple[str, ...], draws: int, mirror: bool, seed: int,
-                   cache_dir: Path, limit: int | None = None, workers: int = 2,
-                   every: int = 3, stride: int = WINDOW_STRIDE,
-                   grounded: bool = False) -> Episodes:  # fmt: skip
+def build_episodes(
+    data: MotionData,
+    body: BodyModel,
+    split: str,
+    task: str,
+    types: tuple[str, ...],
+    draws: int,
+    mirror: bool,
+    seed: int,
+    cache_dir: Path,
+    limit: int | None = None,
+    workers: int = 2,
+    every: int = 3,
+    stride: int = WINDOW_STRIDE,
+    grounded: bool = False,
+) -> Episodes:
     """Episodes for every window of `split` (x2 mirrored if `mirror`, x `draws` clutter draws);
     `limit` keeps the first episodes of a seeded shuffle; `stride` and `grounded` choose the
     windows (`models.data.windows.window_index`)."""
-    spec = {"v": EPISODE_VERSION, "data": data.key, "split": split, "task": task,
-            "types": list(types), "draws": draws, "mirror": mirror, "seed": seed,
-            "limit": limit, "every": every}  # fmt: skip
+    spec = {
+        "v": EPISODE_VERSION,
+        "data": data.key,
+        "split": split,
+        "task": task,
+        "types": list(types),
+        "draws": draws,
+        "mirror": mirror,
+        "seed": seed,
+        "limit": limit,
+        "every": every,
+    }
     windows = {"stride": stride, "grounded": grounded}
     if windows != {"stride": WINDOW_STRIDE, "grounded": False}:  # older caches stay valid
         spec["windows"] = windows
@@ -160,14 +191,17 @@ def build_episodes(data: MotionData, body: BodyModel, split: str, task: str,
         order = order[:limit]
     rows, flags = rows[order], flags[order]
     seeds = rng.integers(0, 2**31, size=len(rows))
-    chunks = [(rows[s : s + 64], flags[s : s + 64], seeds[s : s + 64], types, task, every)
-              for s in range(0, len(rows), 64)]  # fmt: skip
+    chunks = [
+        (rows[s : s + 64], flags[s : s + 64], seeds[s : s + 64], types, task, every)
+        for s in range(0, len(rows), 64)
+    ]
     results: list[dict] = []
     offsets = [s for s in range(0, len(rows), 64)]
     if workers > 1:
         ctx = get_context("fork")
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
-                                 initargs=(data, body, split, windows)) as pool:  # fmt: skip
+        with ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_init, initargs=(data, body, split, windows)
+        ) as pool:
             for off, part in zip(offsets, pool.map(_build_chunk, chunks), strict=True):
                 results += [dict(r, i=r["i"] + off) for r in part]
     else:
@@ -176,10 +210,14 @@ def build_episodes(data: MotionData, body: BodyModel, split: str, task: str,
             results += [dict(r, i=r["i"] + off) for r in _build_chunk(ch)]
     results.sort(key=lambda r: r["i"])
     ep = Episodes(
-        rows=index[rows], mirrored=flags, seeds=seeds,
-        **{k: np.stack([r[k] for r in results]) for k in
-           ("features", "shape", "offsets", "path", "planned", "bps", "boxes", "n_boxes")},
-    )  # fmt: skip
+        rows=index[rows],
+        mirrored=flags,
+        seeds=seeds,
+        **{
+            k: np.stack([r[k] for r in results])
+            for k in ("features", "shape", "offsets", "path", "planned", "bps", "boxes", "n_boxes")
+        },
+    )
     for k in ("features", "shape", "offsets", "path", "bps"):
         setattr(ep, k, getattr(ep, k).astype(np.float32))
     ep.save(path)

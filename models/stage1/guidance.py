@@ -4,7 +4,7 @@ estimate's key-joint features (B, N, K, 9) in the canonical frame.
   L_start = sum_k || x_0[0, k] - s_k ||^2                        (eq. 1: the start state)
   L_goal  = sum_g || p_{j_g}(f_g) - g ||^2                        (eq. 2: any joint, any frame)
   L_coll  = mean_f sum_{b, p} relu(m - SDF(T(box_{f,b}(p))))^2    (eq. 3, smoothed)
-  L_grnd  = sum_f relu(y_pelvis(f) - y_max)^2                     (ours: no levitation)
+  L_grnd  = sum_f relu(y_pelvis(f) - y_max)^2 + relu(y_min - y_pelvis(f))^2  (ours)
 
 The paper's collision term counts points inside obstacles with an indicator, which has no
 gradient; here each point sampled in the two body boxes (predicted by the box MLP from the key
@@ -12,7 +12,8 @@ joints) pays the squared penetration depth beyond a margin m, which is C^1 and z
 boxes are clear. SDF is the scene's (world), T maps canonical points to the world. The
 grounding term keeps the pelvis key joint at most `ground_rise_m` above its standing height at
 the start (y_max): the body stands on the floor of the canonical frame and reaches a high goal
-with its arm, not by rising into the air.
+with its arm, not by rising into the air; and at least y_min (`ground_drop_m` below standing):
+a crouch, not a kneel on the way to the goal.
 Every weight and schedule is in `GuidanceConfig`.
 """
 
@@ -52,6 +53,7 @@ class Objective:
     goals: list[Goal]
     pelvis: int | None = None  # index of the pelvis among the key joints, if it is one
     pelvis_max_y: float | None = None  # canonical; None: no grounding term
+    pelvis_min_y: float = -1e9  # canonical
     unit: torch.Tensor = field(init=False)
 
     def __post_init__(self) -> None:
@@ -61,8 +63,9 @@ class Objective:
     def boxes(self, feats: torch.Tensor) -> BodyBoxes:
         return self.box_mlp(feats, self.shape)
 
-    def box_sdf(self, feats: torch.Tensor, stride: int = 1, unit: torch.Tensor | None = None
-                ) -> torch.Tensor:  # fmt: skip
+    def box_sdf(
+        self, feats: torch.Tensor, stride: int = 1, unit: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(B, N / stride, 2, P) scene SDF at points sampled in the predicted boxes (the
         guidance grid unless `unit` is given)."""
         grid = self.unit if unit is None else unit
@@ -77,16 +80,19 @@ class Objective:
         if self.start is not None:
             out["start"] = (feats[:, 0] - self.start).square().sum((-1, -2))
         if self.goals:
-            err = [(feats[:, g.frame, g.joint, :3] - feats.new_tensor(g.position)).square().sum(-1)
-                   for g in self.goals]  # fmt: skip
+            err = [
+                (feats[:, g.frame, g.joint, :3] - feats.new_tensor(g.position)).square().sum(-1)
+                for g in self.goals
+            ]
             out["goal"] = torch.stack(err, -1).sum(-1)
         if self.config.collision and self.env is not None and self.box_mlp is not None:
             d = self.box_sdf(feats, self.config.collision_frame_stride)
             pen = (self.config.margin_m - d).clamp_min(0).square()
             out["collision"] = pen.sum((2, 3)).mean(1)  # summed over box points, per frame
         if self.grounded:
-            rise = feats[:, :, self.pelvis, 1] - self.pelvis_max_y
-            out["ground"] = rise.clamp_min(0).square().sum(-1)
+            y = feats[:, :, self.pelvis, 1]
+            rise, drop = y - self.pelvis_max_y, self.pelvis_min_y - y
+            out["ground"] = (rise.clamp_min(0).square() + drop.clamp_min(0).square()).sum(-1)
         return out
 
     @property
@@ -94,18 +100,23 @@ class Objective:
         return self.pelvis is not None and self.pelvis_max_y is not None
 
     def clamp_ground(self, feats: torch.Tensor) -> torch.Tensor:
-        """The pelvis key joint held at or below y_max (after sampling, a hard bound)."""
+        """The pelvis key joint held in [y_min, y_max] (after sampling, a hard bound)."""
         if not self.grounded:
             return feats
         out = feats.clone()
-        out[:, :, self.pelvis, 1] = out[:, :, self.pelvis, 1].clamp_max(self.pelvis_max_y)
+        y = out[:, :, self.pelvis, 1]
+        out[:, :, self.pelvis, 1] = y.clamp(min=self.pelvis_min_y, max=self.pelvis_max_y)
         return out
 
     def total(self, feats: torch.Tensor) -> torch.Tensor:
         c = self.config
         ls = self.losses(feats)
-        return (c.w_start * ls["start"] + c.w_goal * ls["goal"]
-                + c.w_collision * ls["collision"] + c.w_ground * ls["ground"])  # fmt: skip
+        return (
+            c.w_start * ls["start"]
+            + c.w_goal * ls["goal"]
+            + c.w_collision * ls["collision"]
+            + c.w_ground * ls["ground"]
+        )
 
     @torch.no_grad()
     def report(self, feats: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -115,8 +126,10 @@ class Objective:
         b = feats.shape[0]
         out: dict[str, torch.Tensor] = {}
         if self.goals:
-            err = [(feats[:, g.frame, g.joint, :3] - feats.new_tensor(g.position)).norm(dim=-1)
-                   for g in self.goals]  # fmt: skip
+            err = [
+                (feats[:, g.frame, g.joint, :3] - feats.new_tensor(g.position)).norm(dim=-1)
+                for g in self.goals
+            ]
             out["goal_error_m"] = torch.stack(err, -1).max(-1).values
         else:
             out["goal_error_m"] = feats.new_zeros(b)

@@ -20,15 +20,17 @@ def joint_ids(names: tuple[str, ...]) -> list[int]:
     return [JOINT_INDEX[n] for n in names]
 
 
-def key_joint_features(positions: torch.Tensor, global_rot: torch.Tensor,
-                       names: tuple[str, ...]) -> torch.Tensor:  # fmt: skip
+def key_joint_features(
+    positions: torch.Tensor, global_rot: torch.Tensor, names: tuple[str, ...]
+) -> torch.Tensor:
     """(..., F, 22, 3) positions and (..., F, 22, 3, 3) global rotations -> (..., F, K, 9)."""
     ids = joint_ids(names)
     return torch.cat([positions[..., ids, :], matrix_to_6d(global_rot[..., ids, :, :])], dim=-1)
 
 
-def features_from_motion(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-                         names: tuple[str, ...]) -> torch.Tensor:  # fmt: skip
+def features_from_motion(
+    rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, names: tuple[str, ...]
+) -> torch.Tensor:
     """Key-joint features of a motion: local 6D (..., F, 22, 6), root (..., F, 3), offsets
     (..., 22, 3)."""
     pos, grot = fk(sixd_to_matrix(rot6d), root, offsets[..., None, :, :])

@@ -58,8 +58,9 @@ class KeyJointDenoiser(nn.Module):
         super().__init__()
         self.config = config
         c = config.channels
-        self.unet = UNet1d(3 * c, c, config.base, config.mults, cond_dim=SHAPE_DIM,
-                           emb_dim=config.emb_dim)  # fmt: skip
+        self.unet = UNet1d(
+            3 * c, c, config.base, config.mults, cond_dim=SHAPE_DIM, emb_dim=config.emb_dim
+        )
         self.bps_proj = nn.Linear(config.bps_points, config.bps_width)
         self.control = ControlBranch(self.unet, hint_channels=3 + config.bps_width)
         self.register_buffer("mean", torch.zeros(c))
@@ -82,9 +83,16 @@ class KeyJointDenoiser(nn.Module):
         f = F.interpolate(f, size=path.shape[1], mode="linear", align_corners=True)
         return torch.cat([path.transpose(1, 2), f], dim=1)
 
-    def forward(self, x_t: torch.Tensor, t: torch.Tensor, known: torch.Tensor,
-                mask: torch.Tensor, shape: torch.Tensor, hint: torch.Tensor | None = None,
-                control_scale: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+    def forward(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        known: torch.Tensor,
+        mask: torch.Tensor,
+        shape: torch.Tensor,
+        hint: torch.Tensor | None = None,
+        control_scale: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         inp = torch.cat([x_t, known * mask, mask], dim=1)
         control = None
         if hint is not None:

@@ -30,9 +30,17 @@ def scene_basis(config: SceneConfig) -> np.ndarray:
     return bps_basis(config.bps_points, config.bps_radius_m, config.bps_seed)
 
 
-def path_condition(env: Environment, frame: Frame, start_c: np.ndarray, goal_c: np.ndarray,
-                   n_frames: int, basis: np.ndarray, n_samples: int = 8,
-                   body_height_m: float = 1.70, strict: bool = True) -> PathCondition:  # fmt: skip
+def path_condition(
+    env: Environment,
+    frame: Frame,
+    start_c: np.ndarray,
+    goal_c: np.ndarray,
+    n_frames: int,
+    basis: np.ndarray,
+    n_samples: int = 8,
+    body_height_m: float = 1.70,
+    strict: bool = True,
+) -> PathCondition:
     """Suggestive path and its BPS features. With strict=False an unplannable goal falls back
     to the straight segment (training episodes); strict=True lets `Unreachable` propagate."""
     from models.scene.errors import InvalidStart, Unreachable

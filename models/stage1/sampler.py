@@ -68,9 +68,17 @@ class Stage1Sampler:
         return norm, mask.flatten(-2).transpose(1, 2)
 
     @native_convolutions
-    def sample(self, objective: Objective, n_frames: int, n_samples: int = 1,
-               steps: int = 20, kind: str = "ddim", hint: torch.Tensor | None = None,
-               seed: int = 0, progress: Progress | None = None) -> Stage1Result:  # fmt: skip
+    def sample(
+        self,
+        objective: Objective,
+        n_frames: int,
+        n_samples: int = 1,
+        steps: int = 20,
+        kind: str = "ddim",
+        hint: torch.Tensor | None = None,
+        seed: int = 0,
+        progress: Progress | None = None,
+    ) -> Stage1Result:
         cfg: GuidanceConfig = objective.config
         m = self.model
         gen = torch.Generator().manual_seed(seed)
@@ -104,8 +112,11 @@ class Stage1Sampler:
                 with torch.no_grad():
                     x0 = m(x, tt, known, mask, shape, h)
             if cfg.impute:  # the start frame only: goals must be reached, not pasted in
-                x0 = torch.cat([known[..., :1], x0[..., 1:]], dim=-1) if objective.start \
-                    is not None else x0  # fmt: skip
+                x0 = (
+                    torch.cat([known[..., :1], x0[..., 1:]], dim=-1)
+                    if objective.start is not None
+                    else x0
+                )
             x = sched.step(x0, t, x, generator=gen).prev_sample.detach()
             if progress is not None:
                 progress(i + 1, len(timesteps))
@@ -116,8 +127,7 @@ class Stage1Sampler:
         order = torch.argsort(score).tolist()
         return Stage1Result(feats.detach(), order[0], report, order)
 
-    def refine(self, objective: Objective, feats: torch.Tensor, mask: torch.Tensor
-               ) -> torch.Tensor:  # fmt: skip
+    def refine(self, objective: Objective, feats: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """A few Adam steps on the positions of x_0 (rotations kept) against the guidance
         losses plus an acceleration penalty; the start frame stays fixed."""
         cfg = objective.config

@@ -35,8 +35,9 @@ P_START, P_GOAL, P_EXTRA, P_NO_PATH = 0.9, 0.8, 0.3, 0.25
 TRAIN_STRIDE = 5
 
 
-def goal_masks(b: int, n: int, joints: tuple[str, ...], goal_joint: str,
-               gen: torch.Generator) -> torch.Tensor:  # fmt: skip
+def goal_masks(
+    b: int, n: int, joints: tuple[str, ...], goal_joint: str, gen: torch.Generator
+) -> torch.Tensor:
     """(B, C, N) float mask of the given entries for one training batch."""
     k = len(joints)
     mask = torch.zeros(b, n, k, 9)
@@ -52,18 +53,37 @@ def goal_masks(b: int, n: int, joints: tuple[str, ...], goal_joint: str,
     return mask.flatten(-2).transpose(1, 2)
 
 
-def train_stage1(data: MotionData, body: BodyModel, cache_dir: Path, task: str = "reach",
-                 max_minutes: float = 70.0, max_steps: int = 30000, batch: int = 32,
-                 seed: int = 0, out: Path | None = None, log=print,
-                 stride: int = TRAIN_STRIDE, grounded: bool = True) -> dict:  # fmt: skip
+def train_stage1(
+    data: MotionData,
+    body: BodyModel,
+    cache_dir: Path,
+    task: str = "reach",
+    max_minutes: float = 70.0,
+    max_steps: int = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    out: Path | None = None,
+    log=print,
+    stride: int = TRAIN_STRIDE,
+    grounded: bool = True,
+) -> dict:
     torch.manual_seed(seed)
     cfg = Stage1Config(task=task)
     t0 = time.perf_counter()
-    ep = build_episodes(data, body, "train", task, TRAIN_TYPES, draws=2, mirror=True,
-                        seed=0, cache_dir=cache_dir, stride=stride,
-                        grounded=grounded)  # fmt: skip
-    log(f"episodes: {len(ep)} in {time.perf_counter() - t0:.1f} s, "
-        f"planned {ep.planned.mean():.2%}")  # fmt: skip
+    ep = build_episodes(
+        data,
+        body,
+        "train",
+        task,
+        TRAIN_TYPES,
+        draws=2,
+        mirror=True,
+        seed=0,
+        cache_dir=cache_dir,
+        stride=stride,
+        grounded=grounded,
+    )
+    log(f"episodes: {len(ep)} in {time.perf_counter() - t0:.1f} s, planned {ep.planned.mean():.2%}")
     sel = [ALL_KEY_JOINTS.index(j) for j in cfg.joints]
     feats = torch.from_numpy(ep.features[:, :, sel])  # (E, N, K, 9)
     shape = torch.from_numpy(ep.shape)
@@ -97,16 +117,26 @@ def train_stage1(data: MotionData, body: BodyModel, cache_dir: Path, task: str =
     out = out or CHECKPOINT_DIR / f"stage1_{task}.pt"
     png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 1 ({task}) training loss")
     card = {
-        "task": task, "data_key": data.key, "episodes": len(ep), "steps": history[-1]["step"],
-        "train_seconds": history[-1]["seconds"], "final_loss": history[-1]["loss"],
-        "batch": batch, "seed": seed, "loss_png": png.name,
+        "task": task,
+        "data_key": data.key,
+        "episodes": len(ep),
+        "steps": history[-1]["step"],
+        "train_seconds": history[-1]["seconds"],
+        "final_loss": history[-1]["loss"],
+        "batch": batch,
+        "seed": seed,
+        "loss_png": png.name,
         "windows": {"stride": stride, "grounded": grounded},
         "parameters": sum(p.numel() for p in model.parameters()),
         "box_mlp": boxes["metrics"],
-    }  # fmt: skip
-    save_checkpoint(out, "stage1", cfg.to_dict(), ema.model.state_dict(),
-                    {"box_mlp": boxes["state_dict"], "box_mlp_config": boxes["config"]},
-                    card)  # fmt: skip
+    }
+    save_checkpoint(
+        out,
+        "stage1",
+        cfg.to_dict(),
+        ema.model.state_dict(),
+        {"box_mlp": boxes["state_dict"], "box_mlp_config": boxes["config"]},
+        card,
+    )
     (out.with_suffix(".history.json")).write_text(json.dumps(history))
     return card
-

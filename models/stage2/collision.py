@@ -62,15 +62,18 @@ class BodyCollision:
     config: CollisionConfig = CollisionConfig()
 
     def __post_init__(self) -> None:
-        self.subsets = {final: self._first(n) for final, n in
-                        ((False, self.config.points), (True, self.config.final_points))}
+        self.subsets = {
+            final: self._first(n)
+            for final, n in ((False, self.config.points), (True, self.config.final_points))
+        }
 
     def _first(self, n: int) -> SurfaceSamples:
         n = min(n, len(self.samples.face_index))
         return SurfaceSamples(self.samples.face_index[:n], self.samples.barycentric[:n])
 
-    def _scene_distance(self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-                        final: bool) -> tuple[torch.Tensor, ...]:  # fmt: skip
+    def _scene_distance(
+        self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, final: bool
+    ) -> tuple[torch.Tensor, ...]:
         """Scene SDF at the samples (S, N, P), the frames' joint positions (S, N, 22, 3) and
         the samples' heights above the floor (S, N, P) (`final`: the denser samples)."""
         pos, grot = fk(rot, root, offsets)
@@ -78,16 +81,18 @@ class BodyCollision:
         w = self.frame.to_world_torch(pts)
         return self.env.sdf(w), pos, w[..., 1] - self.env.floor_y
 
-    def _clearance(self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-                   final: bool = False) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    def _clearance(
+        self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, final: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """The SDF at the samples with those in the floor band read as +inf, and the joint
         positions."""
         d, pos, height = self._scene_distance(rot, root, offsets, final)
         above = height > self.config.floor_band_m
         return torch.where(above, d, torch.full_like(d, float("inf"))), pos
 
-    def near_frames(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-                    final: bool = False) -> torch.Tensor:  # fmt: skip
+    def near_frames(
+        self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, final: bool = False
+    ) -> torch.Tensor:
         """Indices of the frames (over every sample) with a body sample within margin +
         `near_m` of something other than the floor: where the floor is the nearest surface
         the SDF equals the height (to `floor_tol_m`, the grid's interpolation), and a foot
@@ -99,8 +104,9 @@ class BodyCollision:
             near = (d < c.margin_m + c.near_m) & (d < height - c.floor_tol_m)
         return near.any(-1).any(0).nonzero()[:, 0]
 
-    def penalty(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
-                ) -> torch.Tensor:  # fmt: skip
+    def penalty(
+        self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
+    ) -> torch.Tensor:
         """Per-sample collision loss (S,)."""
         d, _ = self._clearance(sixd_to_matrix(rot6d), root, offsets)
         return self._penalty(d)
@@ -110,9 +116,15 @@ class BodyCollision:
         m = self.config.margin_m
         return (m - d).clamp_min(0.0).square().sum(-1).mean(-1) / m**2
 
-    def push(self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-             targets: torch.Tensor, target_names: tuple[str, ...], final: bool = False
-             ) -> torch.Tensor:  # fmt: skip
+    def push(
+        self,
+        rot6d: torch.Tensor,
+        root: torch.Tensor,
+        offsets: torch.Tensor,
+        targets: torch.Tensor,
+        target_names: tuple[str, ...],
+        final: bool = False,
+    ) -> torch.Tensor:
         """rot6d (S, N, 22, 6) -> rot6d with the body moved out of the scene (`final`: the
         last denoising step, `final_iters` Adam steps)."""
         c = self.config

@@ -44,12 +44,19 @@ class GroundingConfig:
 def foot_vertex_ids(body: BodyModel) -> list[np.ndarray]:
     """The vertices of each foot (left, right): ankle + toe skin weight > 0.5."""
     w = body.dense_weights
-    return [np.flatnonzero(w[:, JOINT_INDEX[f"{s}_ankle"]] + w[:, JOINT_INDEX[f"{s}_foot"]]
-                           > 0.5) for s in SIDES]  # fmt: skip
+    return [
+        np.flatnonzero(w[:, JOINT_INDEX[f"{s}_ankle"]] + w[:, JOINT_INDEX[f"{s}_foot"]] > 0.5)
+        for s in SIDES
+    ]
 
 
-def foot_soles(body: BodyModel, feet: list[np.ndarray], rot: torch.Tensor, root: torch.Tensor,
-               offsets: torch.Tensor) -> torch.Tensor:  # fmt: skip
+def foot_soles(
+    body: BodyModel,
+    feet: list[np.ndarray],
+    rot: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+) -> torch.Tensor:
     """(..., N, 2) lowest vertex height of each foot; rot (..., N, 22, 3, 3) local."""
     pos, grot = fk(rot, root, offsets)
     ids = np.concatenate(feet)
@@ -70,9 +77,14 @@ def corrections(soles: torch.Tensor, cfg: GroundingConfig) -> torch.Tensor:
     return move
 
 
-def ground_feet(body: BodyModel, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-                cfg: GroundingConfig | None = None, keep_first: bool = True
-                ) -> torch.Tensor:  # fmt: skip
+def ground_feet(
+    body: BodyModel,
+    rot6d: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    cfg: GroundingConfig | None = None,
+    keep_first: bool = True,
+) -> torch.Tensor:
     """rot6d (S, N, 22, 6), root (S, N, 3) canonical -> rot6d with the feet on the floor
     (`keep_first`: frame 0, the start pose, is not changed)."""
     cfg = cfg or GroundingConfig()
@@ -95,6 +107,5 @@ def ground_feet(body: BodyModel, rot6d: torch.Tensor, root: torch.Tensor, offset
             pos, _ = fk(rot, root, offsets)
             target = pos[:, :, joints].clone()
             target[..., 1] += move[:, :, side_of]
-            rot = solve_ik(rot, root, offsets, joints, target, iters=cfg.iters,
-                           damping=cfg.damping)  # fmt: skip
+            rot = solve_ik(rot, root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping)
     return matrix_to_6d(rot)

@@ -61,8 +61,9 @@ class MotionDenoiser(nn.Module):
         super().__init__()
         self.config = config
         ch = config.motion_channels
-        self.unet = UNet1d(ch, ch, config.base, config.mults, cond_dim=SHAPE_DIM,
-                           emb_dim=config.emb_dim)  # fmt: skip
+        self.unet = UNet1d(
+            ch, ch, config.base, config.mults, cond_dim=SHAPE_DIM, emb_dim=config.emb_dim
+        )
         self.control = ControlBranch(self.unet, hint_channels=config.key_channels)
         k = len(ALL_KEY_JOINTS) * FEATURES_PER_JOINT
         self.register_buffer("mean", torch.zeros(ch))
@@ -86,17 +87,23 @@ class MotionDenoiser(nn.Module):
         f = f * m.repeat_interleave(FEATURES_PER_JOINT, dim=-1)
         return torch.cat([f, m], dim=-1).transpose(1, 2)
 
-    def forward(self, x_t: torch.Tensor, t: torch.Tensor, shape: torch.Tensor,
-                hint: torch.Tensor | None = None,
-                control_scale: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+    def forward(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        shape: torch.Tensor,
+        hint: torch.Tensor | None = None,
+        control_scale: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         control = None
         if hint is not None:
             control = self.control(x_t, t, shape, hint, control_scale)
         return self.unet(x_t, t, shape, control)
 
 
-def motion_tensor(rot6d: torch.Tensor, root: torch.Tensor,
-                  contacts: torch.Tensor | None) -> torch.Tensor:  # fmt: skip
+def motion_tensor(
+    rot6d: torch.Tensor, root: torch.Tensor, contacts: torch.Tensor | None
+) -> torch.Tensor:
     """(B, N, 22, 6), (B, N, 3), (B, N, 4) or None -> (B, N, D)."""
     parts = [rot6d.flatten(-2), root]
     if contacts is not None:

@@ -68,8 +68,9 @@ def foot_anchors(ankle: torch.Tensor, contact: torch.Tensor) -> torch.Tensor:
     return torch.cat([anchor[..., :1], ankle[..., 1:2], anchor[..., 2:]], dim=-1)
 
 
-def foot_targets(cur: torch.Tensor, feet: list[int], contacts: torch.Tensor | None,
-                 cfg: ProjectionConfig) -> torch.Tensor:  # fmt: skip
+def foot_targets(
+    cur: torch.Tensor, feet: list[int], contacts: torch.Tensor | None, cfg: ProjectionConfig
+) -> torch.Tensor:
     """cur (S, N, F, 3) foot-joint positions -> targets: planted ankles held at their
     segment's anchor (contacts majority-voted over 5 frames against flicker), every joint
     above its floor clearance, then low-passed in time so that no target jumps where a
@@ -99,8 +100,9 @@ def foot_targets(cur: torch.Tensor, feet: list[int], contacts: torch.Tensor | No
     return _on_floor(tgt, feet, low, cfg)
 
 
-def _on_floor(tgt: torch.Tensor, feet: list[int], low: torch.Tensor,
-              cfg: ProjectionConfig) -> torch.Tensor:  # fmt: skip
+def _on_floor(
+    tgt: torch.Tensor, feet: list[int], low: torch.Tensor, cfg: ProjectionConfig
+) -> torch.Tensor:
     """Floor: every foot joint at least its clearance up. Support: per frame, the foot whose
     sole is lower comes down onto the floor (both of its joints by the same amount)."""
     tgt = tgt.clone()
@@ -121,10 +123,16 @@ def _on_floor(tgt: torch.Tensor, feet: list[int], low: torch.Tensor,
     return tgt
 
 
-def project(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
-            targets: torch.Tensor, target_names: tuple[str, ...],
-            contacts: torch.Tensor | None, cfg: ProjectionConfig, final: bool = False
-            ) -> torch.Tensor:  # fmt: skip
+def project(
+    rot6d: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    targets: torch.Tensor,
+    target_names: tuple[str, ...],
+    contacts: torch.Tensor | None,
+    cfg: ProjectionConfig,
+    final: bool = False,
+) -> torch.Tensor:
     """rot6d (S, N, 22, 6), root (S, N, 3), targets (S, N, K, 3) canonical positions of
     `target_names`, contacts (S, N, 4) or None -> projected rot6d (`final`: the last
     denoising step, `final_iters` IK iterations)."""
@@ -137,9 +145,17 @@ def project(rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
     feet = [f for f in FEET if f not in joints]
     if feet and (cfg.foot_lock or cfg.floor):  # the legs first, strongly damped
         pos, _ = fk(rot, root, offsets)
-        rot = solve_ik(rot, root, offsets, feet, foot_targets(pos[:, :, feet], feet, contacts,
-                       cfg), iters=iters, damping=cfg.foot_damping)  # fmt: skip
+        rot = solve_ik(
+            rot,
+            root,
+            offsets,
+            feet,
+            foot_targets(pos[:, :, feet], feet, contacts, cfg),
+            iters=iters,
+            damping=cfg.foot_damping,
+        )
     if joints:
-        rot = solve_ik(rot, root, offsets, joints, targets[:, :, keep], iters=iters,
-                       damping=cfg.damping)  # fmt: skip
+        rot = solve_ik(
+            rot, root, offsets, joints, targets[:, :, keep], iters=iters, damping=cfg.damping
+        )
     return matrix_to_6d(rot)

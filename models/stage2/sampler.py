@@ -50,14 +50,25 @@ class Stage2Sampler:
         self.schedule = cosine_schedule(model.config.diffusion_steps)
 
     @native_convolutions
-    def sample(self, shape: torch.Tensor, offsets: torch.Tensor, n_frames: int,
-               key_feats: torch.Tensor | None = None, joint_mask: torch.Tensor | None = None,
-               n_samples: int = 1, steps: int = 10, kind: str = "ddim", seed: int = 0,
-               objective: Objective | None = None, task_joints: tuple[str, ...] = (),
-               impute_root: bool = True, projection: ProjectionConfig | None = None,
-               collision: BodyCollision | None = None,
-               start: tuple[torch.Tensor, torch.Tensor] | None = None,
-               progress: Progress | None = None) -> Stage2Result:  # fmt: skip
+    def sample(
+        self,
+        shape: torch.Tensor,
+        offsets: torch.Tensor,
+        n_frames: int,
+        key_feats: torch.Tensor | None = None,
+        joint_mask: torch.Tensor | None = None,
+        n_samples: int = 1,
+        steps: int = 10,
+        kind: str = "ddim",
+        seed: int = 0,
+        objective: Objective | None = None,
+        task_joints: tuple[str, ...] = (),
+        impute_root: bool = True,
+        projection: ProjectionConfig | None = None,
+        collision: BodyCollision | None = None,
+        start: tuple[torch.Tensor, torch.Tensor] | None = None,
+        progress: Progress | None = None,
+    ) -> Stage2Result:
         """key_feats (S, N, 5, 9) in ALL_KEY_JOINTS order + joint_mask (5,) for the
         conditioned model; None for the base alone (then `objective` guides it). `start`:
         the start pose (local 6D (22, 6), root (3,)), imputed into frame 0 of every x_0."""
@@ -107,12 +118,22 @@ class Stage2Sampler:
                 x0 = x0.clone()
                 x0[:, ROOT_SLICE] = root_known.transpose(1, 2)
             push = collision is not None and i >= n_t - collision.config.last_steps
-            proj = (projection is not None and targets is not None
-                    and i >= int(projection.from_step * n_t))  # fmt: skip
+            proj = (
+                projection is not None
+                and targets is not None
+                and i >= int(projection.from_step * n_t)
+            )
             if push or proj:
-                x0 = self._correct(x0, n_frames, offsets, targets, target_names,
-                                   projection if proj else None, collision if push else None,
-                                   final=i == n_t - 1)  # fmt: skip
+                x0 = self._correct(
+                    x0,
+                    n_frames,
+                    offsets,
+                    targets,
+                    target_names,
+                    projection if proj else None,
+                    collision if push else None,
+                    final=i == n_t - 1,
+                )
             if start_x is not None:  # last, so that frame 0 is exactly the start pose
                 x0 = x0.clone()
                 x0[:, : ROT_CH + 3, 0] = start_x
@@ -124,10 +145,17 @@ class Stage2Sampler:
             contacts = torch.zeros(*root.shape[:2], 4)
         return Stage2Result(rot6d.detach(), root.detach(), contacts.detach())
 
-    def _correct(self, x0: torch.Tensor, n_frames: int, offsets: torch.Tensor,
-                 targets: torch.Tensor | None, names: tuple[str, ...],
-                 projection: ProjectionConfig | None, collision: BodyCollision | None,
-                 final: bool = False) -> torch.Tensor:  # fmt: skip
+    def _correct(
+        self,
+        x0: torch.Tensor,
+        n_frames: int,
+        offsets: torch.Tensor,
+        targets: torch.Tensor | None,
+        names: tuple[str, ...],
+        projection: ProjectionConfig | None,
+        collision: BodyCollision | None,
+        final: bool = False,
+    ) -> torch.Tensor:
         """The body pushed out of the scene, then the key-joint projection, on x_0. On the
         last step (its x_0 is the output) the order flips: the projection's foot lock and IK
         could put a limb back into the scene, and nothing would smooth it afterwards, so the

@@ -68,10 +68,18 @@ def augment(feats: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     return feats + noise
 
 
-def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 30000,
-                 batch: int = 32, seed: int = 0, out: Path | None = None,
-                 resume: Path | None = None, contacts: bool = True,
-                 lambda_key: float = LAMBDA_KEY, log=print) -> dict:  # fmt: skip
+def train_stage2(
+    data: MotionData,
+    max_minutes: float = 70.0,
+    max_steps: int = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    out: Path | None = None,
+    resume: Path | None = None,
+    contacts: bool = True,
+    lambda_key: float = LAMBDA_KEY,
+    log=print,
+) -> dict:
     torch.manual_seed(seed)
     cfg = Stage2Config(contacts=contacts)
     model = MotionDenoiser(cfg)
@@ -100,8 +108,9 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
             previous = json.loads(card_path.read_text()).get("runs", [])
             if not previous:
                 old = json.loads(card_path.read_text())
-                previous = [{k: old[k] for k in ("steps", "train_seconds", "command", "commit")
-                             if k in old}]
+                previous = [
+                    {k: old[k] for k in ("steps", "train_seconds", "command", "commit") if k in old}
+                ]
         log(f"resumed from {resume} ({sum(r.get('steps', 0) for r in previous)} steps)")
     sched = cosine_schedule(cfg.diffusion_steps)
     log(f"stage2 model: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters")
@@ -127,30 +136,48 @@ def train_stage2(data: MotionData, max_minutes: float = 70.0, max_steps: int = 3
         key = err[:, :, KEY_IDS] * mask[:, None, :]
         l_key = key.sum((1, 2)).div(mask.sum(1).clamp_min(1) * err.shape[1]).mean() / 0.01
         loss = mse + LAMBDA_FK * l_fk + lambda_key * l_key
-        return loss, {"mse": float(mse.detach()), "fk": float(l_fk.detach()),
-                      "key": float(l_key.detach())}
+        return loss, {
+            "mse": float(mse.detach()),
+            "fk": float(l_fk.detach()),
+            "key": float(l_key.detach()),
+        }
 
     lr = 3e-4 if resume is None else 1.5e-4
     ema, history = train_loop(model, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or CHECKPOINT_DIR / "stage2.pt"
     png = loss_png(history, out.with_suffix(".loss.png"), "Stage 2 training loss")
     card = {
-        "data_key": data.key, "windows": len(sampler), "steps": history[-1]["step"],
-        "train_seconds": history[-1]["seconds"], "final_loss": history[-1]["loss"],
-        "batch": batch, "seed": seed, "loss_png": png.name, "lambda_fk": LAMBDA_FK,
-        "lambda_key": lambda_key, "contacts": contacts,
+        "data_key": data.key,
+        "windows": len(sampler),
+        "steps": history[-1]["step"],
+        "train_seconds": history[-1]["seconds"],
+        "final_loss": history[-1]["loss"],
+        "batch": batch,
+        "seed": seed,
+        "loss_png": png.name,
+        "lambda_fk": LAMBDA_FK,
+        "lambda_key": lambda_key,
+        "contacts": contacts,
         "parameters": sum(p.numel() for p in model.parameters()),
-        "runs": [*previous, {"steps": history[-1]["step"], "train_seconds": history[-1]["seconds"],
-                             "resumed": resume is not None}],
+        "runs": [
+            *previous,
+            {
+                "steps": history[-1]["step"],
+                "train_seconds": history[-1]["seconds"],
+                "resumed": resume is not None,
+            },
+        ],
         "total_steps": sum(r.get("steps", 0) for r in previous) + history[-1]["step"],
-    }  # fmt: skip
+    }
     if resume is not None:
         old_hist = out.with_suffix(".history.json")
         if old_hist.exists():
             prev = json.loads(old_hist.read_text())
             base_step, base_s = prev[-1]["step"], prev[-1]["seconds"]
-            history = prev + [{**h, "step": h["step"] + base_step,
-                               "seconds": h["seconds"] + base_s} for h in history]
+            history = prev + [
+                {**h, "step": h["step"] + base_step, "seconds": h["seconds"] + base_s}
+                for h in history
+            ]
             png = loss_png(history, out.with_suffix(".loss.png"), "Stage 2 training loss")
     save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
     out.with_suffix(".history.json").write_text(json.dumps(history))

@@ -20,25 +20,43 @@ async def healthz():
     return {"status": "ok"}
 
 
-@router.get("/readyz", operation_id="readyz", response_model=Readiness, summary="Readiness",
-            responses=problems.responses(503))
+@router.get(
+    "/readyz",
+    operation_id="readyz",
+    response_model=Readiness,
+    summary="Readiness",
+    responses=problems.responses(503),
+)
 async def readyz(ctx: Ctx):
     try:
         await ctx.aredis.ping()
     except Exception as e:
-        raise ProblemError(503, "redis_unavailable", f"Redis does not answer ({e})",
-                           headers={"Retry-After": "5"}) from None
+        raise ProblemError(
+            503, "redis_unavailable", f"Redis does not answer ({e})", headers={"Retry-After": "5"}
+        ) from None
     workers = await anyio.to_thread.run_sync(ctx.live_workers)
     if workers < 1:
-        raise ProblemError(503, "no_worker", "no worker has sent a heartbeat recently; start "
-                           "one with `goalmotion worker`", headers={"Retry-After": "5"})
+        raise ProblemError(
+            503,
+            "no_worker",
+            "no worker has sent a heartbeat recently; start one with `goalmotion worker`",
+            headers={"Retry-After": "5"},
+        )
     return {"status": "ready", "redis": True, "workers": workers, "mode": ctx.mode}
 
 
-@router.get("/metrics", operation_id="metrics", summary="Prometheus metrics",
-            response_class=Response, responses={200: {
-                "description": "Prometheus text exposition format.",
-                "content": {"text/plain": {"schema": {"type": "string"}}}}})
+@router.get(
+    "/metrics",
+    operation_id="metrics",
+    summary="Prometheus metrics",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "Prometheus text exposition format.",
+            "content": {"text/plain": {"schema": {"type": "string"}}},
+        }
+    },
+)
 async def metrics(ctx: Ctx):
     body, ctype = await render_metrics(ctx)
     return Response(body, media_type=ctype)

@@ -48,11 +48,18 @@ STREAM_ID = re.compile(r"^\d+-\d+$")
 # the RQ functions (by name: the API does not import worker/)
 RUN_JOB, ON_JOB_FAILURE = "worker.jobs.run_job", "worker.jobs.on_job_failure"
 
-JOB_LINK = {"GetJob": {"operationId": "get_job", "parameters": {"job_id": "$response.body#/id"},
-                       "description": "The job's status, progress, metrics and result links."},
-            "JobEvents": {"operationId": "job_events",
-                          "parameters": {"job_id": "$response.body#/id"},
-                          "description": "Follow the job as Server-Sent Events."}}
+JOB_LINK = {
+    "GetJob": {
+        "operationId": "get_job",
+        "parameters": {"job_id": "$response.body#/id"},
+        "description": "The job's status, progress, metrics and result links.",
+    },
+    "JobEvents": {
+        "operationId": "job_events",
+        "parameters": {"job_id": "$response.body#/id"},
+        "description": "Follow the job as Server-Sent Events.",
+    },
+}
 
 
 def _iso(ts: float | None) -> str | None:
@@ -69,8 +76,12 @@ def job_resource(rec: dict) -> dict:
     status = rec.get("status", "queued")
     links = {"self": base, "events": f"{base}/events", "cancel": f"{base}/cancel"}
     if status == "succeeded":
-        links |= {"motion_json": f"{base}/motion.json", "motion_bvh": f"{base}/motion.bvh",
-                  "motion_glb": f"{base}/motion.glb"}
+        links |= {
+            "motion_json": f"{base}/motion.json",
+            "motion_bvh": f"{base}/motion.bvh",
+            "motion_glb": f"{base}/motion.glb",
+            "motion_npz": f"{base}/motion.npz",
+        }
     stage = rec.get("stage", "queued")
     step, total = int(rec.get("step", 0)), int(rec.get("total", 0))
     if status == "queued":
@@ -82,14 +93,21 @@ def job_resource(rec: dict) -> dict:
     else:
         stage, frac = ("done" if stage == "done" else "queued"), 0.0
     out = {
-        "id": job_id, "status": status, "scene_id": rec.get("scene_id", ""),
-        "task": rec.get("task", ""), "created_at": _iso(rec.get("created_at", 0.0)),
-        "started_at": _iso(rec.get("started_at")), "finished_at": _iso(rec.get("finished_at")),
+        "id": job_id,
+        "status": status,
+        "scene_id": rec.get("scene_id", ""),
+        "task": rec.get("task", ""),
+        "created_at": _iso(rec.get("created_at", 0.0)),
+        "started_at": _iso(rec.get("started_at")),
+        "finished_at": _iso(rec.get("finished_at")),
         "attempts": int(rec.get("attempts", 0)),
         "cancel_requested": rec.get("cancel_requested") == "1",
         "progress": {"stage": stage, "step": step, "total": total, "fraction": frac},
-        "metrics": rec.get("metrics"), "samples": rec.get("samples_metrics"),
-        "seconds": rec.get("seconds"), "error": rec.get("error"), "links": links,
+        "metrics": rec.get("metrics"),
+        "samples": rec.get("samples_metrics"),
+        "seconds": rec.get("seconds"),
+        "error": rec.get("error"),
+        "links": links,
     }
     return {k: v for k, v in out.items() if v is not None}
 
@@ -101,8 +119,12 @@ async def load_job(ctx: ServiceContext, job_id: str) -> dict:
         if rec:
             return rec
         if await ctx.aredis.exists(ctx.keys.gone(job_id)):
-            raise ProblemError(410, "job_expired", f"job {job_id} finished more than "
-                               f"{ctx.settings.result_ttl_s} s ago; its results were deleted")
+            raise ProblemError(
+                410,
+                "job_expired",
+                f"job {job_id} finished more than "
+                f"{ctx.settings.result_ttl_s} s ago; its results were deleted",
+            )
     raise ProblemError(404, "job_not_found", f"no job {job_id}")
 
 
@@ -112,46 +134,82 @@ async def existing_job(job_id: str, ctx: Ctx) -> dict[str, Any]:
 
 ExistingJob = Annotated[dict[str, Any], Depends(existing_job)]  # its record; 404 / 410 if none
 
-IdempotencyKey = Annotated[str | None, Header(
-    alias="Idempotency-Key", min_length=1, max_length=255,
-    description="Retrying a POST with the same key returns the job the first one created "
-    "(for `idempotency_ttl_s`); the same key with a different body is a 422.")]
+IdempotencyKey = Annotated[
+    str | None,
+    Header(
+        alias="Idempotency-Key",
+        min_length=1,
+        max_length=255,
+        description="Retrying a POST with the same key returns the job the first one created "
+        "(for `idempotency_ttl_s`); the same key with a different body is a 422.",
+    ),
+]
 
 
 async def _validated_scene(ctx: ServiceContext, req: JobRequest) -> Scene:
     if not req.scene_id:
-        raise ProblemError(422, "validation_error", "scene_id is required: upload a scene with "
-                           "POST /v1/scenes and pass its id", field="scene_id")
+        raise ProblemError(
+            422,
+            "validation_error",
+            "scene_id is required: upload a scene with POST /v1/scenes and pass its id",
+            field="scene_id",
+        )
     rec = await load_scene_record(ctx, req.scene_id)
     if rec is None:
-        raise ProblemError(422, "scene_not_found", f"scene_id: no scene {req.scene_id}; upload "
-                           "it with POST /v1/scenes", field="scene_id")
+        raise ProblemError(
+            422,
+            "scene_not_found",
+            f"scene_id: no scene {req.scene_id}; upload it with POST /v1/scenes",
+            field="scene_id",
+        )
     if rec.get("status") == "processing":
-        raise ProblemError(409, "scene_processing", f"scene {req.scene_id} is still being "
-                           "built; submit when GET /v1/scenes/{id} says ready", field="scene_id",
-                           headers={"Retry-After": "2"})
+        raise ProblemError(
+            409,
+            "scene_processing",
+            f"scene {req.scene_id} is still being "
+            "built; submit when GET /v1/scenes/{id} says ready",
+            field="scene_id",
+            headers={"Retry-After": "2"},
+        )
     if rec.get("status") == "failed":
         detail = (rec.get("error") or {}).get("detail", "its build failed")
-        raise ProblemError(422, "scene_failed", f"scene {req.scene_id} failed: {detail}",
-                           field="scene_id")
+        raise ProblemError(
+            422, "scene_failed", f"scene {req.scene_id} failed: {detail}", field="scene_id"
+        )
     scene = await anyio.to_thread.run_sync(ctx.scenes.get, req.scene_id)
     if scene is None:
-        raise ProblemError(422, "scene_not_found", f"scene {req.scene_id} is no longer in the "
-                           "scene cache; upload it again", field="scene_id")
+        raise ProblemError(
+            422,
+            "scene_not_found",
+            f"scene {req.scene_id} is no longer in the scene cache; upload it again",
+            field="scene_id",
+        )
     return scene
 
 
 def _replay(rec: dict) -> JSONResponse:
-    return JSONResponse(job_resource(rec), status_code=202, headers={
-        "Location": f"/v1/jobs/{rec['id']}", "Idempotent-Replayed": "true"})
+    return JSONResponse(
+        job_resource(rec),
+        status_code=202,
+        headers={"Location": f"/v1/jobs/{rec['id']}", "Idempotent-Replayed": "true"},
+    )
 
 
 @router.post(
-    "", status_code=202, operation_id="create_job", response_model=JobResource,
-    response_model_exclude_none=True, summary="Submit a motion job",
+    "",
+    status_code=202,
+    operation_id="create_job",
+    response_model=JobResource,
+    response_model_exclude_none=True,
+    summary="Submit a motion job",
     responses={
-        202: {"description": "Accepted and queued.", "links": JOB_LINK, "headers": {
-            "Location": {"schema": {"type": "string"}, "description": "The job's URL."}}},
+        202: {
+            "description": "Accepted and queued.",
+            "links": JOB_LINK,
+            "headers": {
+                "Location": {"schema": {"type": "string"}, "description": "The job's URL."}
+            },
+        },
         **problems.responses(409, 410, 422, 503),
     },
 )
@@ -173,16 +231,28 @@ async def create_job(body: JobRequest, ctx: Ctx, idempotency_key: IdempotencyKey
         raise ProblemError(422, e.code, e.detail, field=e.field) from None
 
     if await r.llen(ctx.jobs_queue.key) >= s.max_queued_jobs:
-        raise ProblemError(503, "queue_full", f"{s.max_queued_jobs} jobs are waiting; retry "
-                           "later", headers={"Retry-After": "10"})
+        raise ProblemError(
+            503,
+            "queue_full",
+            f"{s.max_queued_jobs} jobs are waiting; retry later",
+            headers={"Retry-After": "10"},
+        )
     job_id = uuid.uuid4().hex
     if ikey and not await r.set(ikey, f"{job_id}:{digest}", nx=True, ex=s.idempotency_ttl_s):
         return await _idempotent(ctx, text(await r.get(ikey) or b""), digest)
 
     t = now()
-    rec = {"id": job_id, "status": "queued", "created_at": t, "scene_id": body.scene_id,
-           "task": body.task, "request": payload, "attempts": 0, "stage": "queued",
-           "samples": body.samples}
+    rec = {
+        "id": job_id,
+        "status": "queued",
+        "created_at": t,
+        "scene_id": body.scene_id,
+        "task": body.task,
+        "request": payload,
+        "attempts": 0,
+        "stage": "queued",
+        "samples": body.samples,
+    }
     key, events = ctx.keys.job(job_id), ctx.keys.events(job_id)
     async with r.pipeline(transaction=True) as p:
         p.hset(key, mapping=encode_fields(rec))
@@ -191,27 +261,42 @@ async def create_job(body: JobRequest, ctx: Ctx, idempotency_key: IdempotencyKey
         p.expire(events, s.result_ttl_s + s.job_timeout_s * (s.job_retries + 1))
         p.set(ctx.keys.gone(job_id), "1", ex=s.result_ttl_s * 2 + s.tombstone_ttl_s)
         await p.execute()
-    await anyio.to_thread.run_sync(lambda: ctx.jobs_queue.enqueue_call(
-        RUN_JOB, args=(job_id,), job_id=job_id, timeout=s.job_timeout_s,
-        result_ttl=600, failure_ttl=s.result_ttl_s,
-        retry=Retry(max=s.job_retries) if s.job_retries > 0 else None,
-        on_failure=Callback(ON_JOB_FAILURE)))
-    return JSONResponse(job_resource(rec), status_code=202,
-                        headers={"Location": f"/v1/jobs/{job_id}"})
+    await anyio.to_thread.run_sync(
+        lambda: ctx.jobs_queue.enqueue_call(
+            RUN_JOB,
+            args=(job_id,),
+            job_id=job_id,
+            timeout=s.job_timeout_s,
+            result_ttl=600,
+            failure_ttl=s.result_ttl_s,
+            retry=Retry(max=s.job_retries) if s.job_retries > 0 else None,
+            on_failure=Callback(ON_JOB_FAILURE),
+        )
+    )
+    return JSONResponse(
+        job_resource(rec), status_code=202, headers={"Location": f"/v1/jobs/{job_id}"}
+    )
 
 
 async def _idempotent(ctx: ServiceContext, seen: str, digest: str) -> JSONResponse:
     job_id, _, first_digest = seen.partition(":")
     if first_digest != digest:
-        raise ProblemError(422, "idempotency_key_reused", "this Idempotency-Key was used for a "
-                           "different request body; use a new key for a new job",
-                           field="Idempotency-Key")
+        raise ProblemError(
+            422,
+            "idempotency_key_reused",
+            "this Idempotency-Key was used for a "
+            "different request body; use a new key for a new job",
+            field="Idempotency-Key",
+        )
     return _replay(await load_job(ctx, job_id))
 
 
 @router.get(
-    "/{job_id}", operation_id="get_job", response_model=JobResource,
-    response_model_exclude_none=True, summary="Job status, progress, metrics, links",
+    "/{job_id}",
+    operation_id="get_job",
+    response_model=JobResource,
+    response_model_exclude_none=True,
+    summary="Job status, progress, metrics, links",
     responses=problems.responses(404, 410),
 )
 async def get_job(rec: ExistingJob):
@@ -219,40 +304,54 @@ async def get_job(rec: ExistingJob):
 
 
 @router.post(
-    "/{job_id}/cancel", operation_id="cancel_job", response_model=JobResource,
-    response_model_exclude_none=True, summary="Cancel a job",
+    "/{job_id}/cancel",
+    operation_id="cancel_job",
+    response_model=JobResource,
+    response_model_exclude_none=True,
+    summary="Cancel a job",
     responses=problems.responses(404, 409, 410),
 )
 async def cancel_job(job_id: str, ctx: Ctx, _: ExistingJob):
     """A queued job is canceled at once; a running one stops within one sampler step
     (`cancel_requested` is true until then). Canceling a canceled job is a no-op."""
     before = await anyio.to_thread.run_sync(
-        request_cancel, ctx.backend.sync, ctx.keys, ctx.settings, job_id)
+        request_cancel, ctx.backend.sync, ctx.keys, ctx.settings, job_id
+    )
     rec = await load_job(ctx, job_id)
     if before in ("succeeded", "failed"):
-        raise ProblemError(409, "job_finished", f"job {job_id} already {before}; nothing to "
-                           "cancel")
+        raise ProblemError(409, "job_finished", f"job {job_id} already {before}; nothing to cancel")
     return JSONResponse(job_resource(rec))
 
 
 async def _cursor(
-    last_event_id: Annotated[str | None, Header(
-        alias="Last-Event-ID", description="Resume after this event id (stream id).")] = None,
+    last_event_id: Annotated[
+        str | None,
+        Header(alias="Last-Event-ID", description="Resume after this event id (stream id)."),
+    ] = None,
 ) -> str:
     """Checked before the stream starts, so a bad id is a plain 422."""
     if last_event_id is not None and not STREAM_ID.match(last_event_id.strip()):
-        raise ProblemError(422, "validation_error", "Last-Event-ID must be an event id of this "
-                           "stream, like 1767000000000-0", field="Last-Event-ID")
+        raise ProblemError(
+            422,
+            "validation_error",
+            "Last-Event-ID must be an event id of this stream, like 1767000000000-0",
+            field="Last-Event-ID",
+        )
     return (last_event_id or "0-0").strip()
 
 
 @router.get(
-    "/{job_id}/events", response_class=EventSourceResponse, operation_id="job_events",
+    "/{job_id}/events",
+    response_class=EventSourceResponse,
+    operation_id="job_events",
     summary="Server-Sent Events of a job",
     responses=problems.responses(404, 410, 422),
 )
 async def job_events(
-    job_id: str, ctx: Ctx, _: ExistingJob, cursor: Annotated[str, Depends(_cursor)],
+    job_id: str,
+    ctx: Ctx,
+    _: ExistingJob,
+    cursor: Annotated[str, Depends(_cursor)],
 ) -> AsyncIterable[ServerSentEvent]:
     """Events: `queued`, `started`, `progress` (every sampler step: stage, step, total,
     fraction), `preview` (Stage 1 key joints, world positions), `cancel_requested`,
@@ -263,8 +362,10 @@ async def job_events(
     block_ms = max(1, int(ctx.settings.sse_heartbeat_s * 1000))
     while True:
         # RESP2 without decode_responses: [[stream, [(id, {field: value}), ...]]], all bytes
-        got = cast("list[tuple[bytes, list[tuple[bytes, dict[bytes, bytes]]]]]",
-                   await ctx.aredis.xread({key: cursor}, count=200, block=block_ms))
+        got = cast(
+            "list[tuple[bytes, list[tuple[bytes, dict[bytes, bytes]]]]]",
+            await ctx.aredis.xread({key: cursor}, count=200, block=block_ms),
+        )
         if not got:
             status = await ctx.aredis.hget(ctx.keys.job(job_id), "status")
             if status is None or text(status) in TERMINAL:

@@ -1,8 +1,10 @@
-"""/v1/jobs/{id}/motion.json | motion.bvh | motion.glb: the results of a succeeded job.
+"""/v1/jobs/{id}/motion.json | motion.bvh | motion.glb | motion.npz: the results of a succeeded
+job.
 
-`?sample=i` picks a sample (0 = best). JSON is the stored DESIGN.md motion; BVH and glTF are
-written from it on request (`models.export.motion_to_bvh`, `models.gltf.motion_to_glb`); a
-writer that is not installed in this build answers 404 with a problem detail.
+`?sample=i` picks a sample (0 = best). JSON is the stored DESIGN.md motion; BVH, glTF and the
+AMASS-style npz are written from it on request (`models.export.motion_to_bvh`,
+`models.gltf.motion_to_glb`, `models.amass.motion_to_npz`); a writer that is not installed in
+this build answers 404 with a problem detail.
 """
 
 from __future__ import annotations
@@ -30,13 +32,20 @@ SampleIndex = Annotated[int, Query(ge=0, le=7, description="Sample index, 0 = be
 async def _motion_bytes(ctx: ServiceContext, rec: dict, sample: int) -> bytes:
     job_id, status = rec["id"], rec.get("status")
     if status != "succeeded":
-        raise ProblemError(409, "job_not_succeeded", f"job {job_id} is {status}; results exist "
-                           "once it has succeeded" + (" (see its error)" if status == "failed"
-                                                      else ""))
+        raise ProblemError(
+            409,
+            "job_not_succeeded",
+            f"job {job_id} is {status}; results exist "
+            "once it has succeeded" + (" (see its error)" if status == "failed" else ""),
+        )
     n = int(rec.get("samples", 1))
     if sample >= n:
-        raise ProblemError(404, "sample_not_found", f"job {job_id} has {n} sample(s); sample "
-                           f"{sample} does not exist", field="sample")
+        raise ProblemError(
+            404,
+            "sample_not_found",
+            f"job {job_id} has {n} sample(s); sample {sample} does not exist",
+            field="sample",
+        )
     blob = await ctx.aredis.get(ctx.keys.result(job_id, sample))
     if blob is None:
         raise ProblemError(410, "job_expired", f"the results of job {job_id} have expired")
@@ -47,41 +56,69 @@ def _writer(module: str, name: str, what: str):
     try:
         return getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError):
-        raise ProblemError(404, "writer_unavailable", f"{what} export is not available in this "
-                           "build of the service; use motion.json") from None
+        raise ProblemError(
+            404,
+            "writer_unavailable",
+            f"{what} export is not available in this build of the service; use motion.json",
+        ) from None
 
 
-MOTION_JSON_RESPONSES = {200: {"description": "The motion (DESIGN.md motion JSON).",
-                               "model": Motion},
-                         **problems.responses(404, 409, 410, 422)}
+MOTION_JSON_RESPONSES = {
+    200: {"description": "The motion (DESIGN.md motion JSON).", "model": Motion},
+    **problems.responses(404, 409, 410, 422),
+}
 
 
-@router.get("/{job_id}/motion.json", operation_id="get_motion_json", summary="Motion JSON",
-            response_class=Response, responses=MOTION_JSON_RESPONSES)
+@router.get(
+    "/{job_id}/motion.json",
+    operation_id="get_motion_json",
+    summary="Motion JSON",
+    response_class=Response,
+    responses=MOTION_JSON_RESPONSES,
+)
 async def motion_json(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
     body = await _motion_bytes(ctx, rec, sample)
     return Response(body, media_type="application/json")
 
 
-@router.get("/{job_id}/motion.bvh", operation_id="get_motion_bvh", summary="Motion as BVH",
-            response_class=Response, responses={
-                200: {"description": "BVH text.", "content": {"text/plain": {}}},
-                **problems.responses(404, 409, 410, 422)})
+@router.get(
+    "/{job_id}/motion.bvh",
+    operation_id="get_motion_bvh",
+    summary="Motion as BVH",
+    response_class=Response,
+    responses={
+        200: {"description": "BVH text.", "content": {"text/plain": {}}},
+        **problems.responses(404, 409, 410, 422),
+    },
+)
 async def motion_bvh(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
     body = await _motion_bytes(ctx, rec, sample)
     to_bvh = _writer("models.export", "motion_to_bvh", "BVH")
     text = await anyio.to_thread.run_sync(lambda: to_bvh(json.loads(body)))
-    return Response(text, media_type="text/plain; charset=utf-8", headers={
-        "Content-Disposition": f'attachment; filename="{rec["id"]}-{sample}.bvh"'})
+    return Response(
+        text,
+        media_type="text/plain; charset=utf-8",
+        headers={"Content-Disposition": f'attachment; filename="{rec["id"]}-{sample}.bvh"'},
+    )
 
 
-@router.get("/{job_id}/motion.glb", operation_id="get_motion_glb", summary="Motion as glTF",
-            response_class=Response, responses={
-                200: {"description": "Binary glTF 2.0: skinned body, animation, goal markers.",
-                      "content": {"model/gltf-binary": {}}},
-                **problems.responses(404, 409, 410, 422)})
+@router.get(
+    "/{job_id}/motion.glb",
+    operation_id="get_motion_glb",
+    summary="Motion as glTF",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "Binary glTF 2.0: skinned body, animation, goal markers.",
+            "content": {"model/gltf-binary": {}},
+        },
+        **problems.responses(404, 409, 410, 422),
+    },
+)
 async def motion_glb(
-    rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0,
+    rec: ExistingJob,
+    ctx: Ctx,
+    sample: SampleIndex = 0,
     include_scene: Annotated[bool, Query(description="Embed the scene mesh.")] = False,
     markers: Annotated[bool, Query(description="Goal spheres and key-joint paths.")] = True,
 ):
@@ -91,10 +128,46 @@ async def motion_glb(
     if include_scene:
         scene = await anyio.to_thread.run_sync(ctx.scenes.get, rec.get("scene_id", ""))
         if scene is None:
-            raise ProblemError(404, "scene_not_found", f"scene {rec.get('scene_id')} is no "
-                               "longer in the cache; ask without include_scene")
+            raise ProblemError(
+                404,
+                "scene_not_found",
+                f"scene {rec.get('scene_id')} is no longer in the cache; ask without include_scene",
+            )
     data = await anyio.to_thread.run_sync(
-        lambda: to_glb(json.loads(body), scene=scene, include_scene=include_scene,
-                       markers=markers))
-    return Response(data, media_type="model/gltf-binary", headers={
-        "Content-Disposition": f'attachment; filename="{rec["id"]}-{sample}.glb"'})
+        lambda: to_glb(json.loads(body), scene=scene, include_scene=include_scene, markers=markers)
+    )
+    return Response(
+        data,
+        media_type="model/gltf-binary",
+        headers={"Content-Disposition": f'attachment; filename="{rec["id"]}-{sample}.glb"'},
+    )
+
+
+@router.get(
+    "/{job_id}/motion.npz",
+    operation_id="get_motion_npz",
+    summary="Motion as AMASS-style npz",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "numpy .npz in the AMASS / SMPL style: `poses` (F, 66) "
+            "local axis-angle of the 22 joints (joint 0 global), `root_orient`, "
+            "`pose_body`, `trans` (F, 3) the pelvis (m, Y-up), `mocap_framerate`, "
+            "`up_axis`, `joint_names`, `parents`, `offsets` (our rest offsets, m); no "
+            "`betas` (the body is not SMPL).",
+            "content": {
+                "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}
+            },
+        },
+        **problems.responses(404, 409, 410, 422),
+    },
+)
+async def motion_npz(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
+    body = await _motion_bytes(ctx, rec, sample)
+    to_npz = _writer("models.amass", "motion_to_npz", "npz")
+    data = await anyio.to_thread.run_sync(lambda: to_npz(json.loads(body)))
+    return Response(
+        data,
+        media_type="application/octet-stream",
+        headers={"Content-Disposition": f'attachment; filename="{rec["id"]}-{sample}.npz"'},
+    )

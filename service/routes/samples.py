@@ -37,31 +37,66 @@ class Sample:
 
 
 SAMPLES: tuple[Sample, ...] = (
-    Sample("polyhaven_wooden_table_02", "wooden_table_02_1k.gltf", "Wooden table",
-           "reach onto / across a table"),
+    Sample(
+        "polyhaven_wooden_table_02",
+        "wooden_table_02_1k.gltf",
+        "Wooden table",
+        "reach onto / across a table",
+    ),
     Sample("polyhaven_sofa_03", "sofa_03_1k.gltf", "Sofa", "sit; hands on armrests"),
     Sample("habitat_chair", "chair.glb", "Chair", "sit (no armrests)"),
-    Sample("polyhaven_painted_wooden_stool", "painted_wooden_stool_1k.gltf", "Stool",
-           "sit without backrest, step up"),
-    Sample("polyhaven_wooden_bookshelf_worn", "wooden_bookshelf_worn_1k.gltf", "Bookshelf",
-           "hand to a point on a shelf"),
-    Sample("polyhaven_painted_wooden_cabinet", "painted_wooden_cabinet_1k.gltf", "Cabinet",
-           "reach top / handles"),
-    Sample("polyhaven_painted_wooden_cabinet_02", "painted_wooden_cabinet_02_1k.gltf",
-           "Tall cabinet", "overhead reach (top out of reach)"),
+    Sample(
+        "polyhaven_painted_wooden_stool",
+        "painted_wooden_stool_1k.gltf",
+        "Stool",
+        "sit without backrest, step up",
+    ),
+    Sample(
+        "polyhaven_wooden_bookshelf_worn",
+        "wooden_bookshelf_worn_1k.gltf",
+        "Bookshelf",
+        "hand to a point on a shelf",
+    ),
+    Sample(
+        "polyhaven_painted_wooden_cabinet",
+        "painted_wooden_cabinet_1k.gltf",
+        "Cabinet",
+        "reach top / handles",
+    ),
+    Sample(
+        "polyhaven_painted_wooden_cabinet_02",
+        "painted_wooden_cabinet_02_1k.gltf",
+        "Tall cabinet",
+        "overhead reach (top out of reach)",
+    ),
     Sample("habitat_fridge", "fridge_assembled_closed_yup.glb", "Fridge", "reach handles / top"),
-    Sample("adept_kitchen", "adept_kitchen_assembled_visual_yup.glb", "Kitchen",
-           "reach in clutter: wall cabinets, microwave, counter"),
-    Sample("drake_furnished_living_room_composite", "furnished_living_room_geometry_yup.glb",
-           "Furnished living room", "reach in clutter, sit"),
-    Sample("drake_living_room_shell", "living_room.gltf", "Living room (walls)",
-           "walls, door, ceiling"),
-    Sample("habitat_simple_room", "simple_room.glb", "Simple room (Z-up source)", "smoke test",
-           up_axis="z"),
-    Sample("recast_nav_test", "nav_test.obj", "Navigation test level",
-           "stairs, ramps, ledges (large)"),
+    Sample(
+        "adept_kitchen",
+        "adept_kitchen_assembled_visual_yup.glb",
+        "Kitchen",
+        "reach in clutter: wall cabinets, microwave, counter",
+    ),
+    Sample(
+        "drake_furnished_living_room_composite",
+        "furnished_living_room_geometry_yup.glb",
+        "Furnished living room",
+        "reach in clutter, sit",
+    ),
+    Sample(
+        "drake_living_room_shell", "living_room.gltf", "Living room (walls)", "walls, door, ceiling"
+    ),
+    Sample(
+        "habitat_simple_room",
+        "simple_room.glb",
+        "Simple room (Z-up source)",
+        "smoke test",
+        up_axis="z",
+    ),
+    Sample(
+        "recast_nav_test", "nav_test.obj", "Navigation test level", "stairs, ramps, ledges (large)"
+    ),
     Sample("recast_dungeon", "dungeon.obj", "Dungeon", "many staircases (large)"),
-)  # fmt: skip
+)
 BY_NAME = {s.folder: s for s in SAMPLES}
 
 
@@ -81,7 +116,9 @@ def _path(sample: Sample):
 
 
 @router.get(
-    "/v1/sample-scenes", operation_id="list_sample_scenes", response_model=list[SampleScene],
+    "/v1/sample-scenes",
+    operation_id="list_sample_scenes",
+    response_model=list[SampleScene],
     summary="Sample scenes shipped with the server",
 )
 async def list_sample_scenes(ctx: Ctx):
@@ -91,46 +128,65 @@ async def list_sample_scenes(ctx: Ctx):
     for s in SAMPLES:
         path = _path(s)
         if path.exists():
-            out.append(SampleScene(name=s.folder, title=s.title, good_for=s.good_for, file=s.file,
-                                   up_axis=s.up_axis, available=True))  # fmt: skip
+            out.append(
+                SampleScene(
+                    name=s.folder,
+                    title=s.title,
+                    good_for=s.good_for,
+                    file=s.file,
+                    up_axis=s.up_axis,
+                    available=True,
+                )
+            )
     return out
 
 
 @router.post(
-    "/v1/sample-scenes/{name}", status_code=201, operation_id="use_sample_scene",
-    response_model=SceneResource, response_model_exclude_none=True,
+    "/v1/sample-scenes/{name}",
+    status_code=201,
+    operation_id="use_sample_scene",
+    response_model=SceneResource,
+    response_model_exclude_none=True,
     summary="Make a sample scene a scene resource",
-    responses={200: {"description": "Already a scene: the existing resource.",
-                     "model": SceneResource},
-               **problems.responses(404, 422)},
-)  # fmt: skip
+    responses={
+        200: {"description": "Already a scene: the existing resource.", "model": SceneResource},
+        **problems.responses(404, 422),
+    },
+)
 async def use_sample_scene(name: str, ctx: Ctx):
     """Ingest a sample scene as if its file had been uploaded: 201 with a `processing` scene
     (a worker builds it), or 200 with the existing resource."""
     sample = BY_NAME.get(name)
     path = _path(sample) if sample else None
     if sample is None or path is None or not path.exists():
-        raise ProblemError(404, "sample_scene_not_found",
-                           f"no sample scene {name!r}; GET /v1/sample-scenes lists them",
-                           field="scene")  # fmt: skip
+        raise ProblemError(
+            404,
+            "sample_scene_not_found",
+            f"no sample scene {name!r}; GET /v1/sample-scenes lists them",
+            field="scene",
+        )
     mesh = await ingest_mesh(ctx, path, sample.up_axis, 1.0, field="scene")
     return await register_scene(ctx, mesh, source={**mesh.source, "sample": name})
 
 
 @router.get(
-    "/v1/scenes/{scene_id}/mesh.glb", operation_id="get_scene_mesh",
+    "/v1/scenes/{scene_id}/mesh.glb",
+    operation_id="get_scene_mesh",
     summary="The scene's canonical mesh as binary glTF",
     response_class=Response,
-    responses={200: {"content": {GLB_MEDIA_TYPE: {}}, "description": "Binary glTF 2.0."},
-               **problems.responses(404)},
-)  # fmt: skip
+    responses={
+        200: {"content": {GLB_MEDIA_TYPE: {}}, "description": "Binary glTF 2.0."},
+        **problems.responses(404),
+    },
+)
 async def get_scene_mesh(scene_id: str, ctx: Ctx):
     """Geometry after ingest (meters, +Y up; decimated to at most 60,000 triangles), for
     display and picking. Available while the scene is still `processing`."""
     rec = await load_scene_record(ctx, scene_id) if SCENE_ID.match(scene_id) else None
     if rec is None:
-        raise ProblemError(404, "scene_not_found", f"no scene {scene_id}; upload it with "
-                           "POST /v1/scenes")  # fmt: skip
+        raise ProblemError(
+            404, "scene_not_found", f"no scene {scene_id}; upload it with POST /v1/scenes"
+        )
 
     def build() -> bytes | None:
         from models.gltf import scene_to_glb
@@ -148,7 +204,13 @@ async def get_scene_mesh(scene_id: str, ctx: Ctx):
 
     data = await anyio.to_thread.run_sync(build)
     if data is None:
-        raise ProblemError(404, "scene_not_found", f"the mesh of scene {scene_id} is gone "
-                           "(its build failed); upload it again")  # fmt: skip
-    return Response(data, media_type=GLB_MEDIA_TYPE,
-                    headers={"Cache-Control": "public, max-age=86400, immutable"})
+        raise ProblemError(
+            404,
+            "scene_not_found",
+            f"the mesh of scene {scene_id} is gone (its build failed); upload it again",
+        )
+    return Response(
+        data,
+        media_type=GLB_MEDIA_TYPE,
+        headers={"Cache-Control": "public, max-age=86400, immutable"},
+    )

@@ -12,12 +12,18 @@ from service.schemas import TaskCatalog, TaskInfo
 
 router = APIRouter(tags=["jobs"])
 
-CATALOG = TaskCatalog(tasks=[TaskInfo.model_validate(t.as_dict()) for t in TASKS.values()],
-                      stage_spans=dict(STAGE_SPAN))
+CATALOG = TaskCatalog(
+    tasks=[TaskInfo.model_validate(t.as_dict()) for t in TASKS.values()],
+    stage_spans=dict(STAGE_SPAN),
+)
 
 
-@router.get("/v1/tasks", operation_id="list_tasks", response_model=TaskCatalog,
-            summary="Tasks, their joints, and the progress stages")
+@router.get(
+    "/v1/tasks",
+    operation_id="list_tasks",
+    response_model=TaskCatalog,
+    summary="Tasks, their joints, and the progress stages",
+)
 async def list_tasks() -> TaskCatalog:
     """Every task a job may name, with the joints its goals may use and when they apply, and
     the span of overall progress each sampler stage covers."""

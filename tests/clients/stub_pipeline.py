@@ -55,24 +55,33 @@ class StubPipeline:
     def validate(self, scene, req):
         env = SceneEnvironment(scene)
         if req.task not in self.tasks:
-            raise PipelineError("task_unavailable", f"task {req.task!r} has no trained model "
-                                f"yet; available: {', '.join(self.tasks)}", "task")  # fmt: skip
+            raise PipelineError(
+                "task_unavailable",
+                f"task {req.task!r} has no trained model yet; available: {', '.join(self.tasks)}",
+                "task",
+            )
         try:
             start = np.asarray(env.validate_start(tuple(req.start.position)), dtype=np.float64)
         except SceneError as e:
             raise PipelineError(e.code, f"start: {e.detail}", "start.position") from e
         for i, g in enumerate(req.goals):
             if g.joint not in TASK_KEY_JOINTS[req.task]:
-                raise PipelineError("invalid_goal", f"goals[{i}]: joint {g.joint!r} is not a "
-                                    f"key joint of {req.task}", f"goals[{i}].joint")  # fmt: skip
+                raise PipelineError(
+                    "invalid_goal",
+                    f"goals[{i}]: joint {g.joint!r} is not a key joint of {req.task}",
+                    f"goals[{i}].joint",
+                )
             f = req.frames - 1 if g.frame is None else g.frame
             horiz = float(np.linalg.norm((np.asarray(g.position) - start)[[0, 2]]))
             limit = MAX_WALK_SPEED * f / FPS + ARM_REACH_M
             if horiz > limit:
-                raise PipelineError("too_far", f"goals[{i}]: the goal is {horiz:.2f} m from the "
-                                    f"start; in {f / FPS:.1f} s a person gets about "
-                                    f"{limit:.1f} m (give more frames)",
-                                    f"goals[{i}].position")  # fmt: skip
+                raise PipelineError(
+                    "too_far",
+                    f"goals[{i}]: the goal is {horiz:.2f} m from the "
+                    f"start; in {f / FPS:.1f} s a person gets about "
+                    f"{limit:.1f} m (give more frames)",
+                    f"goals[{i}].position",
+                )
         return env, start
 
     def generate(self, scene, req, progress=None, cancel=None) -> GenerateResult:
@@ -88,8 +97,9 @@ class StubPipeline:
         # Stand point: in front of the goal, facing it, with the shoulder one arm from the goal.
         yaw0 = math.radians(req.start.facing_deg)
         to_goal = goal - start
-        yaw1 = math.atan2(to_goal[0], to_goal[2]) if np.hypot(to_goal[0], to_goal[2]) > 1e-3 \
-            else yaw0
+        yaw1 = (
+            math.atan2(to_goal[0], to_goal[2]) if np.hypot(to_goal[0], to_goal[2]) > 1e-3 else yaw0
+        )
         fwd = np.array([math.sin(yaw1), 0.0, math.cos(yaw1)])
         yaw_m = axis_angle_to_matrix(torch.tensor([0.0, yaw1, 0.0], dtype=torch.float64))
         side = np.array([fwd[2], 0.0, -fwd[0]])  # the body's left
@@ -143,12 +153,15 @@ class StubPipeline:
             if cancel is not None and cancel():
                 raise JobCanceled("canceled")
             local_rot[f, 0] = axis_angle_to_matrix(
-                torch.tensor([0.0, yaws[f], 0.0], dtype=torch.float64))
+                torch.tensor([0.0, yaws[f], 0.0], dtype=torch.float64)
+            )
             local_rot[f, SP] = axis_angle_to_matrix(
-                torch.tensor([lean * swing[f], 0.0, 0.0], dtype=torch.float64))
+                torch.tensor([lean * swing[f], 0.0, 0.0], dtype=torch.float64)
+            )
             local_rot[f, LS] = torch.as_tensor(down[LS])
             local_rot[f, RS] = torch.as_tensor(down[RS]) @ axis_angle_to_matrix(
-                torch.as_tensor(delta * swing[f]))
+                torch.as_tensor(delta * swing[f])
+            )
         positions, _ = fk(local_rot, torch.as_tensor(roots), off_t)
         positions = positions.numpy()
         key = {j: positions[:, JOINT_INDEX[j]].round(5).tolist() for j in TASK_KEY_JOINTS[req.task]}
@@ -158,22 +171,39 @@ class StubPipeline:
                 progress(ProgressEvent("stage2", i, 4))
             progress(ProgressEvent("metrics", 1, 1))
         dist = float(np.linalg.norm(positions[-1, RW] - goal))
-        seconds = {"stage1": 0.0, "stage2": 0.0, "metrics": 0.0,
-                   "total": round(time.perf_counter() - t0, 4)}  # fmt: skip
+        seconds = {
+            "stage1": 0.0,
+            "stage2": 0.0,
+            "metrics": 0.0,
+            "total": round(time.perf_counter() - t0, 4),
+        }
         motion = {
-            "fps": FPS, "joint_names": list(JOINT_NAMES), "parents": list(PARENTS), "frames": n,
+            "fps": FPS,
+            "joint_names": list(JOINT_NAMES),
+            "parents": list(PARENTS),
+            "frames": n,
             "positions": positions.round(5).tolist(),
             "rotations_6d": matrix_to_6d(local_rot).numpy().round(6).tolist(),
             "root_translation": roots.round(5).tolist(),
-            "offsets": offsets.round(6).tolist(), "body": req.body.model_dump(),
-            "goals": [{"joint": g.joint, "position": list(g.position), "frame": g.frame}
-                      for g in req.goals],
+            "offsets": offsets.round(6).tolist(),
+            "body": req.body.model_dump(),
+            "goals": [
+                {"joint": g.joint, "position": list(g.position), "frame": g.frame}
+                for g in req.goals
+            ],
             "key_joints": key,
-            "metrics": {"dist_to_goal_m": [round(dist, 4)], "max_penetration_m": 0.0,
-                        "collision_frame_ratio": 0.0, "foot_skating_ratio": 0.0,
-                        "seconds": seconds},
-            "seed": req.seed, "sample": 0, "task": req.task, "model_versions": self.versions,
-        }  # fmt: skip
+            "metrics": {
+                "dist_to_goal_m": [round(dist, 4)],
+                "max_penetration_m": 0.0,
+                "collision_frame_ratio": 0.0,
+                "foot_skating_ratio": 0.0,
+                "seconds": seconds,
+            },
+            "seed": req.seed,
+            "sample": 0,
+            "task": req.task,
+            "model_versions": self.versions,
+        }
         return GenerateResult([motion] * req.samples, seconds)
 
 

@@ -3,6 +3,7 @@ Server-Sent Events, wait, downloads (the glb validated and skinned by hand), err
 
 from __future__ import annotations
 
+import io
 import json
 import subprocess
 import sys
@@ -22,8 +23,9 @@ RW = 21
 def finished(client_module, table_scene):
     """One reach job, followed through its events."""
     gm = client_module
-    job = gm.submit(table_scene.id, "reach", start=START, goals=[("right_wrist", GOAL)],
-                    seconds=3, seed=1)  # fmt: skip
+    job = gm.submit(
+        table_scene.id, "reach", start=START, goals=[("right_wrist", GOAL)], seconds=3, seed=1
+    )
     assert job.status in ("queued", "running")
     events = list(gm.events(job.id))
     return gm, job.id, events
@@ -71,8 +73,9 @@ def test_wait_and_downloads(finished, tmp_path, service_url):
     glb_path = gm.download(job_id, "glb", tmp_path / "motion.glb")
     import httpx
 
-    with_scene = httpx.get(f"{service_url}/v1/jobs/{job_id}/motion.glb",
-                           params={"include_scene": "true"}, timeout=60)  # fmt: skip
+    with_scene = httpx.get(
+        f"{service_url}/v1/jobs/{job_id}/motion.glb", params={"include_scene": "true"}, timeout=60
+    )
     with_scene.raise_for_status()
     (tmp_path / "motion_scene.glb").write_bytes(with_scene.content)
     mesh = httpx.get(f"{service_url}/v1/scenes/{job.raw['scene_id']}/mesh.glb", timeout=60)
@@ -93,6 +96,10 @@ def test_wait_and_downloads(finished, tmp_path, service_url):
     assert np.linalg.norm(verts[region].mean(axis=0) - wrist) < 0.05
     bvh = gm.download(job_id, "bvh")
     assert bvh.startswith(b"HIERARCHY")
+    assert job.links["motion_npz"] == f"/v1/jobs/{job_id}/motion.npz"
+    with np.load(io.BytesIO(gm.download(job_id, "npz"))) as npz:
+        assert npz["poses"].shape == (90, 66)
+        np.testing.assert_allclose(npz["trans"], motion["root_translation"], atol=1e-5)
 
 
 def test_upload_scene_and_api_errors(client, tmp_path):
@@ -102,16 +109,27 @@ def test_upload_scene_and_api_errors(client, tmp_path):
     v = [(-2, 0, -2), (2, 0, -2), (2, 0, 2), (-2, 0, 2)]
     v += [(x, y, z) for x in (0.5, 1.5) for y in (0, 1) for z in (0.5, 1.5)]
     f = [(1, 3, 2), (1, 4, 3)]
-    b = [(5, 6, 8, 7), (9, 11, 12, 10), (5, 9, 10, 6), (7, 8, 12, 11), (5, 7, 11, 9),
-         (6, 10, 12, 8)]  # fmt: skip
+    b = [
+        (5, 6, 8, 7),
+        (9, 11, 12, 10),
+        (5, 9, 10, 6),
+        (7, 8, 12, 11),
+        (5, 7, 11, 9),
+        (6, 10, 12, 8),
+    ]
     f += [t for q in b for t in ((q[0], q[1], q[2]), (q[0], q[2], q[3]))]
-    obj.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v)
-                   + "".join(f"f {a} {b} {c}\n" for a, b, c in f))  # fmt: skip
+    obj.write_text(
+        "".join(f"v {x} {y} {z}\n" for x, y, z in v) + "".join(f"f {a} {b} {c}\n" for a, b, c in f)
+    )
     scene = client.upload_scene(obj)
     assert scene.status == "ready" and scene.triangles == 14
     with pytest.raises(ApiError) as e:  # a joint that reach has no goal for
-        client.submit(scene.id, "reach", start=([-1.0, 0.0, -1.0], 0.0),
-                      goals=[("left_foot", [0.0, 0.1, 0.0])])  # fmt: skip
+        client.submit(
+            scene.id,
+            "reach",
+            start=([-1.0, 0.0, -1.0], 0.0),
+            goals=[("left_foot", [0.0, 0.1, 0.0])],
+        )
     assert e.value.status == 422 and e.value.field.startswith("goals[0]")
     assert "left_foot" in e.value.detail
     bad = tmp_path / "notes.txt"
@@ -124,11 +142,66 @@ def test_upload_scene_and_api_errors(client, tmp_path):
     assert e.value.status == 404
 
 
+def test_upload_parts_names_files_like_the_folder(tmp_path):
+    from goalmotion_client import upload_parts
+
+    for name in ("shelf.gltf", "shelf.bin", "textures/wood.jpg", "LICENSE.txt", "README.md"):
+        (tmp_path / name).parent.mkdir(exist_ok=True)
+        (tmp_path / name).write_bytes(b"x")
+    assert [n for n, _ in upload_parts(tmp_path)] == [
+        "shelf.bin",
+        "shelf.gltf",
+        "textures/wood.jpg",
+    ]
+    other = tmp_path.parent / f"{tmp_path.name}-other.jpg"
+    other.write_bytes(b"x")
+    given = [tmp_path / "shelf.bin", tmp_path / "shelf.gltf", tmp_path / "textures/wood.jpg", other]
+    assert [n for n, _ in upload_parts(given)] == [
+        "shelf.bin",
+        "shelf.gltf",
+        "textures/wood.jpg",
+        other.name,
+    ]
+    assert upload_parts(str(tmp_path / "shelf.gltf")) == [("shelf.gltf", tmp_path / "shelf.gltf")]
+    with pytest.raises(ValueError):
+        upload_parts(tmp_path / "textures")  # a folder without a mesh
+    with pytest.raises(FileNotFoundError):
+        upload_parts([tmp_path / "gone.gltf"])
+
+
+def test_upload_a_gltf_with_external_files(client, settings):
+    from goalmotion_client import ApiError
+
+    folder = settings.scenes_dir / "polyhaven_wooden_bookshelf_worn"
+    gltf = folder / "wooden_bookshelf_worn_1k.gltf"
+    if not gltf.exists():
+        pytest.skip(f"scene {folder} not found")
+    scene = client.upload_scene(folder, wait=False)  # the folder: gltf, bin, textures/
+    assert scene.triangles and scene.triangles > 5000
+    files = [gltf, folder / "wooden_bookshelf_worn.bin", *sorted(folder.glob("textures/*"))]
+    assert client.upload_scene(files, wait=False).id == scene.id
+    with pytest.raises(ApiError) as e:
+        client.upload_scene(gltf)
+    assert e.value.status == 422 and "wooden_bookshelf_worn.bin" in e.value.detail
+
+
 def test_example_script(service_url, tmp_path):
     out = tmp_path / "example"
-    proc = subprocess.run([sys.executable, str(ROOT / "clients" / "python" / "example.py"),
-                           "--url", service_url, "--out", str(out), "--seconds", "2"],
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "clients" / "python" / "example.py"),
+            "--url",
+            service_url,
+            "--out",
+            str(out),
+            "--seconds",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     motion = json.loads((out / "motion.json").read_text())
     assert motion["frames"] == 60

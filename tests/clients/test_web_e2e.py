@@ -25,14 +25,21 @@ def test_browser_end_to_end(service_url):
         pytest.skip("Debian chromium is not installed (apt-get install chromium)")
     require_node_tools()
     out = ROOT / "artifacts" / "web"
-    proc = subprocess.run(["node", "tests/e2e.mjs", "--url", service_url, "--out", str(out)],
-                          cwd=WEB_DIR, capture_output=True, text=True, timeout=240)  # fmt: skip
+    proc = subprocess.run(
+        ["node", "tests/e2e.mjs", "--url", service_url, "--out", str(out)],
+        cwd=WEB_DIR,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     assert lines, f"no result from the browser test:\n{proc.stdout}\n{proc.stderr}"
     result = json.loads(lines[-1])
-    print(f"\n[web e2e] submit -> first frame {result.get('firstFrameMs')} ms, preview "
-          f"{result.get('previewMs')} ms, wrist to goal {result.get('wristToGoal')} m, "
-          f"screenshot {result.get('screenshot')}; phases (s) {result.get('phases')}")  # fmt: skip
+    print(
+        f"\n[web e2e] submit -> first frame {result.get('firstFrameMs')} ms, preview "
+        f"{result.get('previewMs')} ms, wrist to goal {result.get('wristToGoal')} m, "
+        f"screenshot {result.get('screenshot')}; phases (s) {result.get('phases')}"
+    )
     assert not result["failures"], result["failures"]
     assert proc.returncode == 0
     assert result["status"] == "succeeded"

@@ -15,7 +15,8 @@ def test_web_unit_tests():
         pytest.skip("node is not installed")
     files = sorted(str(p.relative_to(WEB_DIR)) for p in (WEB_DIR / "tests").glob("*.test.mjs"))
     assert files
-    proc = subprocess.run(["node", "--test", *files], cwd=WEB_DIR, capture_output=True,
-                          text=True, timeout=120)  # fmt: skip
+    proc = subprocess.run(
+        ["node", "--test", *files], cwd=WEB_DIR, capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "# fail 0" in proc.stdout

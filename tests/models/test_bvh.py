@@ -74,8 +74,9 @@ def _random_motion(frames=12, seed=0):
 def test_writer_round_trip_recovers_positions(tmp_path):
     rot, root, offsets = _random_motion()
     path = tmp_path / "out.bvh"
-    write_bvh(path, list(JOINT_NAMES), list(PARENTS), offsets.numpy(), rot.numpy(),
-              root.numpy(), fps=30)  # fmt: skip
+    write_bvh(
+        path, list(JOINT_NAMES), list(PARENTS), offsets.numpy(), rot.numpy(), root.numpy(), fps=30
+    )
     clip = read_bvh(path)
     assert clip.frames == 12 and abs(clip.frame_time - 1 / 30) < 1e-7
     _, pos = clip.global_transforms()
@@ -89,14 +90,13 @@ def test_written_file_opens_in_an_independent_parser(tmp_path):
 
     rot, root, offsets = _random_motion(frames=5, seed=4)
     path = tmp_path / "out.bvh"
-    write_bvh(path, list(JOINT_NAMES), list(PARENTS), offsets.numpy(), rot.numpy(),
-              root.numpy(), fps=30)  # fmt: skip
+    write_bvh(
+        path, list(JOINT_NAMES), list(PARENTS), offsets.numpy(), rot.numpy(), root.numpy(), fps=30
+    )
     mocap = Bvh(path.read_text())
     assert mocap.nframes == 5
     assert abs(mocap.frame_time - 1 / 30) < 1e-6
-    assert mocap.get_joints_names() == [
-        n for n in _dfs_order()
-    ]
+    assert mocap.get_joints_names() == [n for n in _dfs_order()]
     assert mocap.joint_offset("left_elbow") == pytest.approx(tuple(offsets[18].tolist()), abs=1e-5)
     x = mocap.frame_joint_channel(3, "pelvis", "Xposition")
     assert x == pytest.approx(float(root[3, 0]), abs=1e-5)

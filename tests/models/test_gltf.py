@@ -50,8 +50,10 @@ def make_motion(body, height_m: float = 1.85, n_frames: int = 45, seed: int = 0)
         "positions": pos.tolist(),
         "rotations_6d": matrix_to_6d(rot).tolist(),
         "root_translation": root.tolist(),
-        "goals": [{"joint": "right_wrist", "position": pos[-1, RW].tolist(), "frame": None},
-                  {"joint": "pelvis", "position": pos[-1, 0].tolist(), "frame": None}],
+        "goals": [
+            {"joint": "right_wrist", "position": pos[-1, RW].tolist(), "frame": None},
+            {"joint": "pelvis", "position": pos[-1, 0].tolist(), "frame": None},
+        ],
         "key_joints": {"pelvis": pos[:, 0].tolist(), "right_wrist": pos[:, RW].tolist()},
         "_offsets": offsets,  # for the tests only; not part of the schema
         "_rot": rot,
@@ -130,14 +132,16 @@ def test_skeleton_animation_and_skin_layout(motion, glb):
 def test_markers_and_key_joint_paths(motion, glb):
     g = Glb(glb)
     nodes = {n["name"]: n for n in g.doc["nodes"]}
-    np.testing.assert_allclose(nodes["goal_right_wrist"]["translation"],
-                               motion["goals"][0]["position"], atol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(
+        nodes["goal_right_wrist"]["translation"], motion["goals"][0]["position"], atol=1e-9
+    )
     assert "goal_pelvis" in nodes
     path = nodes["keyjoints_right_wrist"]
     prim = g.doc["meshes"][path["mesh"]]["primitives"][0]
     assert prim["mode"] == 3  # LINE_STRIP
-    np.testing.assert_allclose(g.accessor(prim["attributes"]["POSITION"]),
-                               motion["key_joints"]["right_wrist"], atol=1e-5)  # fmt: skip
+    np.testing.assert_allclose(
+        g.accessor(prim["attributes"]["POSITION"]), motion["key_joints"]["right_wrist"], atol=1e-5
+    )
     bare = Glb(motion_to_glb(_public(motion), markers=False))
     assert not any(n["name"].startswith(("goal_", "keyjoints_")) for n in bare.doc["nodes"])
 
@@ -178,8 +182,9 @@ def test_validator_zero_errors_zero_warnings(tmp_path, body, motion, glb):
     files = {
         "motion.glb": glb,
         "motion_bare.glb": motion_to_glb(_public(motion), body=body, markers=False),
-        "motion_scene.glb": motion_to_glb(_public(motion), scene=scene, include_scene=True,
-                                          body=body, max_scene_triangles=20_000),
+        "motion_scene.glb": motion_to_glb(
+            _public(motion), scene=scene, include_scene=True, body=body, max_scene_triangles=20_000
+        ),
         "one_frame.glb": motion_to_glb(_public(make_motion(body, 1.6, n_frames=1)), body=body),
         "scene.glb": scene_to_glb(scene, max_triangles=20_000),
     }

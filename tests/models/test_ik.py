@@ -24,8 +24,10 @@ def _pose(frames: int = 8):
 
 
 def test_chain_is_the_ancestors_without_the_root():
-    names = [JOINT_INDEX[n] for n in ("spine1", "spine2", "spine3", "right_collar",
-                                      "right_shoulder", "right_elbow")]  # fmt: skip
+    names = [
+        JOINT_INDEX[n]
+        for n in ("spine1", "spine2", "spine3", "right_collar", "right_shoulder", "right_elbow")
+    ]
     assert chain(WRIST) == names
     assert 0 not in chain(JOINT_INDEX["left_ankle"])
 
@@ -41,8 +43,9 @@ def test_a_reachable_wrist_target_is_met_and_only_its_chain_moves():
     assert set(torch.nonzero(moved).flatten().tolist()) <= set(chain(WRIST))
     for j, p in enumerate(PARENTS):  # rigid bones
         if p >= 0:
-            assert torch.allclose((p2[:, j] - p2[:, p]).norm(dim=-1),
-                                  (pos[:, j] - pos[:, p]).norm(dim=-1), atol=1e-4)  # fmt: skip
+            assert torch.allclose(
+                (p2[:, j] - p2[:, p]).norm(dim=-1), (pos[:, j] - pos[:, p]).norm(dim=-1), atol=1e-4
+            )
     det = torch.linalg.det(new)
     assert torch.allclose(det, torch.ones_like(det), atol=1e-3)
 

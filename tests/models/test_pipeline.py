@@ -32,8 +32,12 @@ def env():
 
 
 def request(**kw) -> JobRequest:
-    body = {"task": "reach", "start": {"position": [0.0, 0.0], "facing_deg": 0.0},
-            "goals": [{"joint": "right_wrist", "position": GOAL}], "seed": 0}
+    body = {
+        "task": "reach",
+        "start": {"position": [0.0, 0.0], "facing_deg": 0.0},
+        "goals": [{"joint": "right_wrist", "position": GOAL}],
+        "seed": 0,
+    }
     body.update(kw)
     return JobRequest(**body)
 
@@ -55,8 +59,13 @@ def test_the_motion_json_has_the_design_shape(result):
     assert np.asarray(m["rotations_6d"]).shape == (f, 22, 6)
     assert np.asarray(m["root_translation"]).shape == (f, 3)
     assert set(m["key_joints"]) == {"pelvis", "right_wrist"}
-    assert set(m["metrics"]) >= {"dist_to_goal_m", "max_penetration_m", "collision_frame_ratio",
-                                 "foot_skating_ratio", "seconds"}
+    assert set(m["metrics"]) >= {
+        "dist_to_goal_m",
+        "max_penetration_m",
+        "collision_frame_ratio",
+        "foot_skating_ratio",
+        "seconds",
+    }
     assert set(res.seconds) == {"stage1", "stage2", "metrics", "total"}
     assert m["model_versions"]["stage1"]["reach"].startswith("stage1_reach.pt")
 
@@ -66,14 +75,16 @@ def test_the_goal_is_reached_without_collision(result):
     assert m["metrics"]["dist_to_goal_m"][0] <= 0.10
     assert m["metrics"]["max_penetration_m"] <= 0.04
     wrist = np.asarray(m["positions"])[-1, JOINT_INDEX["right_wrist"]]
-    assert np.linalg.norm(wrist - GOAL) == pytest.approx(m["metrics"]["dist_to_goal_m"][0],
-                                                         abs=1e-3)
+    assert np.linalg.norm(wrist - GOAL) == pytest.approx(
+        m["metrics"]["dist_to_goal_m"][0], abs=1e-3
+    )
 
 
 def _wrist_error(m: dict) -> np.ndarray:
     pos = np.asarray(m["positions"])
-    return np.linalg.norm(pos[:, JOINT_INDEX["right_wrist"]]
-                          - np.asarray(m["key_joints"]["right_wrist"]), axis=-1)  # fmt: skip
+    return np.linalg.norm(
+        pos[:, JOINT_INDEX["right_wrist"]] - np.asarray(m["key_joints"]["right_wrist"]), axis=-1
+    )
 
 
 def test_fk_of_the_output_follows_the_stage1_key_joints(result):
@@ -169,19 +180,34 @@ def test_the_path_feature_can_be_switched_off(pipe, env):
     assert res.motions[0]["metrics"]["dist_to_goal_m"][0] <= 0.15
 
 
-@pytest.mark.parametrize(("change", "code", "field"), [
-    ({"goals": [{"joint": "right_wrist", "position": [0.1, 0.3, 1.05]}]}, "inside_obstacle",
-     "goals[0].position"),
-    ({"goals": [{"joint": "right_wrist", "position": [0.0, 1.0, 2.9]}], "frames": 30},
-     "too_far", "goals[0].position"),
-    ({"goals": [{"joint": "left_foot", "position": GOAL}]}, "invalid_goal", "goals[0].joint"),
-    ({"goals": [{"joint": "right_wrist", "position": GOAL, "frame": 500}]}, "invalid_goal",
-     "goals[0].frame"),
-    ({"start": {"position": [0.1, 1.05]}}, "inside_obstacle", "start.position"),
-    ({"task": "climb"}, "task_unavailable", "task"),
-    ({"body": {"height_m": 1.7, "segment_scales": {"tail": 1.1}}}, "invalid_body",
-     "body.segment_scales"),
-])
+@pytest.mark.parametrize(
+    ("change", "code", "field"),
+    [
+        (
+            {"goals": [{"joint": "right_wrist", "position": [0.1, 0.3, 1.05]}]},
+            "inside_obstacle",
+            "goals[0].position",
+        ),
+        (
+            {"goals": [{"joint": "right_wrist", "position": [0.0, 1.0, 2.9]}], "frames": 30},
+            "too_far",
+            "goals[0].position",
+        ),
+        ({"goals": [{"joint": "left_foot", "position": GOAL}]}, "invalid_goal", "goals[0].joint"),
+        (
+            {"goals": [{"joint": "right_wrist", "position": GOAL, "frame": 500}]},
+            "invalid_goal",
+            "goals[0].frame",
+        ),
+        ({"start": {"position": [0.1, 1.05]}}, "inside_obstacle", "start.position"),
+        ({"task": "climb"}, "task_unavailable", "task"),
+        (
+            {"body": {"height_m": 1.7, "segment_scales": {"tail": 1.1}}},
+            "invalid_body",
+            "body.segment_scales",
+        ),
+    ],
+)
 def test_bad_requests_are_refused_with_a_reason(pipe, env, change, code, field):
     with pytest.raises(PipelineError) as e:
         pipe.validate(env, request(**change))
@@ -196,9 +222,47 @@ def test_bvh_export_reproduces_the_positions(result, tmp_path):
     clip = read_bvh(path)
     assert clip.frames == m["frames"]
     rot = sixd_to_matrix(torch.tensor(m["rotations_6d"], dtype=torch.float64))
-    pos, _ = fk(rot, torch.tensor(m["root_translation"], dtype=torch.float64),
-                torch.tensor(m["offsets"], dtype=torch.float64))
+    pos, _ = fk(
+        rot,
+        torch.tensor(m["root_translation"], dtype=torch.float64),
+        torch.tensor(m["offsets"], dtype=torch.float64),
+    )
     assert np.abs(pos.numpy() - np.asarray(m["positions"])).max() < 1e-3
     _, p = clip.global_transforms()  # file units: meters, as written; depth-first joint order
     p = p[:, [clip.index(n) for n in m["joint_names"]]]
     assert np.abs(p - np.asarray(m["positions"])).max() < 2e-3
+
+
+def test_a_high_goal_is_reached_standing_on_the_floor(pipe):
+    """A 1.70 m goal on an open floor: the arm goes up, the body does not (it levitated before
+    the grounding term, the mesh-based floor and the support constraint)."""
+    open_floor = BoxEnvironment(np.zeros((0, 7)))
+    req = request(
+        goals=[{"joint": "right_wrist", "position": [0.3, 1.70, 1.6]}], options={"stage1_steps": 10}
+    )
+    prep = pipe.validate(open_floor, req)
+    m = pipe.generate(open_floor, req).motions[0]
+    metrics = m["metrics"]
+    assert abs(metrics["start_sole_m"]) < 0.005  # the start pose's soles on the floor
+    assert metrics["grounded"], metrics
+    assert metrics["below_floor_m"] <= 0.02 and metrics["unsupported_frame_ratio"] <= 0.05
+    assert metrics["max_hover_m"] < 0.05
+    pelvis = np.asarray(m["root_translation"])[:, 1]
+    bound = float(prep.start_root[1]) + req.options.guidance.ground_rise_m
+    assert pelvis.max() <= bound + 1e-4  # no rising into the air
+    assert metrics["dist_to_goal_m"][0] < 0.10
+
+
+def test_reaching_onto_a_counter_keeps_knees_and_hands_out_of_the_cabinets(pipe):
+    """A kitchen counter: base cabinets (0-0.86 m) under a top (0.86-0.90 m) that overhangs
+    them by 5 cm; the goal 8 cm above the top, 25 cm in from its front edge. The skinned body
+    (every vertex, exact box SDF) stays out of both."""
+    base = [0.0, 0.43, 2.0, 1.0, 0.43, 0.3, 0.0]  # front face at z = 1.70
+    top = [0.0, 0.88, 1.975, 1.0, 0.02, 0.325, 0.0]  # front edge at z = 1.65
+    counter = BoxEnvironment(np.array([base, top]))
+    req = request(goals=[{"joint": "right_wrist", "position": [0.2, 0.98, 1.90]}],
+                  options={"stage1_steps": 10})  # fmt: skip
+    m = pipe.generate(counter, req).motions[0]["metrics"]
+    assert m["dist_to_goal_m"][0] < 0.10
+    assert m["max_penetration_m"] <= 0.04, m
+    assert m["grounded"], m

@@ -25,8 +25,9 @@ def test_6d_matrix_quat_round_trips():
     assert torch.allclose(quat_to_matrix(matrix_to_quat(r)), r, atol=1e-10)
     # 6D of a non-orthonormal pair still gives a rotation
     m = sixd_to_matrix(torch.randn(10, 6, generator=g).double())
-    assert torch.allclose(m @ m.transpose(-1, -2), torch.eye(3, dtype=m.dtype).expand(10, 3, 3),
-                          atol=1e-10)  # fmt: skip
+    assert torch.allclose(
+        m @ m.transpose(-1, -2), torch.eye(3, dtype=m.dtype).expand(10, 3, 3), atol=1e-10
+    )
     assert torch.allclose(torch.linalg.det(m), torch.ones(10, dtype=m.dtype))
 
 
@@ -53,8 +54,9 @@ def test_fk_batched_and_differentiable():
 
     for j, p in enumerate(PARENTS):
         if p >= 0:
-            assert torch.allclose((pos[..., j, :] - pos[..., p, :]).norm(dim=-1),
-                                  off_len[j].expand(2, 5), atol=1e-9)  # fmt: skip
+            assert torch.allclose(
+                (pos[..., j, :] - pos[..., p, :]).norm(dim=-1), off_len[j].expand(2, 5), atol=1e-9
+            )
 
 
 def test_local_from_global_inverts_fk():
@@ -70,11 +72,13 @@ def test_canonicalize_puts_root_at_origin_facing_plus_z():
     rot[:, :, 0] = yaw_matrix(torch.tensor([0.7, -2.0, 3.0], dtype=torch.float64))[:, None]
     root = torch.randn(3, 10, 3, generator=g, dtype=torch.float64)
     new_rot, new_root, yaw, _shift = canonicalize(rot, root)
-    assert torch.allclose(new_root[:, 0, [0, 2]], torch.zeros(3, 2, dtype=torch.float64),
-                          atol=1e-10)  # fmt: skip
+    assert torch.allclose(
+        new_root[:, 0, [0, 2]], torch.zeros(3, 2, dtype=torch.float64), atol=1e-10
+    )
     assert torch.allclose(new_root[:, 0, 1], root[:, 0, 1])
-    assert torch.allclose(facing_yaw(new_rot[:, 0, 0]), torch.zeros(3, dtype=torch.float64),
-                          atol=1e-9)  # fmt: skip
+    assert torch.allclose(
+        facing_yaw(new_rot[:, 0, 0]), torch.zeros(3, dtype=torch.float64), atol=1e-9
+    )
     assert torch.allclose(yaw, torch.tensor([0.7, -2.0, 3.0], dtype=torch.float64))
     # joint positions are moved rigidly
     p0, _ = fk(rot, root, _offsets())

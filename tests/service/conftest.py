@@ -64,10 +64,18 @@ def make_settings(redis_url: str, scene_cache_dir: Path) -> ServiceSettings:
     """Settings with a fresh key prefix and queue (tests never see each other's jobs)."""
     tag = uuid.uuid4().hex[:10]
     return ServiceSettings(
-        redis_url=redis_url, key_prefix=f"gmtest-{tag}", queue_name=f"gmtest-{tag}",
-        scene_cache_dir=scene_cache_dir, pipeline_loader=STUB, preload_pipeline=False,
-        heartbeat_s=1, heartbeat_grace_s=2, maintenance_interval_s=1, worker_ttl_s=16,
-        sse_heartbeat_s=0.5, job_retries=2,
+        redis_url=redis_url,
+        key_prefix=f"gmtest-{tag}",
+        queue_name=f"gmtest-{tag}",
+        scene_cache_dir=scene_cache_dir,
+        pipeline_loader=STUB,
+        preload_pipeline=False,
+        heartbeat_s=1,
+        heartbeat_grace_s=2,
+        maintenance_interval_s=1,
+        worker_ttl_s=16,
+        sse_heartbeat_s=0.5,
+        job_retries=2,
     )
 
 
@@ -80,8 +88,12 @@ class ThreadedRedisBackend(RedisBackend):
         self.threads: WorkerThreads | None = None
 
     def start(self, settings: ServiceSettings) -> None:
-        self.threads = WorkerThreads(settings, lambda: redis.Redis.from_url(self.url),
-                                     self.n_workers, prefix=f"t-{uuid.uuid4().hex[:8]}")
+        self.threads = WorkerThreads(
+            settings,
+            lambda: redis.Redis.from_url(self.url),
+            self.n_workers,
+            prefix=f"t-{uuid.uuid4().hex[:8]}",
+        )
         self.threads.start()
 
     def stop(self) -> None:
@@ -119,8 +131,11 @@ def make_client(svc_settings):
 
 def upload(client, path: Path, up_axis: str = "y", name: str | None = None, **fields):
     with open(path, "rb") as f:
-        return client.post("/v1/scenes", files={"file": (name or path.name, f)},
-                           data={"up_axis": up_axis, **fields})
+        return client.post(
+            "/v1/scenes",
+            files={"file": (name or path.name, f)},
+            data={"up_axis": up_axis, **fields},
+        )
 
 
 def wait_ready(client, scene_id: str, timeout: float = 60.0) -> dict:
@@ -133,8 +148,9 @@ def wait_ready(client, scene_id: str, timeout: float = 60.0) -> dict:
     raise AssertionError(f"scene {scene_id} still processing after {timeout} s")
 
 
-def wait_job(client, job_id: str, states=("succeeded", "failed", "canceled"),
-             timeout: float = 60.0) -> dict:
+def wait_job(
+    client, job_id: str, states=("succeeded", "failed", "canceled"), timeout: float = 60.0
+) -> dict:
     t = time.monotonic()
     while time.monotonic() - t < timeout:
         body = client.get(f"/v1/jobs/{job_id}").json()
@@ -168,9 +184,13 @@ def read_sse(response) -> list[dict]:
 
 
 def job_body(scene_id: str, **kw) -> dict:
-    body = {"scene_id": scene_id, "task": "reach",
-            "start": {"position": list(START), "facing_deg": 0},
-            "goals": [{"joint": "right_wrist", "position": list(GOAL)}], "seed": 0}
+    body = {
+        "scene_id": scene_id,
+        "task": "reach",
+        "start": {"position": list(START), "facing_deg": 0},
+        "goals": [{"joint": "right_wrist", "position": list(GOAL)}],
+        "seed": 0,
+    }
     body.update(kw)
     return body
 

@@ -12,6 +12,7 @@ import time
 from typing import ClassVar
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from models.environment import SceneEnvironment
 from models.pipeline import GenerateResult, ProgressEvent
@@ -37,14 +38,19 @@ class StubPipeline:
             raise PipelineError(e.reason, f"start: {e.detail}", "start.position") from e
         for i, g in enumerate(req.goals):
             if g.joint not in TASK_KEY_JOINTS[req.task]:
-                raise PipelineError("invalid_goal", f"goals[{i}]: joint {g.joint!r} is not a "
-                                    f"key joint of {req.task}", f"goals[{i}].joint")
+                raise PipelineError(
+                    "invalid_goal",
+                    f"goals[{i}]: joint {g.joint!r} is not a key joint of {req.task}",
+                    f"goals[{i}].joint",
+                )
             try:
-                env.end_effector_path(start + np.array([0, 1.0, 0]), np.asarray(g.position), 120,
-                                      req.body.height_m)
+                env.end_effector_path(
+                    start + np.array([0, 1.0, 0]), np.asarray(g.position), 120, req.body.height_m
+                )
             except (Unreachable, InvalidStart) as e:
-                raise PipelineError(e.reason, f"goals[{i}]: {e.detail}",
-                                    f"goals[{i}].position") from e
+                raise PipelineError(
+                    e.reason, f"goals[{i}]: {e.detail}", f"goals[{i}].position"
+                ) from e
         return start
 
     def generate(self, scene, req: JobRequest, progress=None, cancel=None) -> GenerateResult:
@@ -52,8 +58,10 @@ class StubPipeline:
         start = self.validate(scene, req)
         t0 = time.perf_counter()
         seconds = {}
-        for stage, n in (("stage1", req.options.stage1_steps),
-                         ("stage2", req.options.stage2_steps)):
+        for stage, n in (
+            ("stage1", req.options.stage1_steps),
+            ("stage2", req.options.stage2_steps),
+        ):
             ts = time.perf_counter()
             for i in range(n):
                 if cancel is not None and cancel():
@@ -73,21 +81,46 @@ class StubPipeline:
 
 
 def _motion(req: JobRequest, start: np.ndarray, sample: int) -> dict:
+    """A small sway of every joint about a standing pose, self-consistent: `positions` are the
+    forward kinematics of `rotations_6d`, `root_translation` and `offsets` (as in the real
+    pipeline's motion JSON), so the exports (BVH, glTF, npz) can be checked against them."""
     n = req.frames
-    pos = np.zeros((n, 22, 3)) + start
-    pos[:, :, 1] += np.linspace(0, 1.6, 22)
-    rot = np.tile(np.array([1.0, 0, 0, 0, 1.0, 0]), (n, 22, 1))
+    offsets = (canonical_directions() * 0.1).round(4)
+    t = np.arange(n)[:, None, None] / 30.0
+    phase = np.arange(22)[None, :, None] + np.array([0.0, 1.0, 2.0])
+    rotvec = 0.3 * np.sin(2.0 * t + phase + sample)  # (n, 22, 3)
+    local = Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(n, 22, 3, 3)
+    root = np.zeros((n, 3)) + start
+    root[:, 1] += 0.9
+    glob_r = np.zeros_like(local)
+    pos = np.zeros((n, 22, 3))
+    for j, p in enumerate(PARENTS):
+        if p < 0:
+            glob_r[:, j], pos[:, j] = local[:, j], root
+        else:
+            glob_r[:, j] = glob_r[:, p] @ local[:, j]
+            pos[:, j] = pos[:, p] + glob_r[:, p] @ offsets[j]
+    rot6d = local[..., :, :2].transpose(0, 1, 3, 2).reshape(n, 22, 6)
     goal = req.goals[-1]
     return {
-        "fps": 30, "joint_names": list(JOINT_NAMES), "parents": list(PARENTS), "frames": n,
-        "positions": pos.round(4).tolist(), "rotations_6d": rot.tolist(),
-        "root_translation": pos[:, 0].round(4).tolist(),
-        "offsets": (canonical_directions() * 0.1).round(4).tolist(),
+        "fps": 30,
+        "joint_names": list(JOINT_NAMES),
+        "parents": list(PARENTS),
+        "frames": n,
+        "positions": pos.round(6).tolist(),
+        "rotations_6d": rot6d.tolist(),
+        "root_translation": root.round(6).tolist(),
+        "offsets": offsets.tolist(),
         "goals": [g.model_dump() for g in req.goals],
         "key_joints": {goal.joint: pos[:, 21].round(4).tolist()},
-        "metrics": {"dist_to_goal_m": [0.01 * (sample + 1)], "max_penetration_m": 0.0,
-                    "collision_frame_ratio": 0.0, "foot_skating_ratio": 0.0},
-        "seed": req.seed + sample, "model_versions": dict(StubPipeline.versions),
+        "metrics": {
+            "dist_to_goal_m": [0.01 * (sample + 1)],
+            "max_penetration_m": 0.0,
+            "collision_frame_ratio": 0.0,
+            "foot_skating_ratio": 0.0,
+        },
+        "seed": req.seed + sample,
+        "model_versions": dict(StubPipeline.versions),
     }
 
 

@@ -23,8 +23,13 @@ def _has_compose() -> bool:
 
 @pytest.mark.skipif(not _has_compose(), reason="docker CLI with the compose plugin not found")
 def test_docker_compose_config():
-    r = subprocess.run(["docker", "compose", "-f", str(COMPOSE), "config", "--format", "json"],
-                       capture_output=True, text=True, timeout=60, cwd=PROJECT_ROOT)
+    r = subprocess.run(
+        ["docker", "compose", "-f", str(COMPOSE), "config", "--format", "json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=PROJECT_ROOT,
+    )
     assert r.returncode == 0, r.stderr
     import json
 

@@ -21,8 +21,9 @@ def real_pipeline_available() -> bool:
     return stage2_path().exists() and stage1_path("reach").exists()
 
 
-pytestmark = pytest.mark.skipif(not real_pipeline_available(),
-                                reason="trained checkpoints not in models/checkpoints")
+pytestmark = pytest.mark.skipif(
+    not real_pipeline_available(), reason="trained checkpoints not in models/checkpoints"
+)
 
 
 def test_reach_job_end_to_end(make_client, room_file):
@@ -69,3 +70,20 @@ def test_reach_job_end_to_end(make_client, room_file):
     assert "Frames: 120" in bvh.text and "right_wrist" in bvh.text
     glb = client.get(done["links"]["motion_glb"])
     assert glb.status_code == 200 and glb.content[:4] == b"glTF"
+
+    # what the user receives stands on the floor: the glb, skinned from the file alone
+    from bench.glb_skin import skinned_vertices
+    from models.body import load_body
+    from models.settings import get_settings
+    from models.stage2.grounding import foot_vertex_ids
+
+    floor = client.get(f"/v1/scenes/{scene_id}").json()["floor"]["y"]
+    verts = skinned_vertices(glb.content)
+    assert verts.shape[0] == 120
+    height = verts[..., 1] - floor
+    assert abs(height[0].min()) < 0.01  # the start pose's soles on the floor
+    assert height.min() > -0.02  # nothing sinks
+    feet = foot_vertex_ids(load_body(get_settings().body_dir))
+    sole = np.stack([height[:, ids].min(1) for ids in feet], -1).min(1)
+    assert (sole > 0.03).mean() <= 0.05  # a foot on the floor in every frame
+    assert m["grounded"] and m["below_floor_m"] <= 0.02

@@ -16,11 +16,14 @@ from tests.service.test_e2e_real import REAL, real_pipeline_available
 
 @pytest.fixture
 def embedded_url(goalmotion, tmp_path):
-    env = {"GOALMOTION_PIPELINE_LOADER": REAL if real_pipeline_available() else STUB,
-           "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path / "cache"),
-           "GOALMOTION_SSE_HEARTBEAT_S": "1"}
-    with goalmotion.serve("--log-level", "warning", env=env, ready="/readyz",
-                          log=tmp_path / "serve.log") as url:
+    env = {
+        "GOALMOTION_PIPELINE_LOADER": REAL if real_pipeline_available() else STUB,
+        "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path / "cache"),
+        "GOALMOTION_SSE_HEARTBEAT_S": "1",
+    }
+    with goalmotion.serve(
+        "--log-level", "warning", env=env, ready="/readyz", log=tmp_path / "serve.log"
+    ) as url:
         yield url
 
 

@@ -70,8 +70,12 @@ def test_job_runs_and_streams_its_events(room, monkeypatch):
     done = client.get(job["links"]["self"]).json()
     assert JobResource.model_validate(done).model_dump(mode="json", exclude_none=True) == done
     assert done["status"] == "succeeded" and done["attempts"] == 1
-    assert done["progress"] == {"stage": "done", "step": done["progress"]["step"],
-                                "total": done["progress"]["total"], "fraction": 1.0}
+    assert done["progress"] == {
+        "stage": "done",
+        "step": done["progress"]["step"],
+        "total": done["progress"]["total"],
+        "fraction": 1.0,
+    }
     assert done["metrics"]["dist_to_goal_m"] == [0.01]
     assert [s["index"] for s in done["samples"]] == [0, 1]
     assert done["seconds"]["total"] > 0 and "queue_wait" in done["seconds"]
@@ -100,8 +104,9 @@ def test_sse_sends_heartbeats_while_idle(make_client, room_file):
     path, up = room_file
     scene_id = upload(client, path, up).json()["id"]
     # no worker: build the scene through another client's worker first
-    builder = make_client(workers=1, key_prefix=client.settings.key_prefix,
-                          queue_name=client.settings.queue_name)
+    builder = make_client(
+        workers=1, key_prefix=client.settings.key_prefix, queue_name=client.settings.queue_name
+    )
     assert wait_ready(builder, scene_id)["status"] == "ready"
     builder.__exit__(None, None, None)
     job = client.post("/v1/jobs", json=job_body(scene_id)).json()
@@ -157,8 +162,9 @@ def test_idempotency_key(room):
     assert other.json()["id"] != first.json()["id"]
     no_key = client.post("/v1/jobs", json=body)
     assert no_key.json()["id"] not in (first.json()["id"], other.json()["id"])
-    changed = client.post("/v1/jobs", json=job_body(scene_id, seed=8),
-                          headers={"Idempotency-Key": "abc-1"})
+    changed = client.post(
+        "/v1/jobs", json=job_body(scene_id, seed=8), headers={"Idempotency-Key": "abc-1"}
+    )
     _problem(changed, 422, "idempotency_key_reused")
 
 
@@ -181,29 +187,57 @@ def test_results_expire_after_the_ttl(room):
         short.result_ttl_s = 24 * 3600
 
 
-@pytest.mark.parametrize(("change", "status", "code", "field", "words"), [
-    ({"goals": [{"joint": "right_wrist", "position": INSIDE_OBSTACLE}]}, 422,
-     "inside_obstacle", "goals[0].position", "inside an obstacle"),
-    ({"goals": [{"joint": "right_wrist", "position": [0.0, 1.0, 40.0]}]}, 422,
-     "outside_scene", "goals[0].position", "outside the scene"),
-    ({"goals": [{"joint": "left_foot", "position": GOAL}]}, 422, "invalid_goal",
-     "goals[0].joint", "not a key joint"),
-    ({"start": {"position": [2.5, 1.5]}}, 422, "inside_obstacle", "start.position",
-     "inside an obstacle"),
-    ({"start": {"position": [30.0, 0.0]}}, 422, "outside_scene", "start.position", "outside"),
-    ({"task": "sit"}, 422, "task_unavailable", "task", "sit"),
-    ({"task": "dance"}, 422, "validation_error", "task", "reach"),
-    ({"frames": 1000}, 422, "validation_error", "frames", "360"),
-    ({"samples": 9}, 422, "validation_error", "samples", "8"),
-    ({"seed": -1}, 422, "validation_error", "seed", "0"),
-    ({"goals": []}, 422, "validation_error", "goals", "at least 1"),
-    ({"body": {"height_m": 3.0}}, 422, "validation_error", "body.height_m", "2.2"),
-    ({"goals": [{"joint": "right_wrist", "position": [1, 2]}]}, 422, "validation_error",
-     "goals[0].position", "3"),
-    ({"scene_id": "f" * 64}, 422, "scene_not_found", "scene_id", "upload"),
-    ({"scene_id": None}, 422, "validation_error", "scene_id", "required"),
-    ({"extra": 1}, 422, "validation_error", "extra", "not permitted"),
-])
+@pytest.mark.parametrize(
+    ("change", "status", "code", "field", "words"),
+    [
+        (
+            {"goals": [{"joint": "right_wrist", "position": INSIDE_OBSTACLE}]},
+            422,
+            "inside_obstacle",
+            "goals[0].position",
+            "inside an obstacle",
+        ),
+        (
+            {"goals": [{"joint": "right_wrist", "position": [0.0, 1.0, 40.0]}]},
+            422,
+            "outside_scene",
+            "goals[0].position",
+            "outside the scene",
+        ),
+        (
+            {"goals": [{"joint": "left_foot", "position": GOAL}]},
+            422,
+            "invalid_goal",
+            "goals[0].joint",
+            "not a key joint",
+        ),
+        (
+            {"start": {"position": [2.5, 1.5]}},
+            422,
+            "inside_obstacle",
+            "start.position",
+            "inside an obstacle",
+        ),
+        ({"start": {"position": [30.0, 0.0]}}, 422, "outside_scene", "start.position", "outside"),
+        ({"task": "sit"}, 422, "task_unavailable", "task", "sit"),
+        ({"task": "dance"}, 422, "validation_error", "task", "reach"),
+        ({"frames": 1000}, 422, "validation_error", "frames", "360"),
+        ({"samples": 9}, 422, "validation_error", "samples", "8"),
+        ({"seed": -1}, 422, "validation_error", "seed", "0"),
+        ({"goals": []}, 422, "validation_error", "goals", "at least 1"),
+        ({"body": {"height_m": 3.0}}, 422, "validation_error", "body.height_m", "2.2"),
+        (
+            {"goals": [{"joint": "right_wrist", "position": [1, 2]}]},
+            422,
+            "validation_error",
+            "goals[0].position",
+            "3",
+        ),
+        ({"scene_id": "f" * 64}, 422, "scene_not_found", "scene_id", "upload"),
+        ({"scene_id": None}, 422, "validation_error", "scene_id", "required"),
+        ({"extra": 1}, 422, "validation_error", "extra", "not permitted"),
+    ],
+)
 def test_validation_errors(shared_room, change, status, code, field, words):
     client, scene_id = shared_room
     request = job_body(scene_id)
@@ -216,8 +250,11 @@ def test_validation_errors(shared_room, change, status, code, field, words):
 
 def test_malformed_json_and_processing_scene(make_client, room_file):
     client = make_client(workers=0)
-    _problem(client.post("/v1/jobs", content=b"{nope", headers={
-        "content-type": "application/json"}), 422, "validation_error")
+    _problem(
+        client.post("/v1/jobs", content=b"{nope", headers={"content-type": "application/json"}),
+        422,
+        "validation_error",
+    )
     r = client.app.state.svc.backend.sync
     scene_id = "e" * 64
     r.hset(client.app.state.svc.keys.scene(scene_id), "status", "processing")
@@ -232,8 +269,9 @@ def test_queue_full_is_503_and_readiness_needs_a_worker(make_client, room_file):
     assert client.get("/healthz").json() == {"status": "ok"}
     path, up = room_file
     scene_id = upload(client, path, up).json()["id"]
-    builder = make_client(workers=1, key_prefix=client.settings.key_prefix,
-                          queue_name=client.settings.queue_name)
+    builder = make_client(
+        workers=1, key_prefix=client.settings.key_prefix, queue_name=client.settings.queue_name
+    )
     wait_ready(builder, scene_id)
     ready = client.get("/readyz")
     assert ready.status_code == 200 and ready.json()["workers"] >= 1
@@ -297,8 +335,9 @@ def test_redis_down_and_models_missing_are_503(make_client, room, svc_settings):
     client, scene_id = room
     client.app.state.svc.settings.pipeline_loader = "tests.service.no_such_module:load"
     try:
-        body = _problem(client.post("/v1/jobs", json=job_body(scene_id)), 503,
-                        "pipeline_unavailable")
+        body = _problem(
+            client.post("/v1/jobs", json=job_body(scene_id)), 503, "pipeline_unavailable"
+        )
         assert "ModuleNotFoundError" in body["detail"]
     finally:
         client.app.state.svc.settings.pipeline_loader = "tests.service.stub_pipeline:load"

@@ -65,8 +65,13 @@ def test_upload_limits_and_format_errors(make_client, room_file, tmp_path):
     body = _problem(upload(client, wrong), 415, "unsupported_format")
     assert ".fbx" in body["detail"] and ".glb" in body["detail"]
     _problem(client.post("/v1/scenes", json={"file": "x"}), 415, "unsupported_media_type")
-    _problem(client.post("/v1/scenes", content=b"--x\r\n", headers={
-        "content-type": "multipart/form-data"}), 400, "bad_request")
+    _problem(
+        client.post(
+            "/v1/scenes", content=b"--x\r\n", headers={"content-type": "multipart/form-data"}
+        ),
+        400,
+        "bad_request",
+    )
 
     garbage = tmp_path / "broken.glb"
     garbage.write_bytes(b"glTF" + b"\x00" * 64)
@@ -83,8 +88,9 @@ def test_upload_limits_and_format_errors(make_client, room_file, tmp_path):
     _problem(upload(client, path, "x"), 422, "validation_error")
     body = _problem(upload(client, path, up, scale="-2"), 422, "validation_error")
     assert body["field"] == "scale"
-    body = _problem(client.post("/v1/scenes", files={"other": ("a.txt", b"1")}), 422,
-                    "validation_error")
+    body = _problem(
+        client.post("/v1/scenes", files={"other": ("a.txt", b"1")}), 422, "validation_error"
+    )
     assert body["field"] == "file"
 
 
@@ -103,15 +109,18 @@ def test_a_failed_build_shows_on_the_scene_and_refuses_jobs(make_client, tmp_pat
     s = 0.5  # a geometry no other test uploads (the scene cache is per session)
     v = [(x, y, z) for x in (0, s) for y in (0, s) for z in (0, s)]
     faces = [(1, 3, 4, 2), (5, 6, 8, 7), (1, 2, 6, 5), (3, 7, 8, 4), (1, 5, 7, 3), (2, 4, 8, 6)]
-    cube.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v)
-                    + "".join(f"f {' '.join(map(str, f))}\n" for f in faces))
+    cube.write_text(
+        "".join(f"v {x} {y} {z}\n" for x, y, z in v)
+        + "".join(f"f {' '.join(map(str, f))}\n" for f in faces)
+    )
     r = upload(client, cube)
     assert r.status_code == 201 and r.json()["status"] == "processing", r.text
     scene_id = r.json()["id"]
     assert r.json()["triangles"] == 12
     client.app.state.svc.store.delete(mesh_blob_key(scene_id))  # lost before any worker ran
-    worker = make_client(workers=1, key_prefix=client.settings.key_prefix,
-                         queue_name=client.settings.queue_name)
+    worker = make_client(
+        workers=1, key_prefix=client.settings.key_prefix, queue_name=client.settings.queue_name
+    )
     failed = wait_ready(worker, scene_id)
     assert failed["status"] == "failed" and "upload again" in failed["error"]["detail"]
     body = _problem(client.post("/v1/jobs", json=job_body(scene_id)), 422, "scene_failed")

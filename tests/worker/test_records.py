@@ -17,19 +17,25 @@ from jobs.state import Keys, decode_record, encode_fields, now
 @pytest.fixture
 def store(tmp_path):
     r = fakeredis.FakeRedis()
-    settings = JobSettings(redis_url=None, key_prefix="t", queue_name="t",
-                           scene_cache_dir=tmp_path / "scenes")
+    settings = JobSettings(
+        redis_url=None, key_prefix="t", queue_name="t", scene_cache_dir=tmp_path / "scenes"
+    )
     return r, Keys(settings.key_prefix), settings
 
 
 def _queued(r, keys: Keys, job_id: str, **fields) -> None:
-    r.hset(keys.job(job_id), mapping=encode_fields({
-        "id": job_id, "status": "queued", "created_at": now(), "attempts": 0, **fields}))
+    r.hset(
+        keys.job(job_id),
+        mapping=encode_fields(
+            {"id": job_id, "status": "queued", "created_at": now(), "attempts": 0, **fields}
+        ),
+    )
 
 
 def _events(r, keys: Keys, job_id: str) -> list[tuple[str, dict]]:
-    return [(f[b"event"].decode(), json.loads(f[b"data"])) for _, f in
-            r.xrange(keys.events(job_id))]
+    return [
+        (f[b"event"].decode(), json.loads(f[b"data"])) for _, f in r.xrange(keys.events(job_id))
+    ]
 
 
 def test_begin_runs_a_queued_job_once(store):
@@ -82,9 +88,14 @@ def test_a_failed_job_records_a_problem(store):
     rec_w = JobRecord(r, keys, "d", settings)
     rec_w.begin("w")
     rec_w.fail(422, "scene_not_found", "scene x is gone", "scene_id")
-    error = {"type": "https://goalmotion.dev/problems/scene_not_found", "title": "Job failed",
-             "status": 422, "detail": "scene x is gone", "code": "scene_not_found",
-             "field": "scene_id"}
+    error = {
+        "type": "https://goalmotion.dev/problems/scene_not_found",
+        "title": "Job failed",
+        "status": 422,
+        "detail": "scene x is gone",
+        "code": "scene_not_found",
+        "field": "scene_id",
+    }
     assert rec_w.read()["error"] == error
     assert _events(r, keys, "d")[-1] == ("failed", {"status": "failed", "error": error})
     assert r.ttl(keys.job("d")) > 0 and r.get(keys.gone("d")) == b"1"

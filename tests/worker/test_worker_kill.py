@@ -21,9 +21,12 @@ def _worker(goalmotion, settings, name: str, log) -> subprocess.Popen:
         "GOALMOTION_KEY_PREFIX": settings.key_prefix,
         "GOALMOTION_QUEUE_NAME": settings.queue_name,
         "GOALMOTION_SCENE_CACHE_DIR": str(settings.scene_cache_dir),
-        "GOALMOTION_PIPELINE_LOADER": STUB, "GOALMOTION_STUB_STEP_S": "0.1",
-        "GOALMOTION_HEARTBEAT_S": "1", "GOALMOTION_HEARTBEAT_GRACE_S": "2",
-        "GOALMOTION_MAINTENANCE_INTERVAL_S": "1", "GOALMOTION_WORKER_TTL_S": "16",
+        "GOALMOTION_PIPELINE_LOADER": STUB,
+        "GOALMOTION_STUB_STEP_S": "0.1",
+        "GOALMOTION_HEARTBEAT_S": "1",
+        "GOALMOTION_HEARTBEAT_GRACE_S": "2",
+        "GOALMOTION_MAINTENANCE_INTERVAL_S": "1",
+        "GOALMOTION_WORKER_TTL_S": "16",
     }
     return goalmotion.start("worker", "--name", name, "--log-level", "WARNING", env=env, log=log)
 
@@ -36,8 +39,9 @@ def test_killed_workers_job_is_retried_on_another(goalmotion, make_client, room_
     procs = {n: _worker(goalmotion, s, n, log) for n in names}
     try:
         t0 = time.monotonic()
-        while client.get("/readyz").status_code != 200 or \
-                client.get("/readyz").json()["workers"] < 3:
+        while (
+            client.get("/readyz").status_code != 200 or client.get("/readyz").json()["workers"] < 3
+        ):
             assert time.monotonic() - t0 < 60, log.read_text()
             assert all(p.poll() is None for p in procs.values()), log.read_text()
             time.sleep(0.2)
@@ -50,8 +54,9 @@ def test_killed_workers_job_is_retried_on_another(goalmotion, make_client, room_
         running = wait_job(client, job["id"], ("running",), timeout=30)
         while client.get(job["links"]["self"]).json()["progress"]["step"] < 3:
             time.sleep(0.05)
-        owner = client.app.state.svc.backend.sync.hget(s.key_prefix + ":job:" + job["id"],
-                                                       "worker").decode()
+        owner = client.app.state.svc.backend.sync.hget(
+            s.key_prefix + ":job:" + job["id"], "worker"
+        ).decode()
         assert owner in names and running["attempts"] == 1
         procs[owner].send_signal(signal.SIGKILL)
         procs[owner].wait(timeout=10)
@@ -60,7 +65,8 @@ def test_killed_workers_job_is_retried_on_another(goalmotion, make_client, room_
         assert done["status"] == "succeeded", done
         assert done["attempts"] == 2
         survivor = client.app.state.svc.backend.sync.hget(
-            s.key_prefix + ":job:" + job["id"], "worker").decode()
+            s.key_prefix + ":job:" + job["id"], "worker"
+        ).decode()
         assert survivor != owner and survivor in names
         with client.stream("GET", job["links"]["events"]) as st:
             events = [e for e in read_sse(st) if "event" in e]
@@ -68,8 +74,9 @@ def test_killed_workers_job_is_retried_on_another(goalmotion, make_client, room_
         requeued = [e["data"] for e in events if e["event"] == "requeued"]
         assert len(requeued) == 1 and "stopped responding" in requeued[0]["reason"]
         assert names_seen.count("started") == 2 and names_seen[-1] == "succeeded"
-        assert names_seen.index("requeued") < len(names_seen) - 1 - \
-            names_seen[::-1].index("started")
+        assert names_seen.index("requeued") < len(names_seen) - 1 - names_seen[::-1].index(
+            "started"
+        )
 
         # with no retries left, a killed worker's job fails with a reason (noticed by the
         # maintenance of the worker still alive)
@@ -77,7 +84,8 @@ def test_killed_workers_job_is_retried_on_another(goalmotion, make_client, room_
         job = client.post("/v1/jobs", json=body).json()
         wait_job(client, job["id"], ("running",), timeout=30)
         second = client.app.state.svc.backend.sync.hget(
-            s.key_prefix + ":job:" + job["id"], "worker").decode()
+            s.key_prefix + ":job:" + job["id"], "worker"
+        ).decode()
         assert second != owner
         procs[second].send_signal(signal.SIGKILL)
         procs[second].wait(timeout=10)

@@ -32,9 +32,11 @@ def test_fk_of_stored_6d_reproduces_stored_positions_for_every_clip(dataset):
     worst = 0.0
     for c in range(len(dataset.clips)):
         a = dataset.clip_arrays(c)
-        pos, _ = fk_6d(torch.from_numpy(np.array(a["rot6d"])).double(),
-                       torch.from_numpy(np.array(a["root"])).double(),
-                       torch.from_numpy(np.array(a["offsets"])).double())  # fmt: skip
+        pos, _ = fk_6d(
+            torch.from_numpy(np.array(a["rot6d"])).double(),
+            torch.from_numpy(np.array(a["root"])).double(),
+            torch.from_numpy(np.array(a["offsets"])).double(),
+        )
         worst = max(worst, float(np.abs(pos.numpy() - np.asarray(a["positions"])).max()))
     assert worst < 1e-3, worst
 
@@ -71,8 +73,14 @@ def test_mb_and_daz_conversions_of_the_same_takes_agree(mocap_dir, take_index):
         assert r["frames"] > 100
         # limbs point the same way (thigh, shin, upper arm): what retargeting controls
         per_bone = r["bone_angle_per_bone_deg"]
-        for bone in ("left_knee", "right_knee", "left_ankle", "right_ankle", "left_elbow",
-                     "right_elbow"):  # fmt: skip
+        for bone in (
+            "left_knee",
+            "right_knee",
+            "left_ankle",
+            "right_ankle",
+            "left_elbow",
+            "right_elbow",
+        ):
             assert per_bone[bone] < 15.0, (r["take"], bone, per_bone[bone])
         # one skeleton, both clips' rotations: a few cm (see models/data/agreement.py)
         assert r["pose_m"] < 0.10, r

@@ -38,9 +38,14 @@ def room_parts() -> list[trimesh.Trimesh]:
     crate_outer = box(*CRATE)
     crate_cavity = inverted(box(CRATE[0], (0.7, 0.7, 0.7)))
     curtain = trimesh.Trimesh(
-        [[CURTAIN_X, 0.1, 0.5], [CURTAIN_X, 0.1, 1.8], [CURTAIN_X, 2.2, 1.8],
-         [CURTAIN_X, 2.2, 0.5]],
-        [[0, 1, 2], [0, 2, 3]], process=False,
+        [
+            [CURTAIN_X, 0.1, 0.5],
+            [CURTAIN_X, 0.1, 1.8],
+            [CURTAIN_X, 2.2, 1.8],
+            [CURTAIN_X, 2.2, 0.5],
+        ],
+        [[0, 1, 2], [0, 2, 3]],
+        process=False,
     )
     return [shell, table, cabinet, crate_outer, crate_cavity, curtain]
 

@@ -17,8 +17,11 @@ from models.scene.store import BlobStore, LocalBlobStore
 
 
 def test_container_round_trip_is_memory_mapped(tmp_path):
-    arrays = {"a": np.arange(10, dtype=np.float16).reshape(2, 5), "b": np.ones((3, 3), np.int32),
-              "empty": np.zeros((0, 3), np.float32)}
+    arrays = {
+        "a": np.arange(10, dtype=np.float16).reshape(2, 5),
+        "b": np.ones((3, 3), np.int32),
+        "empty": np.zeros((0, 3), np.float32),
+    }
     write_container(tmp_path / "c", arrays, {"hello": [1, 2]})
     got, meta = read_container(tmp_path / "c")
     assert meta == {"hello": [1, 2]}

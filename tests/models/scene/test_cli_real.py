@@ -30,8 +30,9 @@ def test_ingest_json_reports_and_hits(isolated_settings, box_file):
     assert out["cache_hit"] is False and out["triangles"] == 12
     assert out["grid"]["voxel"] == pytest.approx(0.1) and out["floor"]["kind"] == "implicit"
     assert (isolated_settings / "artifacts" / "scenes").is_dir()
-    second = json.loads(runner.invoke(app, ["ingest", str(box_file), "--voxel", "0.1",
-                                            "--json"]).stdout)
+    second = json.loads(
+        runner.invoke(app, ["ingest", str(box_file), "--voxel", "0.1", "--json"]).stdout
+    )
     assert second["cache_hit"] is True and second["scene_id"] == out["scene_id"]
 
 
@@ -47,8 +48,9 @@ def test_ingest_json_refusal_is_one_json_object(isolated_settings, tmp_path):
 STOOL = "polyhaven_painted_wooden_stool/painted_wooden_stool_1k.gltf"
 
 
-@pytest.mark.skipif(not (get_settings().scenes_dir / STOOL).exists(),
-                    reason="shared/data/scenes is absent")
+@pytest.mark.skipif(
+    not (get_settings().scenes_dir / STOOL).exists(), reason="shared/data/scenes is absent"
+)
 def test_real_stool_ingests(tmp_path):
     config = SceneConfig(voxel_size_m=0.04, accuracy_points=2000)
     scene, _ = SceneCache.local(tmp_path, config).get_or_build(get_settings().scenes_dir / STOOL)

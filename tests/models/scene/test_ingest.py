@@ -91,8 +91,10 @@ def test_z_up_is_rotated_to_y_up_and_scale_applied(tmp_path, fast_config):
 def test_weld_and_degenerate_faces():
     # two triangles sharing an edge but with duplicated (slightly noisy) vertices, plus a
     # zero-area triangle and an exact duplicate face
-    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 1e-7], [0, 1, -1e-7], [1, 1, 0],
-                  [2, 2, 2]], dtype=np.float32)
+    v = np.array(
+        [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 1e-7], [0, 1, -1e-7], [1, 1, 0], [2, 2, 2]],
+        dtype=np.float32,
+    )
     f = np.array([[0, 1, 2], [3, 5, 4], [0, 1, 1], [1, 2, 0], [0, 1, 6 - 6]])
     keys, faces = canonicalize(v, f, 1e-5)
     assert len(keys) == 4  # (0,0,0) (0,1,0) (1,0,0) (1,1,0)

@@ -23,23 +23,33 @@ def test_part_classes_of_the_room():
     result = classify_parts(v, f, SceneConfig())
     # shell, table, inverted cabinet, crate outer, crate cavity (inverted, inside), curtain
     assert result.counts() == {"solid": 2, "flipped": 1, "enclosure": 1, "thin": 1, "cavity": 1}
-    kind_of = {int(result.label[o]): PartKind(result.kind[result.label[o]]) for o in
-               np.cumsum([0] + [len(p.faces) for p in parts[:-1]])}
-    assert list(kind_of.values()) == [PartKind.ENCLOSURE, PartKind.SOLID, PartKind.FLIPPED,
-                                      PartKind.SOLID, PartKind.CAVITY, PartKind.THIN]
+    kind_of = {
+        int(result.label[o]): PartKind(result.kind[result.label[o]])
+        for o in np.cumsum([0] + [len(p.faces) for p in parts[:-1]])
+    }
+    assert list(kind_of.values()) == [
+        PartKind.ENCLOSURE,
+        PartKind.SOLID,
+        PartKind.FLIPPED,
+        PartKind.SOLID,
+        PartKind.CAVITY,
+        PartKind.THIN,
+    ]
 
 
 def test_room_interior_is_free_and_furniture_solid(room_scene):
-    q = np.array([
-        [0.0, 1.5, 0.0],  # room air above the table
-        [-1.0, 1.0, -1.0],  # room air
-        TABLE[0],  # inside the table
-        CABINET[0],  # inside the inverted-normal cabinet
-        [ROOM[0] / 2 + 0.1, 1.0, 0.0],  # behind a wall: outside the room is solid
-        [0.0, -0.1, 0.0],  # under the floor
-        [CURTAIN_X, 1.0, 1.0],  # on the single-sided curtain: a thin slab
-        [CURTAIN_X - 0.3, 1.0, 1.0],  # 0.3 m in front of it
-    ])
+    q = np.array(
+        [
+            [0.0, 1.5, 0.0],  # room air above the table
+            [-1.0, 1.0, -1.0],  # room air
+            TABLE[0],  # inside the table
+            CABINET[0],  # inside the inverted-normal cabinet
+            [ROOM[0] / 2 + 0.1, 1.0, 0.0],  # behind a wall: outside the room is solid
+            [0.0, -0.1, 0.0],  # under the floor
+            [CURTAIN_X, 1.0, 1.0],  # on the single-sided curtain: a thin slab
+            [CURTAIN_X - 0.3, 1.0, 1.0],  # 0.3 m in front of it
+        ]
+    )
     d = room_scene.sdf_numpy(q)
     assert d[0] > 0.6 and d[1] > 0.4
     assert d[2] < -0.3 and d[3] < -0.25
@@ -48,9 +58,12 @@ def test_room_interior_is_free_and_furniture_solid(room_scene):
     assert d[6] < 0.005
     assert d[7] == pytest.approx(0.3 - 0.04, abs=0.03)
     # what the issue warns about: libigl's plain winding-number sign calls the room air solid
-    sd = igl.signed_distance(q[:2], np.asarray(room_scene.vertices, np.float64),
-                             np.asarray(room_scene.faces, np.int64),
-                             sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER)[0]
+    sd = igl.signed_distance(
+        q[:2],
+        np.asarray(room_scene.vertices, np.float64),
+        np.asarray(room_scene.faces, np.int64),
+        sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER,
+    )[0]
     assert np.all(sd < 0)
 
 
@@ -109,10 +122,13 @@ def test_torch_query_equals_numpy_and_gradient_matches_finite_differences(room_s
     val = room_scene.sdf(t)
     val.sum().backward()
     np.testing.assert_allclose(val.detach().numpy(), room_scene.sdf_numpy(p), atol=1e-5)
-    fd = np.stack([
-        (room_scene.sdf_numpy(p + eps * e) - room_scene.sdf_numpy(p - eps * e)) / (2 * eps)
-        for e in np.eye(3)
-    ], axis=1)
+    fd = np.stack(
+        [
+            (room_scene.sdf_numpy(p + eps * e) - room_scene.sdf_numpy(p - eps * e)) / (2 * eps)
+            for e in np.eye(3)
+        ],
+        axis=1,
+    )
     grad = t.grad.numpy()
     on_box_face = np.any(np.abs(p - lo) < 2 * eps, axis=1) | np.any(np.abs(p - hi) < 2 * eps, 1)
     ok = ~on_box_face

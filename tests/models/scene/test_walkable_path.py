@@ -24,8 +24,10 @@ def test_floor_of_a_room_and_of_a_free_standing_object(room_scene, sphere_scene)
 
 def test_walkable_map_excludes_furniture_and_walls(room_scene):
     walk = room_scene.walkable(0.25)
+
     def at(x, z):
         return walk.walkable[walk.cell(x, z)]
+
     assert at(-1.0, -1.0) and at(0.0, 1.2)
     assert not at(*np.asarray(TABLE[0])[[0, 2]])  # table
     assert not at(0.0, 0.0 + TABLE[1][2] / 2 + 0.1)  # 0.1 m from the table edge < radius

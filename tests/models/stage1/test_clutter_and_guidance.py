@@ -24,8 +24,9 @@ def test_box_sdf_is_exact_for_an_axis_aligned_and_a_rotated_box():
 
 def test_clutter_keeps_the_motion_clear_and_is_seeded():
     rng = np.random.default_rng(0)
-    body = np.concatenate([rng.normal([0, 1.0, z], [0.15, 0.4, 0.1], size=(200, 3))
-                           for z in np.linspace(0, 1.5, 8)])  # a body walking along +z
+    body = np.concatenate(
+        [rng.normal([0, 1.0, z], [0.15, 0.4, 0.1], size=(200, 3)) for z in np.linspace(0, 1.5, 8)]
+    )  # a body walking along +z
     body[:, 1] = np.clip(body[:, 1], 0.0, 1.8)
     anchors = np.array([[0, 0.9, z] for z in np.linspace(0, 1.5, 5)])
     goal = np.array([0.3, 1.0, 1.8])
@@ -70,16 +71,24 @@ def _objective(env, **cfg) -> Objective:
     start[:, 3] = 1.0
     start[:, 7] = 1.0
     goal = Goal(1, 5, np.array([0.3, 1.0, 0.6]))
-    return Objective(GuidanceConfig(**cfg), env, Frame((0.2, 0.0, -0.1), 0.4), mlp,
-                     torch.rand(10, dtype=torch.float64), start, [goal])
+    return Objective(
+        GuidanceConfig(**cfg),
+        env,
+        Frame((0.2, 0.0, -0.1), 0.4),
+        mlp,
+        torch.rand(10, dtype=torch.float64),
+        start,
+        [goal],
+    )
 
 
 def test_guidance_gradients_match_finite_differences():
     env = BoxEnvironment(np.array([[0.3, 0.5, 0.4, 0.3, 0.5, 0.2, 0.3]]))
     obj = _objective(env, margin_m=0.3, collision_frame_stride=1)
     g = torch.Generator().manual_seed(1)
-    feats = (torch.randn(1, 8, 2, 9, generator=g, dtype=torch.float64) * 0.3
-             + torch.tensor([0, 0.9, 0.3, 1, 0, 0, 0, 1, 0], dtype=torch.float64))
+    feats = torch.randn(1, 8, 2, 9, generator=g, dtype=torch.float64) * 0.3 + torch.tensor(
+        [0, 0.9, 0.3, 1, 0, 0, 0, 1, 0], dtype=torch.float64
+    )
     feats.requires_grad_(True)
     losses = obj.losses(feats)
     assert losses["collision"].item() > 0 and losses["goal"].item() > 0
@@ -101,3 +110,22 @@ def test_collision_term_is_zero_when_the_boxes_are_clear():
     feats[..., 3] = 1.0
     feats[..., 7] = 1.0
     assert torch.all(obj.losses(feats)["collision"] == 0)
+
+
+def test_the_grounding_term_holds_the_pelvis_down_and_only_above_its_bound():
+    far = BoxEnvironment(np.zeros((0, 7)), floor_y=-100.0)
+    obj = _objective(far, collision=False)
+    obj.pelvis, obj.pelvis_max_y = 0, 1.0
+    feats = torch.zeros(1, 6, 2, 9, dtype=torch.float64)
+    feats[..., 3] = feats[..., 7] = 1.0
+    feats[0, :, 0, 1] = torch.tensor([0.9, 0.95, 1.0, 1.1, 1.2, 0.8], dtype=torch.float64)
+    feats.requires_grad_(True)
+    ground = obj.losses(feats)["ground"]
+    assert ground.item() == pytest.approx(0.1**2 + 0.2**2)
+    (grad,) = torch.autograd.grad(ground.sum(), feats)
+    assert (grad[0, [3, 4], 0, 1] > 0).all() and (grad[0, [0, 1, 2, 5], 0, 1] == 0).all()
+    clamped = obj.clamp_ground(feats.detach())
+    assert clamped[0, :, 0, 1].max().item() == pytest.approx(1.0)
+    assert torch.equal(clamped[0, :, 1], feats.detach()[0, :, 1])  # the wrist is untouched
+    obj.pelvis_max_y = None  # no bound: no term
+    assert obj.losses(feats)["ground"].item() == 0.0

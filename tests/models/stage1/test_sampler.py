@@ -26,8 +26,11 @@ def _start(sampler) -> torch.Tensor:
     off = pipe.body.offsets_for_height(1.70)
     from models.request import BodySpec, GoalSpec, JobRequest, StartSpec
 
-    req = JobRequest(start=StartSpec(position=[0, 0]), goals=[GoalSpec(joint="right_wrist",
-                     position=[0.3, 1.0, 0.6])], body=BodySpec())  # fmt: skip
+    req = JobRequest(
+        start=StartSpec(position=[0, 0]),
+        goals=[GoalSpec(joint="right_wrist", position=[0.3, 1.0, 0.6])],
+        body=BodySpec(),
+    )
     rot6d, root = pipe._start_pose(req, off)
     return pipe._start_key_features(rot6d, root, off, sampler.model.config.joints)[0], off
 
@@ -37,9 +40,15 @@ def _objective(sampler, goal, **cfg) -> Objective:
 
     start, off = _start(sampler)
     env = BoxEnvironment(np.array([[0.6, 0.4, 0.9, 0.3, 0.4, 0.3, 0.0]]))  # a crate ahead-right
-    return Objective(GuidanceConfig(**cfg), env, Frame((0.0, 0.0, 0.0), 0.0), sampler.box_mlp,
-                     torch.from_numpy(shape_vector(off)).float(), start,
-                     [Goal(1, 119, np.asarray(goal, dtype=np.float64))])  # fmt: skip
+    return Objective(
+        GuidanceConfig(**cfg),
+        env,
+        Frame((0.0, 0.0, 0.0), 0.0),
+        sampler.box_mlp,
+        torch.from_numpy(shape_vector(off)).float(),
+        start,
+        [Goal(1, 119, np.asarray(goal, dtype=np.float64))],
+    )
 
 
 def test_sampling_is_deterministic_for_a_seed(sampler):
@@ -57,8 +66,7 @@ def test_guidance_alone_moves_the_wrist_onto_an_arbitrary_goal(sampler, goal):
     refinement): the guided samples end on the goal, the unguided ones do not."""
     common = {"condition_on_goals": False, "impute": False, "refine_steps": 0, "smooth_sigma": 0.0}
     guided = sampler.sample(_objective(sampler, goal, **common), 120, 3, steps=20, seed=0)
-    free = sampler.sample(_objective(sampler, goal, w_goal=0.0, **common), 120, 3, steps=20,
-                          seed=0)  # fmt: skip
+    free = sampler.sample(_objective(sampler, goal, w_goal=0.0, **common), 120, 3, steps=20, seed=0)
     err_g = guided.report["goal_error_m"]
     err_f = free.report["goal_error_m"]
     assert err_g.median() < 0.40  # guidance alone, 20 DDIM steps (the model's goal

@@ -52,8 +52,9 @@ def test_projection_puts_the_wrist_on_target_and_locks_a_planted_foot():
     bad[0, :, JOINT_INDEX["left_hip"]] = _rot(swing)
     contacts = torch.zeros(1, n, 4)
     contacts[:, :, 0] = 1.0  # the left ankle is planted all along
-    out = project(bad, root, off, targets, ("pelvis", "right_wrist"), contacts,
-                  ProjectionConfig(iters=15))  # fmt: skip
+    out = project(
+        bad, root, off, targets, ("pelvis", "right_wrist"), contacts, ProjectionConfig(iters=15)
+    )
     p_bad, _ = fk(sixd_to_matrix(bad), root, off)
     p2, _ = fk(sixd_to_matrix(out), root, off)
     assert (p2[0, :, WRIST] - wrist_t[0, :, 0]).norm(dim=-1).max() < 0.01
@@ -61,8 +62,9 @@ def test_projection_puts_the_wrist_on_target_and_locks_a_planted_foot():
     slide_after = (p2[0, :, FEET[0], [0, 2]] - p2[0, 0, FEET[0], [0, 2]]).norm(dim=-1)
     assert slide_before.max() > 0.1 and slide_after.max() < 0.02
     # without contact channels there is no lock
-    free = project(bad, root, off, targets, ("pelvis", "right_wrist"), None,
-                   ProjectionConfig(iters=15))  # fmt: skip
+    free = project(
+        bad, root, off, targets, ("pelvis", "right_wrist"), None, ProjectionConfig(iters=15)
+    )
     p3, _ = fk(sixd_to_matrix(free), root, off)
     assert (p3[0, :, FEET[0], [0, 2]] - p3[0, 0, FEET[0], [0, 2]]).norm(dim=-1).max() > 0.1
 
@@ -90,9 +92,13 @@ def test_the_collision_push_moves_the_body_out_of_a_box_and_keeps_the_wrist():
     elbow = pos[0, 0, JOINT_INDEX["left_elbow"]].numpy()
     # a thin slab through the left upper arm
     env = BoxEnvironment(np.array([[elbow[0] + 0.1, elbow[1], elbow[2], 0.06, 0.3, 0.3, 0.0]]))
-    coll = BodyCollision(env, Frame((0.0, 0.0, 0.0), 0.0), body,
-                         body.sample_surface_points(1024, seed=3),
-                         CollisionConfig(iters=30, lr=0.05))  # fmt: skip
+    coll = BodyCollision(
+        env,
+        Frame((0.0, 0.0, 0.0), 0.0),
+        body,
+        body.sample_surface_points(1024, seed=3),
+        CollisionConfig(iters=30, lr=0.05),
+    )
     targets = pos[:, :, [0, WRIST]]
     before = coll.penalty(rot6d, root, off)
     out = coll.push(rot6d, root, off, targets, ("pelvis", "right_wrist"))
@@ -109,9 +115,13 @@ def test_the_collision_push_leaves_frames_far_from_the_scene_untouched():
     pos, _ = fk(sixd_to_matrix(rot6d), root, off)
     elbow = pos[0, 0, JOINT_INDEX["left_elbow"]].numpy()
     env = BoxEnvironment(np.array([[elbow[0] + 0.1, elbow[1], elbow[2], 0.06, 0.3, 0.3, 0.0]]))
-    coll = BodyCollision(env, Frame((0.0, 0.0, 0.0), 0.0), body,
-                         body.sample_surface_points(1024, seed=3),
-                         CollisionConfig(iters=10, lr=0.05))  # fmt: skip
+    coll = BodyCollision(
+        env,
+        Frame((0.0, 0.0, 0.0), 0.0),
+        body,
+        body.sample_surface_points(1024, seed=3),
+        CollisionConfig(iters=10, lr=0.05),
+    )
     # the far frames' feet are within centimetres of the floor: standing, not near the scene
     assert coll.near_frames(rot6d, root, off).tolist() == [0, 1, 2]
     out = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
@@ -131,8 +141,13 @@ def test_the_smoothness_term_spreads_the_push_over_neighbouring_frames():
     samples = body.sample_surface_points(1024, seed=3)
 
     def change(w_smooth: float) -> torch.Tensor:
-        coll = BodyCollision(env, Frame((0.0, 0.0, 0.0), 0.0), body, samples,
-                             CollisionConfig(iters=30, lr=0.05, w_smooth=w_smooth))  # fmt: skip
+        coll = BodyCollision(
+            env,
+            Frame((0.0, 0.0, 0.0), 0.0),
+            body,
+            samples,
+            CollisionConfig(iters=30, lr=0.05, w_smooth=w_smooth),
+        )
         out = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
         assert float(coll.penalty(out, root, off)) < 0.5 * float(coll.penalty(rot6d, root, off))
         return (out - rot6d)[0]
