@@ -8,8 +8,20 @@ distance as heuristic (the exact obstacle-free cost on such a lattice, so admiss
 consistent, and the search expands little more than the path in open rooms). The 3D search runs
 on the SDF grid subsampled to `path_voxel_m` (8 cm by default); a node is free when its SDF is at
 least the clearance. Start and goal may lie within `attach_radius_m` of free space (a hand goal
-sits on a surface) and are joined to the nearest free node. Connected components of free space
-are labelled once per clearance, so an enclosed goal is refused without a search.
+sits on a surface) and are joined to the nearest free node *in sight* of them, in a component
+both reach: the straight segment to it keeps the grid's SDF >= -goal_tolerance and crosses no
+triangle of the mesh, except, for a point in an obstacle's material, within the goal tolerance
+(it may leave the obstacle it is in); a point that sees no free node that way (wedged between
+surfaces) may see through them within the goal tolerance. The mesh test sees doors and walls
+thinner than the grid resolves: the nearest free node of a goal on a closed door's outside can
+lie behind the door, and the nearest of one inside a closed box can lie outside it. Connected
+components of free space are labelled once per clearance, so an enclosed goal is refused
+without a search.
+
+Open floor (a scene without a room shell): start, goal and paths may lie beyond the SDF grid,
+within `open_floor_extent_m`; the 3D lattice and the walkable map are then padded with the SDF
+(or capsule clearance) that `SdfGrid.sample` extends there, to cover them plus
+`OPEN_FLOOR_MARGIN_M`.
 """
 
 import heapq
@@ -409,7 +421,7 @@ class PathPlanner:
         (point, slack), the slack they attached with, see `_attach`; they may lie on surfaces)
         to SDF >= -goal_tolerance as their sight lines are; with a mesh, the segment crosses no
         triangle except within an endpoint's slack."""
-        step = 0.25 * self.grid.spec.voxel
+        step = 0.5 * self.grid.spec.voxel
         near = self.config.attach_radius_m + self.node_voxel
 
         def ok(a: np.ndarray, b: np.ndarray) -> bool:

@@ -6,7 +6,7 @@ see walls, doors and sheets too thin for the SDF grid to resolve)."""
 import igl
 import numpy as np
 
-from models.scene.parts import PartKind
+from models.scene.parts import PartKind, face_components
 
 
 class Surfaces:
@@ -26,7 +26,7 @@ class Surfaces:
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         self.kind = None if kind is None else np.asarray(kind)
         self.thin_half = thin_half
-        self._solid: np.ndarray | None = None
+        self._parts: tuple[np.ndarray, ...] | None = None
         self._tree: igl.AABB | None = None
 
     @property
@@ -55,16 +55,55 @@ class Surfaces:
         hit, _, _ = self.tree.intersect_ray_first(self.vertices, self.faces, a, d, 1.0)
         return np.asarray(hit) < 0
 
+    def _closed_parts(self) -> tuple[np.ndarray, ...]:
+        """Each face's part (connected component), each part's sign (+1 solid or flipped
+        solid, -1 cavity: a hollow solid's inverted inner wall, 0 open) and bounding box."""
+        if self._parts is None:
+            n, label = face_components(self.faces, len(self.vertices))
+            sign = np.zeros(n, dtype=np.int64)
+            closed = np.isin(self.kind, [PartKind.SOLID, PartKind.FLIPPED])
+            sign[label[closed]] = 1
+            sign[label[self.kind == PartKind.CAVITY]] = -1
+            lo = np.full((n, 3), np.inf)
+            hi = np.full((n, 3), -np.inf)
+            for k in range(3):
+                corner = self.vertices[self.faces[:, k]]
+                np.minimum.at(lo, label, corner)
+                np.maximum.at(hi, label, corner)
+            self._parts = (label, sign, lo, hi)
+        return self._parts
+
     def in_material(self, points: np.ndarray) -> np.ndarray:
-        """Whether points [N, 3] lie in an obstacle's material (see the class docstring)."""
+        """Whether points [N, 3] lie in an obstacle's material (see the class docstring). A
+        closed part's inside is found by ray parity (the majority of `_RAYS` rays crossing its
+        surface an odd number of times), for the parts whose bounding box holds the point: so
+        the cost does not grow with the scene, as a winding number over it would."""
         q = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         if self.kind is None or len(q) == 0:
             return np.zeros(len(q), dtype=bool)
-        if self._solid is None:
-            closed = np.isin(self.kind, [PartKind.SOLID, PartKind.FLIPPED, PartKind.CAVITY])
-            self._solid = np.ascontiguousarray(self.faces[closed])
         d2, idx = self.nearest(q)
         out = (self.kind[idx] == PartKind.THIN) & (d2 <= self.thin_half**2)
-        if len(self._solid):
-            out |= igl.fast_winding_number(self.vertices, self._solid, q) > 0.5
+        label, sign, lo, hi = self._closed_parts()
+        for i, p in enumerate(q):
+            cand = np.flatnonzero((sign != 0) & np.all((lo <= p) & (p <= hi), axis=1))
+            if out[i] or len(cand) == 0:
+                continue
+            hits = self.tree.intersect_ray(
+                self.vertices, self.faces, np.repeat(p[None], len(_RAYS), 0), _RAYS
+            )
+            odd = np.zeros((len(_RAYS), len(cand)), dtype=bool)
+            for r, ray in enumerate(hits):
+                parts = {}  # part -> distinct hit distances (a hit on a shared edge counts once)
+                for f, t, _, _ in ray:
+                    parts.setdefault(int(label[f]), set()).add(round(float(t), 9))
+                odd[r] = [len(parts.get(int(c), ())) % 2 == 1 for c in cand]
+            inside = odd.sum(0) > len(_RAYS) // 2
+            out[i] = int(sign[cand][inside].sum()) > 0
         return out
+
+
+_RAYS = np.array(
+    [[0.31, 0.87, 0.38], [-0.79, 0.21, 0.57], [0.43, -0.61, -0.66], [-0.22, -0.35, 0.91],
+     [0.95, 0.12, -0.29]]
+)  # fmt: skip
+_RAYS = np.ascontiguousarray(_RAYS / np.linalg.norm(_RAYS, axis=1, keepdims=True))
