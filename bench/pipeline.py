@@ -1,8 +1,9 @@
 """`goalmotion bench pipeline`: the two-stage pipeline against the captured motion.
 
-Episodes: test-split windows with clutter of the training types (the Stage 1 bench's "seen"
-set, same seeds). For each, the start pose (frame 0) and the right-wrist goal (last frame)
-are taken from the captured motion, on the captured subject's skeleton, and the motion is
+Episodes: the grounded test-split windows (the actor on the floor, `models.data.support`)
+with clutter of the training types (the Stage 1 bench's "seen" set, same seeds). For each,
+the start pose (frame 0) and the right-wrist goal (last frame) are taken from the captured
+motion, on the captured subject's skeleton, and the motion is
 synthesized in the episode's clutter. Figures: MJPE and root-translation error against the
 captured motion (mean over frames and joints), right-hand JPE, distance to goal, success
 (wrist <= 10 cm from the goal and max body penetration <= 4 cm, the paper's definition, and
@@ -141,8 +142,9 @@ def run_bench(
     single = not only or SINGLE in only
     torch.set_num_threads(threads)
     pipe = Pipeline.load(threads=threads)
-    ep = test_episodes(data, body, cache_dir)["seen"]
-    sampler = WindowSampler(data, "test", mirror_prob=0.0)
+    # grounded windows only: a start pose that floats cannot be followed by a grounded motion
+    ep = test_episodes(data, body, cache_dir, grounded=True)["seen"]
+    sampler = WindowSampler(data, "test", mirror_prob=0.0, grounded=True)
     idx = list(range(min(episodes, len(ep))))
     rows: dict[str, list[dict]] = {
         "captured motion": [],

@@ -153,8 +153,21 @@ def _standing_spot(
     return bool(_columns_free(env, _ring(goal, (0.25, STAND_REACH_M), 40, rng), floor, 0.18).any())
 
 
-def _top_goals(scene: Scene, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Up to n goals 5-10 cm above horizontal tops under random vertical rays (K, 3)."""
+def _open(scene: Scene, pts: np.ndarray) -> np.ndarray:
+    """(P,) whether each point sees out of the mesh along one of 8 horizontal rays or straight
+    up: the inside of a closed fridge is free space but not open (its rays all hit a wall)."""
+    a = np.arange(8) * np.pi / 4
+    dirs = np.concatenate([np.stack([np.cos(a), 0 * a, np.sin(a)], -1), [[0.0, 1.0, 0.0]]])
+    o = np.repeat(pts, len(dirs), axis=0)
+    d = np.tile(dirs, (len(pts), 1))
+    hit = scene.mesh.ray.intersects_any(o, d).reshape(len(pts), len(dirs))
+    return ~hit.all(1)
+
+
+def _top_goals(env: SceneEnvironment, scene: Scene, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Up to n goals 5-10 cm above horizontal tops under random vertical rays (K, 3), each
+    cast straight down from the height cap in open free space (`_open`; in a room, free space)
+    onto the first surface under it."""
     lo, hi = np.asarray(scene.meta["bounds"])
     floor = scene.floor.y
     origins = np.stack(
@@ -165,18 +178,23 @@ def _top_goals(scene: Scene, n: int, rng: np.random.Generator) -> np.ndarray:
         ],
         -1,
     )
-    dirs = np.tile([0.0, -1.0, 0.0], (n, 1))
+    origins = origins[_free(env, origins) > 0.05]
+    if scene.floor.kind != "mesh":  # a room's shell encloses everything in it
+        origins = origins[_open(scene, origins)]
+    dirs = np.tile([0.0, -1.0, 0.0], (len(origins), 1))
     locs, ray, tri = scene.mesh.ray.intersects_location(origins, dirs)
     out = []
     for r in np.unique(ray):
         k = np.flatnonzero(ray == r)
-        k = k[np.argmax(locs[k, 1])]  # the highest surface under the ray, below the cap
+        k = k[np.argmax(locs[k, 1])]  # the first surface under the ray
         if scene.mesh.face_normals[tri[k]][1] >= 0.9:
             out.append(locs[k] + np.array([0.0, rng.uniform(0.05, 0.10), 0.0]))
     return np.array(out).reshape(-1, 3)
 
 
-def _front_goals(scene: Scene, n: int, rng: np.random.Generator) -> np.ndarray:
+def _front_goals(
+    env: SceneEnvironment, scene: Scene, n: int, rng: np.random.Generator
+) -> np.ndarray:
     """Up to n goals 5-10 cm in front of vertical faces hit by horizontal rays (K, 3)."""
     lo, hi = np.asarray(scene.meta["bounds"])
     c = 0.5 * (lo + hi)
@@ -231,12 +249,14 @@ def feasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode]:
     rng = np.random.default_rng(seed)
     floor = scene.floor.y
     out: list[Episode] = []
-    for _ in range(20):  # rounds of batched candidates
+    for round_ in range(30):  # rounds of batched candidates
         for kind in ("top", "front"):
             want = (mesh.episodes + (kind == "top")) // 2 - sum(e.kind == kind for e in out)
+            if round_ >= 20:  # a mesh without usable tops (a fridge taller than the cap)
+                want = mesh.episodes - len(out)
             if want <= 0:
                 continue
-            cands = (_top_goals if kind == "top" else _front_goals)(scene, 200, rng)
+            cands = (_top_goals if kind == "top" else _front_goals)(env, scene, 200, rng)
             for goal in _usable(env, cands, floor)[: 4 * want]:
                 if want <= 0:
                     break
@@ -286,7 +306,7 @@ def infeasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode
                             mesh.name, 100 + len(out), kind, s[0], s[1], p.round(4).tolist()
                         )
                 else:
-                    tops = _usable(env, _top_goals(scene, 50, rng), floor)
+                    tops = _usable(env, _top_goals(env, scene, 50, rng), floor)
                     g = tops[0] if len(tops) else None
                     if g is not None:
                         ep = Episode(
@@ -304,7 +324,7 @@ def infeasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode
                 if s is not None:
                     ep = Episode(mesh.name, 100 + len(out), kind, s[0], s[1], g.round(4).tolist())
             elif kind == "too_far":
-                tops = _usable(env, _top_goals(scene, 50, rng), floor)
+                tops = _usable(env, _top_goals(env, scene, 50, rng), floor)
                 if len(tops) == 0:
                     continue
                 g = tops[0]

@@ -70,11 +70,14 @@ CONFIGS = {
 
 
 def test_episodes(
-    data: MotionData, body: BodyModel, cache_dir, task: str = "reach"
+    data: MotionData, body: BodyModel, cache_dir, task: str = "reach", grounded: bool = False
 ) -> dict[str, Episodes]:
+    """Clutter episodes on the test windows (`grounded`: only those whose actor stands on the
+    floor, `models.data.support`)."""
+    w = {"grounded": grounded}
     return {
-        "seen": build_episodes(data, body, "test", task, TRAIN_TYPES, 1, False, 1, cache_dir),
-        "novel": build_episodes(data, body, "test", task, NOVEL_TYPES, 1, False, 2, cache_dir),
+        "seen": build_episodes(data, body, "test", task, TRAIN_TYPES, 1, False, 1, cache_dir, **w),
+        "novel": build_episodes(data, body, "test", task, NOVEL_TYPES, 1, False, 2, cache_dir, **w),
     }
 
 

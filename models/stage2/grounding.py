@@ -8,7 +8,14 @@ least-squares IK on the leg (`models/ik.py`):
 
 - floor: a foot whose lowest vertex is below the floor comes up by that depth;
 - support: where both feet are off the floor by more than `support_m`, the lower one comes
-  down onto it (a reach, a sit and a walk always have a foot on the ground).
+  down onto it (a reach, a sit and a walk always have a foot on the ground);
+- foot lock: then, a joint of a foot on the floor (lowest vertex within `plant_m`) that moves
+  slower than `plant_speed` is planted, and held at its horizontal position at the first
+  frame of its planted segment (a segment that has slid `lock_drift` from its anchor starts
+  again there, so the anchor stays within the leg's reach); where it lifts off, the held
+  offset fades out over `release` frames. Stage 2's denoiser slides planted feet (its x_0
+  feet skate 0.3 of the frames on captured key joints); this is the clean-up that motion
+  capture pipelines run on foot contacts.
 
 The vertical corrections are low-passed in time (`sigma` frames) so the foot does not jitter,
 and the measure-and-solve loop runs `rounds` times so the peaks the filter softened are met.
@@ -26,7 +33,7 @@ from models.ik import solve_ik
 from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import JOINT_INDEX
-from models.temporal import gaussian_smooth
+from models.temporal import gaussian_smooth, median_filter_bool
 
 SIDES = ("left", "right")
 
@@ -39,6 +46,14 @@ class GroundingConfig:
     support_m: float = 0.01  # a lowest foot vertex higher than this is off the floor
     sigma: float = 1.5  # low-pass (frames) of the corrections
     tolerance_m: float = 0.002  # stop when no correction is larger
+    foot_lock: bool = True
+    plant_m: float = 0.05  # a foot whose lowest vertex is this close to the floor is on it
+    # m/s, horizontal: a joint slower than this on the floor is planted (a swinging foot moves
+    # at 3-5 m/s; Stage 2's sliding stance foot at the pelvis' speed, 1-2 m/s)
+    plant_speed: float = 2.5
+    lock_drift: float = 0.45  # m: a planted segment re-anchors after sliding this far
+    release: int = 6  # frames over which a held offset fades after lift-off
+    fps: float = 30.0
 
 
 def foot_vertex_ids(body: BodyModel) -> list[np.ndarray]:
@@ -77,6 +92,39 @@ def corrections(soles: torch.Tensor, cfg: GroundingConfig) -> torch.Tensor:
     return move
 
 
+def planted(
+    soles: torch.Tensor, xz: torch.Tensor, side_of: torch.Tensor, cfg: GroundingConfig
+) -> torch.Tensor:
+    """soles (S, N, 2), xz (S, N, J, 2) foot-joint positions of side `side_of` (J,) -> (S, N, J)
+    bool: on the floor and slow (majority-voted over 5 frames against flicker)."""
+    step = torch.diff(xz, dim=1).norm(dim=-1)
+    step = torch.cat([step[:, :1], step], dim=1)  # frame 0 moves as frame 1 does
+    speed = gaussian_smooth(step, 1.0) * cfg.fps
+    on = (soles[..., side_of] < cfg.plant_m) & (speed < cfg.plant_speed)
+    return median_filter_bool(on)
+
+
+def lock_offsets(xz: torch.Tensor, on: torch.Tensor, cfg: GroundingConfig) -> torch.Tensor:
+    """xz (S, N, J, 2), on (S, N, J) -> (S, N, J, 2) horizontal moves that hold each planted
+    segment at its anchor, faded out over `release` frames after it."""
+    off = torch.zeros_like(xz)
+    anchor = xz[:, 0].clone()
+    last = torch.zeros_like(anchor)  # the offset at the last planted frame
+    since = torch.full(on.shape[::2], cfg.release + 1.0)  # frames since lift-off (S, J)
+    prev = torch.zeros_like(on[:, 0])
+    for t in range(xz.shape[1]):
+        here = xz[:, t]
+        far = (here - anchor).norm(dim=-1) > cfg.lock_drift
+        anchor = torch.where((on[:, t] & (~prev | far))[..., None], here, anchor)
+        held = anchor - here
+        since = torch.where(on[:, t], torch.zeros_like(since), since + 1)
+        fade = (1.0 - since / (cfg.release + 1)).clamp_min(0.0)
+        last = torch.where(on[:, t, :, None], held, last)
+        off[:, t] = torch.where(on[:, t, :, None], held, last * fade[..., None])
+        prev = on[:, t]
+    return off
+
+
 def ground_feet(
     body: BodyModel,
     rot6d: torch.Tensor,
@@ -85,27 +133,60 @@ def ground_feet(
     cfg: GroundingConfig | None = None,
     keep_first: bool = True,
 ) -> torch.Tensor:
-    """rot6d (S, N, 22, 6), root (S, N, 3) canonical -> rot6d with the feet on the floor
-    (`keep_first`: frame 0, the start pose, is not changed)."""
+    """rot6d (S, N, 22, 6), root (S, N, 3) canonical -> rot6d with the feet on the floor and
+    planted feet held still (`keep_first`: frame 0, the start pose, is not changed)."""
     cfg = cfg or GroundingConfig()
     feet = foot_vertex_ids(body)
     joints = [JOINT_INDEX[f"{s}_{j}"] for j in ("ankle", "foot") for s in SIDES]
     side_of = torch.tensor([0, 1, 0, 1])
     rot = sixd_to_matrix(rot6d)
     with torch.no_grad():
-        for _ in range(cfg.rounds):
-            move = corrections(foot_soles(body, feet, rot, root, offsets), cfg)
-            if move.abs().max() < cfg.tolerance_m:
-                break
-            if keep_first:
-                move[:, 0] = 0.0
-            smooth = gaussian_smooth(move[..., None], cfg.sigma)[..., 0]
-            # keep the full correction where a foot sinks: the filter must not leave it below
-            move = torch.where(move > 0, torch.maximum(move, smooth), smooth)
-            if keep_first:  # the start pose stays exact
-                move[:, 0] = 0.0
+        rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, None)
+        if cfg.foot_lock:
             pos, _ = fk(rot, root, offsets)
-            target = pos[:, :, joints].clone()
-            target[..., 1] += move[:, :, side_of]
-            rot = solve_ik(rot, root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping)
-    return matrix_to_6d(rot)
+            xz = pos[:, :, joints][..., [0, 2]]
+            on = planted(foot_soles(body, feet, rot, root, offsets), xz, side_of, cfg)
+            hold = xz + lock_offsets(xz, on, cfg)
+            rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, hold)
+            # where a held foot was out of the leg's reach, the floor and support again
+            rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, None)
+    out = matrix_to_6d(rot)
+    if keep_first:  # exact: the solver's round-off must not move the start pose either
+        out[:, 0] = rot6d[:, 0]
+    return out
+
+
+def _ground(
+    body: BodyModel,
+    feet: list[np.ndarray],
+    joints: list[int],
+    side_of: torch.Tensor,
+    rot: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    cfg: GroundingConfig,
+    keep_first: bool,
+    hold: torch.Tensor | None,
+) -> torch.Tensor:
+    """The measure-and-solve rounds; `hold` (S, N, 4, 2): horizontal targets of the foot
+    joints (None: as they are)."""
+    for k in range(cfg.rounds):
+        move = corrections(foot_soles(body, feet, rot, root, offsets), cfg)
+        if move.abs().max() < cfg.tolerance_m and (hold is None or k > 0):
+            break
+        if keep_first:
+            move[:, 0] = 0.0
+        smooth = gaussian_smooth(move[..., None], cfg.sigma)[..., 0]
+        # keep the full correction where a foot sinks: the filter must not leave it below
+        move = torch.where(move > 0, torch.maximum(move, smooth), smooth)
+        if keep_first:  # the start pose stays exact
+            move[:, 0] = 0.0
+        pos, _ = fk(rot, root, offsets)
+        target = pos[:, :, joints].clone()
+        target[..., 1] += move[:, :, side_of]
+        if hold is not None:
+            target[..., 0], target[..., 2] = hold[..., 0], hold[..., 1]
+            if keep_first:
+                target[:, 0] = pos[:, 0, joints]
+        rot = solve_ik(rot, root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping)
+    return rot

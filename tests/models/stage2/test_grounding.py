@@ -15,6 +15,8 @@ from models.stage2.grounding import (
     foot_soles,
     foot_vertex_ids,
     ground_feet,
+    lock_offsets,
+    planted,
 )
 
 
@@ -68,3 +70,50 @@ def test_ground_feet_keeps_the_start_frame(body):
     soles = foot_soles(body, foot_vertex_ids(body), sixd_to_matrix(out), root, off)
     assert soles[0, 1:].min(-1).values.max() < 0.015
     assert np.isfinite(out.numpy()).all()
+
+
+def test_lock_offsets_hold_a_sliding_foot_fade_after_lift_off_and_reanchor():
+    cfg = GroundingConfig(lock_drift=0.10, release=4)
+    n = 20
+    xz = torch.zeros(1, n, 1, 2)
+    xz[0, :, 0, 0] = 0.01 * torch.arange(n)  # slides 1 cm per frame
+    on = torch.zeros(1, n, 1, dtype=torch.bool)
+    on[0, :8] = True  # planted for 8 frames, then lifted
+    held = xz + lock_offsets(xz, on, cfg)
+    assert held[0, :8, 0, 0].tolist() == pytest.approx([0.0] * 8)  # at the anchor
+    fade = (held - xz)[0, 8:13, 0, 0].abs()
+    assert fade[0] > fade[1] > fade[2] > fade[3] > 0 and fade[4] == 0  # eased out, then free
+    on[0] = True  # planted all along: re-anchored every time it slid 10 cm
+    held = xz + lock_offsets(xz, on, cfg)
+    assert (held - xz).norm(dim=-1).max() <= 0.10 + 1e-6
+    assert len(torch.unique(held[0, :, 0, 0])) == 2  # anchors at 0 and 11 cm
+
+
+def test_planted_needs_the_floor_and_a_slow_joint():
+    cfg = GroundingConfig()
+    n = 10
+    soles = torch.zeros(1, n, 2)
+    soles[0, :, 1] = 0.2  # the right foot in the air
+    xz = torch.zeros(1, n, 2, 2)
+    xz[0, :, 0, 0] = 0.2 * torch.arange(n)  # the left one on the floor but at 6 m/s
+    on = planted(soles, xz, torch.tensor([0, 1]), cfg)
+    assert not on.any()
+    xz[0, :, 0, 0] = 0.01 * torch.arange(n)  # 0.3 m/s: a sliding stance foot
+    on = planted(soles, xz, torch.tensor([0, 1]), cfg)
+    assert on[0, :, 0].all() and not on[0, :, 1].any()
+
+
+def test_ground_feet_stops_a_standing_body_sliding_on_its_feet(body):
+    n = 16
+    rot, root, off = _standing(body, n)
+    root = root.clone()
+    root[0, :, 0] = 0.01 * torch.arange(n)  # the whole body glides 1 cm per frame (0.3 m/s)
+    toes = [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]]
+    before, _ = fk(rot, root, off)
+    assert (before[0, -1, toes, 0] - before[0, 0, toes, 0]).abs().min() > 0.14
+    out = ground_feet(body, matrix_to_6d(rot), root, off)
+    after, _ = fk(sixd_to_matrix(out), root, off)
+    slide = (after[0, 1:, toes][..., [0, 2]] - after[0, :-1, toes][..., [0, 2]]).norm(dim=-1)
+    assert slide.max() < 0.004  # planted: the legs lean, the feet stay
+    soles = foot_soles(body, foot_vertex_ids(body), sixd_to_matrix(out), root, off)
+    assert soles.min() > -0.01 and soles.min(-1).values.max() < 0.015  # still on the floor
