@@ -1462,6 +1462,14 @@ components:
           description: 'Feet on the floor, measured on the skinned mesh: no foot vertex below it, and
             a foot on it in every frame (models/stage2/grounding.py).'
           default: true
+        smoothing_sigma:
+          type: number
+          maximum: 10.0
+          minimum: 0.0
+          title: Smoothing Sigma
+          description: 'Temporal low-pass (frames) of the body''s joint rotations after Stage 2, key joints
+            kept by IK (models/stage2/smoothing.py); 0: off.'
+          default: 3.0
         polish:
           type: boolean
           title: Polish

@@ -136,6 +136,13 @@ class Options(BaseModel):
         description="Feet on the floor, measured on the skinned mesh: no foot vertex "
         "below it, and a foot on it in every frame (models/stage2/grounding.py).",
     )
+    smoothing_sigma: float = Field(
+        3.0,
+        ge=0.0,
+        le=10.0,
+        description="Temporal low-pass (frames) of the body's joint rotations after Stage 2, "
+        "key joints kept by IK (models/stage2/smoothing.py); 0: off.",
+    )
     polish: bool = Field(
         False,
         description="IK polish after sampling: gradient steps that put FK of the "

@@ -10,6 +10,7 @@ from models.bvh import read_bvh
 from models.environment import BoxEnvironment
 from models.export import motion_to_bvh
 from models.kinematics import fk
+from models.metrics import mean_acceleration
 from models.pipeline import Pipeline
 from models.request import JobCanceled, JobRequest, PipelineError
 from models.rotations import sixd_to_matrix
@@ -97,10 +98,20 @@ def test_fk_of_the_output_follows_the_stage1_key_joints(result):
 
 
 def test_the_key_joint_projection_is_what_makes_stage2_track(pipe, env):
-    opts = {"projection": False, "body_collision": False, "stage1_steps": 10}
+    # (the smoothing's IK also puts the wrist back: off, to see the projection alone)
+    opts = {"projection": False, "body_collision": False, "smoothing_sigma": 0, "stage1_steps": 10}
     bare = pipe.generate(env, request(options=opts)).motions[0]
     proj = pipe.generate(env, request(options={**opts, "projection": True})).motions[0]
     assert _wrist_error(proj).mean() * 3 < _wrist_error(bare).mean()
+
+
+def test_the_smoothing_lowers_jitter_and_keeps_the_hand_on_its_goal(pipe, env):
+    opts = {"stage1_steps": 10}
+    raw = pipe.generate(env, request(options={**opts, "smoothing_sigma": 0})).motions[0]
+    smooth = pipe.generate(env, request(options=opts)).motions[0]
+    assert mean_acceleration(smooth["positions"]) < 0.8 * mean_acceleration(raw["positions"])
+    assert _wrist_error(smooth).mean() < 0.01
+    assert smooth["metrics"]["dist_to_goal_m"][0] <= 0.10
 
 
 def test_the_first_frame_is_the_start_pose(pipe, env):
