@@ -7,7 +7,8 @@ and a standing spot on free floor within arm's reach; a start on free floor 1-4 
 (a clear column of body radius), facing any direction. Free space is judged by the exact signed
 distance (`models.skinned_metrics.exact_sdf`), not by the planner the episodes test. Plus
 infeasible episodes that must be refused with their code: a goal inside an obstacle, one above
-reach, a start inside furniture and a goal too far for the duration.
+reach, a start inside furniture, a goal too far for the duration and one enclosed (free space
+inside the closed fridge, which no ray out of it escapes).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ START_DISTANCE_M = (1.0, 4.0)
 GOAL_CLEARANCE_M = 0.04
 BODY_RADIUS_M = 0.25
 STAND_REACH_M = 0.55  # a standing spot this close (horizontally) to the goal
+ABOVE_REACH_M = 2.40  # an "above reach" goal at least this high (a 1.70 m body reaches 2.2)
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,7 @@ MESHES = (
             "polyhaven_wooden_bookshelf_worn/wooden_bookshelf_worn.bin",
         ),
         episodes=10,
+        infeasible=("above_reach",),
     ),
     RealMesh(
         "wooden_table",
@@ -65,12 +68,13 @@ MESHES = (
             "polyhaven_wooden_table_02/wooden_table_02.bin",
         ),
         episodes=10,
+        infeasible=("too_far",),
     ),
     RealMesh(
         "habitat_fridge",
         ("habitat_fridge/fridge_assembled_closed_yup.glb",),
         episodes=10,
-        infeasible=("inside_obstacle",),
+        infeasible=("enclosed",),  # its walls are too thin for a point "well inside" them
     ),
     RealMesh(
         "painted_cabinet",
@@ -96,6 +100,7 @@ INFEASIBLE = {
     "above_reach": "too_high",
     "start_inside": "inside_obstacle",
     "too_far": "too_far",
+    "enclosed": "enclosed",
 }
 
 
@@ -317,9 +322,19 @@ def infeasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode
                             0.0,
                             g.round(4).tolist(),
                         )
+            elif kind == "enclosed":
+                q = rng.uniform(lo, hi, (400, 3))
+                q = q[_free(env, q) >= 0.08]
+                q = q[~_open(scene, q)] if len(q) else q
+                if len(q):
+                    s = _start_for(env, q[0], floor, rng)
+                    if s is not None:
+                        ep = Episode(
+                            mesh.name, 100 + len(out), kind, s[0], s[1], q[0].round(4).tolist()
+                        )
             elif kind == "above_reach":
                 x, z = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[2] + hi[2])
-                g = np.array([x, hi[1] + 0.08, z])
+                g = np.array([x, max(hi[1] + 0.08, floor + ABOVE_REACH_M), z])
                 s = _start_for(env, g, floor, rng)
                 if s is not None:
                     ep = Episode(mesh.name, 100 + len(out), kind, s[0], s[1], g.round(4).tolist())
