@@ -137,11 +137,12 @@ class Options(BaseModel):
         "below it, and a foot on it in every frame (models/stage2/grounding.py).",
     )
     smoothing_sigma: float = Field(
-        3.0,
+        0.0,
         ge=0.0,
         le=10.0,
         description="Temporal low-pass (frames) of the body's joint rotations after Stage 2, "
-        "key joints kept by IK (models/stage2/smoothing.py); 0: off.",
+        "key joints kept by IK (models/stage2/smoothing.py); 0: off. 3 halves the joint "
+        "acceleration but undoes part of the body-collision push in cluttered rooms.",
     )
     polish: bool = Field(
         False,

@@ -108,7 +108,7 @@ def test_the_key_joint_projection_is_what_makes_stage2_track(pipe, env):
 def test_the_smoothing_lowers_jitter_and_keeps_the_hand_on_its_goal(pipe, env):
     opts = {"stage1_steps": 10}
     raw = pipe.generate(env, request(options={**opts, "smoothing_sigma": 0})).motions[0]
-    smooth = pipe.generate(env, request(options=opts)).motions[0]
+    smooth = pipe.generate(env, request(options={**opts, "smoothing_sigma": 3})).motions[0]
     assert mean_acceleration(smooth["positions"]) < 0.8 * mean_acceleration(raw["positions"])
     assert _wrist_error(smooth).mean() < 0.01
     assert smooth["metrics"]["dist_to_goal_m"][0] <= 0.10
