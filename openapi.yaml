@@ -1467,10 +1467,10 @@ components:
           maximum: 10.0
           minimum: 0.0
           title: Smoothing Sigma
-          description: 'Temporal low-pass (frames) of the body''s joint rotations after Stage 2, key joints
-            kept by IK (models/stage2/smoothing.py); 0: off. 3 halves the joint acceleration but undoes
-            part of the body-collision push in cluttered rooms.'
-          default: 0.0
+          description: 'Temporal low-pass (frames) of the body''s joint rotations on Stage 2''s last step,
+            before the final body-collision push, key joints kept by IK (models/stage2/smoothing.py);
+            0: off.'
+          default: 3.0
         polish:
           type: boolean
           title: Polish

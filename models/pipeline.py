@@ -50,7 +50,6 @@ from models.stage2.collision import BodyCollision
 from models.stage2.grounding import foot_vertex_ids, ground_feet
 from models.stage2.projection import FLOOR_CLEARANCE_M, ProjectionConfig
 from models.stage2.sampler import Stage2Sampler
-from models.stage2.smoothing import smooth_motion
 from models.startpose import START_POSE_PATH, load_start_pose
 from models.tasks import ALL_KEY_JOINTS, GOAL_JOINT, TASK_KEY_JOINTS
 
@@ -380,11 +379,11 @@ class Pipeline:
             else None,
             start=(prep.start_rot6d, prep.start_root),
             progress=report("stage2"),
+            smoothing=opt.smoothing_sigma,
         )
         rot6d, root = res2.rot6d, res2.root
         if opt.polish:
             rot6d, root = polish(rot6d, root, off_t, kf, joints)
-        rot6d = smooth_motion(rot6d, root, off_t, kf[..., :3], joints, opt.smoothing_sigma)
         if opt.grounding:
             rot6d = ground_feet(self.body, rot6d, root, off_t)
         t_s2 = time.perf_counter() - t0

@@ -137,12 +137,12 @@ class Options(BaseModel):
         "below it, and a foot on it in every frame (models/stage2/grounding.py).",
     )
     smoothing_sigma: float = Field(
-        0.0,
+        3.0,
         ge=0.0,
         le=10.0,
-        description="Temporal low-pass (frames) of the body's joint rotations after Stage 2, "
-        "key joints kept by IK (models/stage2/smoothing.py); 0: off. 3 halves the joint "
-        "acceleration but undoes part of the body-collision push in cluttered rooms.",
+        description="Temporal low-pass (frames) of the body's joint rotations on Stage 2's "
+        "last step, before the final body-collision push, key joints kept by IK "
+        "(models/stage2/smoothing.py); 0: off.",
     )
     polish: bool = Field(
         False,

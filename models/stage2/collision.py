@@ -41,9 +41,12 @@ class CollisionConfig:
     # frames with a sample within margin + this are optimized: the 128 samples are ~12 cm
     # apart (1.8 m^2 of skin / 128), so a frame clear by less than that may still collide
     near_m: float = 0.1
-    w_track: float = 1.0
+    # 3: with the stronger smoothness term the wrist drifted up to 4 cm off its key joint at 1
+    w_track: float = 3.0
     w_prox: float = 1.0
-    w_smooth: float = 1.0
+    # 300: at 1 the push on the last step added jitter where it switches on (a bookshelf reach:
+    # joint acceleration 61 m/s^2, 27 at 300, penetration the same)
+    w_smooth: float = 300.0
     points: int = 128  # surface samples used
     # on the last step: ~6 cm apart (1.8 m^2 / 512), so that a forearm or shin cannot cross
     # a 10 cm slab between two samples unseen

@@ -11,7 +11,8 @@ with `projection` set FK of x_0 is pulled onto the other key joints before each 
 step (`models/stage2/projection.py`), so that the output tracks Stage 1 and the denoiser's
 remaining steps smooth the correction; with `collision` set the last steps also push the
 skinned body out of the scene (`models/stage2/collision.py`): before the projection, and on
-the very last step after it.
+the very last step after it and after the temporal low-pass (`smoothing`,
+`models/stage2/smoothing.py`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from models.stage1.keyjoints import features_from_motion
 from models.stage2.collision import BodyCollision
 from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, split_motion
 from models.stage2.projection import ProjectionConfig, project
+from models.stage2.smoothing import smooth_motion
 from models.tasks import ALL_KEY_JOINTS
 
 Progress = Callable[[int, int], None]
@@ -68,6 +70,7 @@ class Stage2Sampler:
         collision: BodyCollision | None = None,
         start: tuple[torch.Tensor, torch.Tensor] | None = None,
         progress: Progress | None = None,
+        smoothing: float = 0.0,
     ) -> Stage2Result:
         """key_feats (S, N, 5, 9) in ALL_KEY_JOINTS order + joint_mask (5,) for the
         conditioned model; None for the base alone (then `objective` guides it). `start`:
@@ -133,6 +136,7 @@ class Stage2Sampler:
                     projection if proj else None,
                     collision if push else None,
                     final=i == n_t - 1,
+                    smoothing=smoothing,
                 )
             if start_x is not None:  # last, so that frame 0 is exactly the start pose
                 x0 = x0.clone()
@@ -155,6 +159,7 @@ class Stage2Sampler:
         projection: ProjectionConfig | None,
         collision: BodyCollision | None,
         final: bool = False,
+        smoothing: float = 0.0,
     ) -> torch.Tensor:
         """The body pushed out of the scene, then the key-joint projection, on x_0. On the
         last step (its x_0 is the output) the order flips: the projection's foot lock and IK
@@ -169,6 +174,8 @@ class Stage2Sampler:
             r = collision.push(r, root, offsets, targets, names)
         if projection is not None:
             r = project(r, root, offsets, targets, names, contacts, projection, final)
+        if final and smoothing > 0 and targets is not None:
+            r = smooth_motion(r, root, offsets, targets, names, smoothing)
         if collision is not None and final:
             r = collision.push(r, root, offsets, targets, names, final=True)
         motion = motion.clone()

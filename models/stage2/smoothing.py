@@ -1,13 +1,15 @@
-"""Temporal low-pass of a sampled motion, key joints kept (after Stage 2, before grounding).
+"""Temporal low-pass of a sampled motion, key joints kept (on Stage 2's last step).
 
 Stage 2's output jitters from frame to frame (joint acceleration 30-40 m/s^2 on the real-scene
 reach set against 4-5 for captured motion): the free arm, the spine and the legs that the key
-joints do not pin. `smooth_motion` low-passes every joint's local rotation in time (a Gaussian
-on the 6D features, `sigma` frames, re-orthonormalized), keeps frame 0 (the start pose)
-exact, and puts the key joints other than the pelvis (whose root channels are not filtered)
-back on Stage 1's trajectory by damped least-squares IK (`models/ik.py`): the filter must not
-pull the hand off its goal. The feet are put back on the floor afterwards
-(`models/stage2/grounding.py`).
+joints do not pin, and the per-frame corrections (projection IK). `smooth_motion`
+low-passes every joint's local rotation in time (a Gaussian on the 6D features, `sigma`
+frames, re-orthonormalized), keeps frame 0 (the start pose) exact, and puts the key joints
+other than the pelvis (whose root channels are not filtered) back on Stage 1's trajectory by
+damped least-squares IK (`models/ik.py`): the filter must not pull the hand off its goal.
+`Stage2Sampler` runs it on the last x_0 after the key-joint projection and before the final
+body-collision push, which has the last word on penetration (run after the push, the filter
+undid part of it: real-scene success 0.84 -> 0.77).
 """
 
 from __future__ import annotations

@@ -97,7 +97,9 @@ def test_the_collision_push_moves_the_body_out_of_a_box_and_keeps_the_wrist():
         Frame((0.0, 0.0, 0.0), 0.0),
         body,
         body.sample_surface_points(1024, seed=3),
-        CollisionConfig(iters=30, lr=0.05),
+        # the push alone, with the tracking weight it had before its smoothness term was
+        # raised (the default 3 holds the wrist against that term, and resists the push more)
+        CollisionConfig(iters=30, lr=0.05, w_track=1.0),
     )
     targets = pos[:, :, [0, WRIST]]
     before = coll.penalty(rot6d, root, off)
