@@ -169,10 +169,11 @@ def _open(scene: Scene, pts: np.ndarray) -> np.ndarray:
     return ~hit.all(1)
 
 
-def _top_goals(env: SceneEnvironment, scene: Scene, n: int, rng: np.random.Generator) -> np.ndarray:
+def _top_goals(env: SceneEnvironment, n: int, rng: np.random.Generator) -> np.ndarray:
     """Up to n goals 5-10 cm above horizontal tops under random vertical rays (K, 3), each
     cast straight down from the height cap in open free space (`_open`; in a room, free space)
     onto the first surface under it."""
+    scene = env.scene
     lo, hi = np.asarray(scene.meta["bounds"])
     floor = scene.floor.y
     origins = np.stack(
@@ -197,10 +198,9 @@ def _top_goals(env: SceneEnvironment, scene: Scene, n: int, rng: np.random.Gener
     return np.array(out).reshape(-1, 3)
 
 
-def _front_goals(
-    env: SceneEnvironment, scene: Scene, n: int, rng: np.random.Generator
-) -> np.ndarray:
+def _front_goals(env: SceneEnvironment, n: int, rng: np.random.Generator) -> np.ndarray:
     """Up to n goals 5-10 cm in front of vertical faces hit by horizontal rays (K, 3)."""
+    scene = env.scene
     lo, hi = np.asarray(scene.meta["bounds"])
     c = 0.5 * (lo + hi)
     a = rng.uniform(0, 2 * np.pi, n)
@@ -261,7 +261,7 @@ def feasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode]:
                 want = mesh.episodes - len(out)
             if want <= 0:
                 continue
-            cands = (_top_goals if kind == "top" else _front_goals)(env, scene, 200, rng)
+            cands = (_top_goals if kind == "top" else _front_goals)(env, 200, rng)
             for goal in _usable(env, cands, floor)[: 4 * want]:
                 if want <= 0:
                     break
@@ -311,7 +311,7 @@ def infeasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode
                             mesh.name, 100 + len(out), kind, s[0], s[1], p.round(4).tolist()
                         )
                 else:
-                    tops = _usable(env, _top_goals(env, scene, 50, rng), floor)
+                    tops = _usable(env, _top_goals(env, 50, rng), floor)
                     g = tops[0] if len(tops) else None
                     if g is not None:
                         ep = Episode(
@@ -339,7 +339,7 @@ def infeasible_episodes(mesh: RealMesh, scene: Scene, seed: int) -> list[Episode
                 if s is not None:
                     ep = Episode(mesh.name, 100 + len(out), kind, s[0], s[1], g.round(4).tolist())
             elif kind == "too_far":
-                tops = _usable(env, _top_goals(env, scene, 50, rng), floor)
+                tops = _usable(env, _top_goals(env, 50, rng), floor)
                 if len(tops) == 0:
                     continue
                 g = tops[0]

@@ -74,10 +74,11 @@ def test_episodes(
 ) -> dict[str, Episodes]:
     """Clutter episodes on the test windows (`grounded`: only those whose actor stands on the
     floor, `models.data.support`)."""
-    w = {"grounded": grounded}
     return {
-        "seen": build_episodes(data, body, "test", task, TRAIN_TYPES, 1, False, 1, cache_dir, **w),
-        "novel": build_episodes(data, body, "test", task, NOVEL_TYPES, 1, False, 2, cache_dir, **w),
+        name: build_episodes(
+            data, body, "test", task, types, 1, False, seed, cache_dir, grounded=grounded
+        )
+        for name, types, seed in (("seen", TRAIN_TYPES, 1), ("novel", NOVEL_TYPES, 2))
     }
 
 

@@ -52,6 +52,16 @@ async def _motion_bytes(ctx: ServiceContext, rec: dict, sample: int) -> bytes:
     return decode_motion_bytes(cast(bytes, blob))  # no decode_responses: bytes
 
 
+def _attachment(data: str | bytes, media_type: str, rec: dict, sample: int, ext: str) -> Response:
+    """A download named after the job and sample."""
+    name = f"{rec['id']}-{sample}.{ext}"
+    return Response(
+        data,
+        media_type=media_type,
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
+
+
 def _writer(module: str, name: str, what: str):
     try:
         return getattr(importlib.import_module(module), name)
@@ -95,11 +105,7 @@ async def motion_bvh(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
     body = await _motion_bytes(ctx, rec, sample)
     to_bvh = _writer("models.export", "motion_to_bvh", "BVH")
     text = await anyio.to_thread.run_sync(lambda: to_bvh(json.loads(body)))
-    return Response(
-        text,
-        media_type="text/plain; charset=utf-8",
-        headers={"Content-Disposition": f'attachment; filename="{rec["id"]}-{sample}.bvh"'},
-    )
+    return _attachment(text, "text/plain; charset=utf-8", rec, sample, "bvh")
 
 
 @router.get(
@@ -136,11 +142,7 @@ async def motion_glb(
     data = await anyio.to_thread.run_sync(
         lambda: to_glb(json.loads(body), scene=scene, include_scene=include_scene, markers=markers)
     )
-    return Response(
-        data,
-        media_type="model/gltf-binary",
-        headers={"Content-Disposition": f'attachment; filename="{rec["id"]}-{sample}.glb"'},
-    )
+    return _attachment(data, "model/gltf-binary", rec, sample, "glb")
 
 
 @router.get(
@@ -166,8 +168,4 @@ async def motion_npz(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
     body = await _motion_bytes(ctx, rec, sample)
     to_npz = _writer("models.amass", "motion_to_npz", "npz")
     data = await anyio.to_thread.run_sync(lambda: to_npz(json.loads(body)))
-    return Response(
-        data,
-        media_type="application/octet-stream",
-        headers={"Content-Disposition": f'attachment; filename="{rec["id"]}-{sample}.npz"'},
-    )
+    return _attachment(data, "application/octet-stream", rec, sample, "npz")
