@@ -7,6 +7,9 @@ from models.ik import chain, solve_ik
 from models.kinematics import fk
 from models.settings import get_settings
 from models.skeleton import JOINT_INDEX, PARENTS
+from tests.data import needs_body
+
+pytestmark = needs_body
 
 WRIST = JOINT_INDEX["right_wrist"]
 

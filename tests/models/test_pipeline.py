@@ -15,6 +15,9 @@ from models.pipeline import Pipeline
 from models.request import JobCanceled, JobRequest, PipelineError
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX, PARENTS
+from tests.data import needs_body
+
+pytestmark = needs_body
 
 # a table in front of the start (top at 0.75 m), a wall to the left
 TABLE = [[0.1, 0.375, 1.05, 0.45, 0.375, 0.3, 0.0]]

@@ -8,6 +8,9 @@ import inspect
 import pytest
 
 from jobs.runtime import MotionPipeline
+from tests.data import needs_body
+
+pytestmark = needs_body
 
 
 def test_the_stubs_are_motion_pipelines():

@@ -10,6 +10,9 @@ from models.settings import get_settings
 from models.stage1.checkpoint import load_stage1, stage1_path
 from models.stage1.guidance import Goal, Objective
 from models.stage1.sampler import Stage1Sampler
+from tests.data import needs_body
+
+pytestmark = needs_body
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,9 @@ from models.stage2.grounding import (
     lock_offsets,
     planted,
 )
+from tests.data import needs_body
+
+pytestmark = needs_body
 
 
 @pytest.fixture(scope="module")

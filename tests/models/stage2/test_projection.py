@@ -12,6 +12,9 @@ from models.settings import get_settings
 from models.skeleton import FEET, JOINT_INDEX
 from models.stage2.collision import BodyCollision, CollisionConfig
 from models.stage2.projection import FLOOR_CLEARANCE_M, ProjectionConfig, foot_anchors, project
+from tests.data import needs_body
+
+pytestmark = needs_body
 
 WRIST = JOINT_INDEX["right_wrist"]
 
