@@ -865,7 +865,7 @@ components:
           type: number
           title: W Collision
           description: Weight of the collision term (eq. 3).
-          default: 20.0
+          default: 60.0
         collision:
           type: boolean
           title: Collision
@@ -875,7 +875,7 @@ components:
           type: number
           title: Margin M
           description: Penetration margin m of the collision term.
-          default: 0.01
+          default: 0.03
         box_grid:
           type: integer
           title: Box Grid
@@ -956,6 +956,36 @@ components:
           title: Ground Rise M
           description: How far the pelvis may rise above its standing height (rising on the toes).
           default: 0.06
+        w_reach:
+          type: number
+          title: W Reach
+          description: 'Weight of the reach term: each guided wrist within `reach_horizontal_m` of the
+            pelvis horizontally (the body walks up to a goal instead of leaving it to an arm that cannot
+            get there).'
+          default: 50.0
+        reach_horizontal_m:
+          type: number
+          maximum: 1.2
+          minimum: 0.3
+          title: Reach Horizontal M
+          description: Horizontal wrist-pelvis distance the reach term allows, for a 1.70 m body (scaled
+            by height).
+          default: 0.65
+        snap_frames:
+          type: integer
+          maximum: 120.0
+          minimum: 0.0
+          title: Snap Frames
+          description: 'Stage 1 frames over which a goal joint''s remaining miss is faded onto its goal
+            after sampling (0: off).'
+          default: 20
+        snap_max_m:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Snap Max M
+          description: Largest miss the snap carries onto the goal (m).
+          default: 0.25
         collision_frame_stride:
           type: integer
           minimum: 1.0

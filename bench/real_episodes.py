@@ -3,12 +3,12 @@
 Per mesh, feasible episodes: a goal on a horizontal top (a hand 5-10 cm above it, found by a
 ray cast straight down) or on a vertical front (5-10 cm in front of it, a horizontal ray cast at
 the mesh), 0.45-1.85 m above the floor, with at least `GOAL_CLEARANCE_M` of free space around it
-and a standing spot on free floor within arm's reach; a start on free floor 1-4 m from the goal
-(a clear column of body radius), facing any direction. Free space is judged by the exact signed
-distance (`models.skinned_metrics.exact_sdf`), not by the planner the episodes test. Plus
-infeasible episodes that must be refused with their code: a goal inside an obstacle, one above
-reach, a start inside furniture, a goal too far for the duration and one enclosed (free space
-inside the closed fridge, which no ray out of it escapes).
+and a standing spot on free floor within arm's reach that sees the goal; a start on free floor
+1-4 m from the goal (a clear column of body radius), facing any direction. Free space is judged
+by the exact signed distance (`models.skinned_metrics.exact_sdf`), not by the planner the
+episodes test. Plus infeasible episodes that must be refused with their code: a goal inside an
+obstacle, one above reach, a start inside furniture, a goal too far for the duration and one
+enclosed (free space inside the closed fridge, which no ray out of it escapes).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ START_DISTANCE_M = (1.0, 4.0)
 GOAL_CLEARANCE_M = 0.04
 BODY_RADIUS_M = 0.25
 STAND_REACH_M = 0.55  # a standing spot this close (horizontally) to the goal
+SIGHT_STOP_M = 0.03  # the sight line from a standing shoulder ends this short of the goal
 ABOVE_REACH_M = 2.40  # an "above reach" goal at least this high (a 1.70 m body reaches 2.2)
 
 
@@ -155,7 +156,21 @@ def _ring(
 def _standing_spot(
     env: SceneEnvironment, goal: np.ndarray, floor: float, rng: np.random.Generator
 ) -> bool:
-    return bool(_columns_free(env, _ring(goal, (0.25, STAND_REACH_M), 40, rng), floor, 0.18).any())
+    """A clear standing column within `STAND_REACH_M` of the goal from whose shoulder the goal
+    is in sight (the exact SDF positive along the segment up to `SIGHT_STOP_M` before it): a
+    goal on a backsplash behind a wall, with the only floor near it on the wall's far side, is
+    no reach."""
+    spots = _ring(goal, (0.25, STAND_REACH_M), 40, rng)
+    spots = spots[_columns_free(env, spots, floor, 0.18)]
+    if len(spots) == 0:
+        return False
+    shoulder_y = float(np.clip(goal[1] + 0.3, floor + 0.9, floor + 1.4))
+    a = np.stack([spots[:, 0], np.full(len(spots), shoulder_y), spots[:, 1]], -1)
+    u = goal - a
+    t = np.linspace(0.0, 1.0, 12)[None, :, None]
+    stop = 1.0 - SIGHT_STOP_M / np.linalg.norm(u, axis=1)[:, None, None]
+    seg = a[:, None] + t * stop * u[:, None]
+    return bool((_free(env, seg).reshape(len(spots), -1) > 0.0).all(1).any())
 
 
 def _open(scene: Scene, pts: np.ndarray) -> np.ndarray:

@@ -318,6 +318,8 @@ class Pipeline:
             goals,
             *self._ground_bound(joints, prep, guidance),
             pelvis_min_y=float(prep.start_root[1]) - guidance.ground_drop_m,
+            reach_joints=tuple(sorted({g.joint for g in goals if "wrist" in joints[g.joint]})),
+            reach_m=guidance.reach_horizontal_m * req.body.height_m / 1.70,
         )
         hint = None
         gj = GOAL_JOINT.get(req.task)

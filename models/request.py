@@ -25,9 +25,9 @@ class GuidanceConfig(BaseModel):
 
     w_start: float = Field(1.0, description="Weight of the start term (eq. 1).")
     w_goal: float = Field(4.0, description="Weight of the goal term (eq. 2).")
-    w_collision: float = Field(20.0, description="Weight of the collision term (eq. 3).")
+    w_collision: float = Field(60.0, description="Weight of the collision term (eq. 3).")
     collision: bool = Field(True, description="Use the collision term at all.")
-    margin_m: float = Field(0.01, description="Penetration margin m of the collision term.")
+    margin_m: float = Field(0.03, description="Penetration margin m of the collision term.")
     box_grid: int = Field(3, description="Points per box axis (3 -> 27 points per box).")
     scale: float = Field(0.5, description="Step size of the x_0 correction (normalized units).")
     max_step: float = Field(0.5, description="Clip on the x_0 correction's per-entry size.")
@@ -72,6 +72,29 @@ class GuidanceConfig(BaseModel):
         ge=0.0,
         le=0.5,
         description="How far the pelvis may rise above its standing height (rising on the toes).",
+    )
+    w_reach: float = Field(
+        50.0,
+        description="Weight of the reach term: each guided wrist within `reach_horizontal_m` "
+        "of the pelvis horizontally (the body walks up to a goal instead of leaving it to "
+        "an arm that cannot get there).",
+    )
+    reach_horizontal_m: float = Field(
+        0.65,
+        ge=0.3,
+        le=1.2,
+        description="Horizontal wrist-pelvis distance the reach term allows, for a 1.70 m "
+        "body (scaled by height).",
+    )
+    snap_frames: int = Field(
+        20,
+        ge=0,
+        le=120,
+        description="Stage 1 frames over which a goal joint's remaining miss is faded onto "
+        "its goal after sampling (0: off).",
+    )
+    snap_max_m: float = Field(
+        0.25, ge=0.0, le=1.0, description="Largest miss the snap carries onto the goal (m)."
     )
     collision_frame_stride: int = Field(
         2, ge=1, description="Guide the collision term on every k-th frame."

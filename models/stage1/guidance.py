@@ -5,6 +5,7 @@ estimate's key-joint features (B, N, K, 9) in the canonical frame.
   L_goal  = sum_g || p_{j_g}(f_g) - g ||^2                        (eq. 2: any joint, any frame)
   L_coll  = mean_f sum_{b, p} relu(m - SDF(T(box_{f,b}(p))))^2    (eq. 3, smoothed)
   L_grnd  = sum_f relu(y_pelvis(f) - y_max)^2 + relu(y_min - y_pelvis(f))^2  (ours)
+  L_rch   = sum_f relu(||xz_wrist(f) - xz_pelvis(f)|| - r)^2                 (ours)
 
 The paper's collision term counts points inside obstacles with an indicator, which has no
 gradient; here each point sampled in the two body boxes (predicted by the box MLP from the key
@@ -13,7 +14,10 @@ boxes are clear. SDF is the scene's (world), T maps canonical points to the worl
 grounding term keeps the pelvis key joint at most `ground_rise_m` above its standing height at
 the start (y_max): the body stands on the floor of the canonical frame and reaches a high goal
 with its arm, not by rising into the air; and at least y_min (`ground_drop_m` below standing):
-a crouch, not a kneel on the way to the goal.
+a crouch, not a kneel on the way to the goal. The reach term keeps each guided wrist within r
+horizontally of the pelvis (`reach_horizontal_m`, scaled by body height; captured motion: 99 %
+of frames within 0.65 m for a 1.70 m body): without it the goal term pulls the wrist alone
+and a pelvis left 0.9 m away leaves Stage 2 a key joint no arm can reach (10-14 cm misses).
 Every weight and schedule is in `GuidanceConfig`.
 """
 
@@ -54,6 +58,8 @@ class Objective:
     pelvis: int | None = None  # index of the pelvis among the key joints, if it is one
     pelvis_max_y: float | None = None  # canonical; None: no grounding term
     pelvis_min_y: float = -1e9  # canonical
+    reach_joints: tuple[int, ...] = ()  # key joints (wrists) held within reach of the pelvis
+    reach_m: float = 0.0  # horizontal reach r (m) of this body
     unit: torch.Tensor = field(init=False)
 
     def __post_init__(self) -> None:
@@ -76,7 +82,7 @@ class Objective:
         """Per-sample losses (B,) for features (B, N, K, 9)."""
         b = feats.shape[0]
         zero = feats.new_zeros(b)
-        out = {"start": zero, "goal": zero, "collision": zero, "ground": zero}
+        out = {"start": zero, "goal": zero, "collision": zero, "ground": zero, "reach": zero}
         if self.start is not None:
             out["start"] = (feats[:, 0] - self.start).square().sum((-1, -2))
         if self.goals:
@@ -93,6 +99,11 @@ class Objective:
             y = feats[:, :, self.pelvis, 1]
             rise, drop = y - self.pelvis_max_y, self.pelvis_min_y - y
             out["ground"] = (rise.clamp_min(0).square() + drop.clamp_min(0).square()).sum(-1)
+        if self.pelvis is not None and self.reach_joints and self.reach_m > 0:
+            xz = feats[..., [0, 2]]
+            hub = xz[:, :, self.pelvis : self.pelvis + 1]
+            gap = (xz[:, :, list(self.reach_joints)] - hub).norm(dim=-1)
+            out["reach"] = (gap - self.reach_m).clamp_min(0).square().sum((1, 2))
         return out
 
     @property
@@ -116,6 +127,7 @@ class Objective:
             + c.w_goal * ls["goal"]
             + c.w_collision * ls["collision"]
             + c.w_ground * ls["ground"]
+            + c.w_reach * ls["reach"]
         )
 
     @torch.no_grad()

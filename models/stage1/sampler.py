@@ -12,7 +12,11 @@ Per step t (paper Alg. 1 with x_0 parameterization):
 After the last step, x_0 is low-passed in time (`smooth_sigma`: the trained denoiser's x_0
 is jittery at the frame level) and `refine_steps` gradient steps on x_0 itself (no network)
 with an acceleration penalty keep the goal and clear the boxes. The N samples of a request are one
-batch; `best` is the one with the smallest goal error + w * max box penetration.
+batch; `best` is the one with the smallest goal error + w * max box penetration. Last, each
+goal's joint is carried onto its goal (`snap`): the offset left at the goal frame, faded in
+over the `snap_frames` before it (and out after an intermediate goal) with a raised cosine,
+when it is at most `snap_max_m`: guidance leaves the wrist 3-15 cm short where the boxes touch
+the furniture, and Stage 2 reaches for the key joint it is given.
 """
 
 from __future__ import annotations
@@ -122,9 +126,10 @@ class Stage1Sampler:
                 progress(i + 1, len(timesteps))
         feats = smooth(m.denormalize(x0), cfg.smooth_sigma, objective.start is not None)
         feats = objective.clamp_ground(self.refine(objective, feats, mask))
-        report = objective.report(feats)
+        report = objective.report(feats)  # ranks how the draws got there, before the snap
         score = report["goal_error_m"] + cfg.rank_w_penetration * report["max_penetration_m"]
         order = torch.argsort(score).tolist()
+        feats = snap(feats, objective, cfg.snap_frames, cfg.snap_max_m)
         return Stage1Result(feats.detach(), order[0], report, order)
 
     def refine(self, objective: Objective, feats: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -152,6 +157,25 @@ class Stage1Sampler:
         with torch.no_grad():
             pos = base[..., :3] + torch.where(fixed, 0.0, delta)
             return torch.cat([pos, base[..., 3:]], -1)
+
+
+def snap(feats: torch.Tensor, objective: Objective, frames: int, max_m: float) -> torch.Tensor:
+    """Each goal's joint carried onto its goal (positions only): the offset at the goal frame
+    f, weighted by a raised cosine from f - `frames` up to f (and down to f + `frames` after
+    an intermediate goal); frame 0 never moves; a draw farther than `max_m` keeps its miss."""
+    if frames <= 0 or not objective.goals:
+        return feats
+    out = feats.clone()
+    n = feats.shape[1]
+    t = torch.arange(n, dtype=feats.dtype)
+    for g in objective.goals:
+        off = feats.new_tensor(g.position) - feats[:, g.frame, g.joint, :3]  # (S, 3)
+        off = off * (off.norm(dim=-1, keepdim=True) <= max_m)
+        u = ((t - g.frame).abs() / frames).clamp(max=1.0)
+        w = 0.5 * (1 + torch.cos(torch.pi * u))
+        w[0] = 0.0
+        out[:, :, g.joint, :3] += w[None, :, None] * off[:, None, :]
+    return out
 
 
 def smooth(feats: torch.Tensor, sigma: float, keep_start: bool) -> torch.Tensor:

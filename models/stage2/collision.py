@@ -15,7 +15,15 @@ zero); the other frames get their tracking from the key-joint projection. On the
 denoising step (its x_0 is the output) the push runs after the projection, with more Adam
 steps and denser samples (`final_iters`, `final_points`): the projection's foot lock and IK
 could otherwise put a limb back into the scene. D^2 is the second difference over frames of
-the change (zero on the frames not optimized). The root rotation and translation stay.
+the change (zero on the frames not optimized). The root rotation stays; on the last step the
+root's horizontal translation may move too (`root_lr`): a torso or a hip inside a counter or a
+shelf cannot leave it by bending alone when Stage 1 put the pelvis there, so the body steps
+back, with the terms
+
+    + w_root * mean || dr ||^2 / (10 cm)^2 + w_smooth * sum_f || D^2_f dr ||^2 / (10 cm)^2 / #frames
+
+on the root's change dr (x, z only: no levitation), and the pelvis key joint tracked at
+`root_track` x w_track only, the hands at full weight (they stay on their goals by bending).
 """
 
 from __future__ import annotations
@@ -34,7 +42,8 @@ from models.skeleton import JOINT_INDEX
 @dataclass(frozen=True)
 class CollisionConfig:
     iters: int = 6  # Adam steps per guided denoising step
-    final_iters: int = 12  # on the last one (its x_0 is the output)
+    # on the last one (its x_0 is the output); 24: at 12 a hip stayed 7 cm in a sofa's seat
+    final_iters: int = 24
     last_steps: int = 4  # guide the last k denoising steps
     lr: float = 0.02  # in 6D units
     margin_m: float = 0.02
@@ -52,6 +61,10 @@ class CollisionConfig:
     # a 10 cm slab between two samples unseen
     final_points: int = 512
     floor_band_m: float = 0.03
+    # last step: Adam step (m) of the root's horizontal move; 0 keeps the root where it is
+    root_lr: float = 0.01
+    w_root: float = 1.0
+    root_track: float = 0.05  # the pelvis key joint's tracking weight, relative to w_track
     # a sample whose SDF is its height above the floor (to this) is nearest to the floor
     floor_tol_m: float = 0.01
 
@@ -127,37 +140,60 @@ class BodyCollision:
         targets: torch.Tensor,
         target_names: tuple[str, ...],
         final: bool = False,
-    ) -> torch.Tensor:
-        """rot6d (S, N, 22, 6) -> rot6d with the body moved out of the scene (`final`: the
-        last denoising step, `final_iters` Adam steps)."""
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """rot6d (S, N, 22, 6), root (S, N, 3) -> both with the body moved out of the scene
+        (`final`: the last denoising step, `final_iters` Adam steps, the root may move)."""
         c = self.config
         frames = self.near_frames(rot6d, root, offsets, final)
         if len(frames) == 0:
-            return rot6d
+            return rot6d, root
         ids = [JOINT_INDEX[n] for n in target_names]
+        move_root = final and c.root_lr > 0
+        weight = torch.tensor(
+            [c.root_track if move_root and n == "pelvis" else 1.0 for n in target_names]
+        )
         base = rot6d[:, frames].detach()
-        sub_root, sub_targets = root[:, frames], targets[:, frames]
+        sub_root, sub_targets = root[:, frames].detach(), targets[:, frames]
         delta = torch.zeros_like(base[:, :, 1:])  # every joint but the root
         delta.requires_grad_(True)
-        opt = torch.optim.Adam([delta], lr=c.lr)
+        params = [{"params": [delta], "lr": c.lr}]
+        # x and z move, y stays; frame 0 (the start pose) stays
+        root_mask = torch.tensor([1.0, 0.0, 1.0]) * (frames != 0).float()[None, :, None]
+        droot = torch.zeros_like(sub_root, requires_grad=True)
+        if move_root:
+            params.append({"params": [droot], "lr": c.root_lr})
+        opt = torch.optim.Adam(params)
         zero = torch.zeros_like(base[:, :, :1])
+
+        def spread(x: torch.Tensor) -> torch.Tensor:  # near frames -> every frame (zeros)
+            full = x.new_zeros(x.shape[0], rot6d.shape[1], *x.shape[2:])
+            return full.index_copy(1, frames, x)
+
+        def accel(x: torch.Tensor) -> torch.Tensor:
+            full = spread(x)
+            return (full[:, 2:] - 2 * full[:, 1:-1] + full[:, :-2]).square().sum() / len(frames)
+
         with torch.enable_grad():
             for _ in range(c.final_iters if final else c.iters):
                 r = base + torch.cat([zero, delta], dim=2)
-                d, pos = self._clearance(sixd_to_matrix(r), sub_root, offsets, final)
+                rt = sub_root + droot * root_mask
+                d, pos = self._clearance(sixd_to_matrix(r), rt, offsets, final)
                 loss = self._penalty(d).sum()
                 if ids:
-                    track = (pos[:, :, ids] - sub_targets).square().sum(-1).mean((1, 2))
-                    loss = loss + c.w_track * track.sum() / 1e-4
+                    err = (pos[:, :, ids] - sub_targets).square().sum(-1) * weight
+                    loss = loss + c.w_track * err.mean((1, 2)).sum() / 1e-4
                 loss = loss + c.w_prox * delta.square().mean((1, 2, 3)).sum()
                 if c.w_smooth > 0:
-                    full = delta.new_zeros(delta.shape[0], rot6d.shape[1], *delta.shape[2:])
-                    full = full.index_copy(1, frames, delta)
-                    acc = full[:, 2:] - 2 * full[:, 1:-1] + full[:, :-2]
-                    loss = loss + c.w_smooth * acc.square().sum() / len(frames)
+                    loss = loss + c.w_smooth * accel(delta)
+                if move_root:
+                    dr = droot * root_mask / 0.1
+                    loss = loss + c.w_root * dr.square().sum(-1).mean(1).sum()
+                    loss = loss + c.w_smooth * accel(dr)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
         out = rot6d.detach().clone()
         out[:, frames] = base + torch.cat([zero, delta.detach()], dim=2)
-        return out
+        out_root = root.detach().clone()
+        out_root[:, frames] = sub_root + droot.detach() * root_mask
+        return out, out_root

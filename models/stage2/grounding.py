@@ -40,7 +40,7 @@ SIDES = ("left", "right")
 
 @dataclass(frozen=True)
 class GroundingConfig:
-    rounds: int = 4  # measure-and-solve rounds
+    rounds: int = 8  # measure-and-solve rounds (at 4 a toe stayed 2.1 cm under the floor)
     iters: int = 4  # IK iterations per round
     damping: float = 0.01  # DLS damping (m^2)
     support_m: float = 0.01  # a lowest foot vertex higher than this is off the floor

@@ -171,13 +171,14 @@ class Stage2Sampler:
         if collision is not None and targets is None:
             targets, names = r.new_zeros(*r.shape[:2], 0, 3), ()
         if collision is not None and not final:
-            r = collision.push(r, root, offsets, targets, names)
+            r, _ = collision.push(r, root, offsets, targets, names)
         if projection is not None:
             r = project(r, root, offsets, targets, names, contacts, projection, final)
         if final and smoothing > 0 and targets is not None:
             r = smooth_motion(r, root, offsets, targets, names, smoothing)
         if collision is not None and final:
-            r = collision.push(r, root, offsets, targets, names, final=True)
+            r, root = collision.push(r, root, offsets, targets, names, final=True)
         motion = motion.clone()
         motion[:, :n_frames, :ROT_CH] = r.flatten(-2)
+        motion[:, :n_frames, ROOT_SLICE] = root
         return m.normalize(motion)

@@ -60,3 +60,17 @@ def test_real_fridge_goals_are_outside_it_and_its_inside_is_refused_enclosed(tmp
     for e in eps:  # and every feasible goal has a path from its start
         start = np.array([e.start[0], scene.floor.y + 1.0, e.start[1]])
         scene.end_effector_path(start, np.array(e.goal), 60)
+
+
+def test_a_goal_behind_a_wall_from_its_only_standing_spots_has_no_standing_spot():
+    """A counter against a wall: a goal above the counter, 10 cm from the wall. Seen from the
+    room it is a reach; with the wall between it and the only floor near it, it is none."""
+    from bench.real_episodes import _standing_spot
+    from models.environment import BoxEnvironment
+
+    counter = [0.0, 0.45, -0.8, 2.0, 0.45, 0.75, 0.0]  # z in [-1.55, -0.05], 0.9 m high
+    wall = [0.0, 1.1, 0.0, 2.0, 1.1, 0.05, 0.0]  # z in [-0.05, 0.05], 2.2 m high
+    goal = np.array([0.0, 1.3, -0.15])
+    rng = np.random.default_rng(0)
+    assert _standing_spot(BoxEnvironment(np.array([counter])), goal, 0.0, rng)
+    assert not _standing_spot(BoxEnvironment(np.array([counter, wall])), goal, 0.0, rng)

@@ -129,3 +129,43 @@ def test_the_grounding_term_holds_the_pelvis_down_and_only_above_its_bound():
     assert torch.equal(clamped[0, :, 1], feats.detach()[0, :, 1])  # the wrist is untouched
     obj.pelvis_max_y = None  # no bound: no term
     assert obj.losses(feats)["ground"].item() == 0.0
+
+
+def test_the_reach_term_pulls_pelvis_and_wrist_together_only_beyond_the_reach():
+    far = BoxEnvironment(np.zeros((0, 7)), floor_y=-100.0)
+    obj = _objective(far, collision=False)
+    obj.pelvis, obj.reach_joints, obj.reach_m = 0, (1,), 0.6
+    obj.goals = []
+    feats = torch.zeros(1, 3, 2, 9, dtype=torch.float64)
+    feats[..., 3] = feats[..., 7] = 1.0
+    # the wrist 0.3, 0.6 and 0.9 m in front of the pelvis (and 1 m above it: height is free)
+    feats[0, :, 1, 2] = torch.tensor([0.3, 0.6, 0.9], dtype=torch.float64)
+    feats[0, :, 1, 1] = 1.0
+    feats.requires_grad_(True)
+    reach = obj.losses(feats)["reach"]
+    assert reach.item() == pytest.approx(0.3**2)
+    (grad,) = torch.autograd.grad(reach.sum(), feats)
+    assert grad[0, 2, 0, 2] < 0 < grad[0, 2, 1, 2]  # the pelvis forward, the wrist back
+    assert (grad[0, :2] == 0).all()
+    obj.reach_joints = ()  # no guided wrist: no term
+    assert obj.losses(feats)["reach"].item() == 0.0
+
+
+def test_the_snap_carries_a_near_miss_onto_its_goal_and_fades_in():
+    from models.stage1.sampler import snap
+
+    far = BoxEnvironment(np.zeros((0, 7)), floor_y=-100.0)
+    obj = _objective(far)
+    obj.goals = [Goal(1, 30, np.array([0.3, 1.0, 0.6]))]
+    feats = torch.zeros(2, 45, 2, 9, dtype=torch.float64)
+    feats[..., 3] = feats[..., 7] = 1.0
+    feats[0, :, 1, :3] = torch.tensor([0.3, 1.0, 0.5], dtype=torch.float64)  # 10 cm short
+    feats[1, :, 1, :3] = torch.tensor([0.3, 1.0, 0.2], dtype=torch.float64)  # 40 cm short
+    out = snap(feats, obj, frames=10, max_m=0.25)
+    assert torch.allclose(out[0, 30, 1, :3], torch.tensor([0.3, 1.0, 0.6], dtype=torch.float64))
+    assert torch.equal(out[1], feats[1])  # too far: the miss is kept, not hidden
+    assert torch.equal(out[0, :21], feats[0, :21])  # before the fade and frame 0
+    assert torch.equal(out[0, 40:], feats[0, 40:])  # faded out after it
+    lift = out[0, 20:31, 1, 2] - feats[0, 20:31, 1, 2]
+    assert (lift[1:] >= lift[:-1]).all()  # a monotone fade-in
+    assert torch.equal(out[..., 0, :], feats[..., 0, :])  # other joints untouched

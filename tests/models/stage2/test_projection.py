@@ -106,7 +106,7 @@ def test_the_collision_push_moves_the_body_out_of_a_box_and_keeps_the_wrist():
     )
     targets = pos[:, :, [0, WRIST]]
     before = coll.penalty(rot6d, root, off)
-    out = coll.push(rot6d, root, off, targets, ("pelvis", "right_wrist"))
+    out, _ = coll.push(rot6d, root, off, targets, ("pelvis", "right_wrist"))
     after = coll.penalty(out, root, off)
     assert float(before) > 0 and float(after) < 0.25 * float(before)
     p2, _ = fk(sixd_to_matrix(out), root, off)
@@ -129,10 +129,10 @@ def test_the_collision_push_leaves_frames_far_from_the_scene_untouched():
     )
     # the far frames' feet are within centimetres of the floor: standing, not near the scene
     assert coll.near_frames(rot6d, root, off).tolist() == [0, 1, 2]
-    out = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
+    out, _ = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
     assert torch.equal(out[:, 3:], rot6d[:, 3:])
     assert not torch.equal(out[:, :3], rot6d[:, :3])
-    clear = coll.push(rot6d[:, 3:], root[:, 3:], off, pos[:, 3:, [WRIST]], ("right_wrist",))
+    clear, _ = coll.push(rot6d[:, 3:], root[:, 3:], off, pos[:, 3:, [WRIST]], ("right_wrist",))
     assert torch.equal(clear, rot6d[:, 3:])  # nothing near: returned as is
 
 
@@ -153,7 +153,7 @@ def test_the_smoothness_term_spreads_the_push_over_neighbouring_frames():
             samples,
             CollisionConfig(iters=30, lr=0.05, w_smooth=w_smooth),
         )
-        out = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
+        out, _ = coll.push(rot6d, root, off, pos[:, :, [WRIST]], ("right_wrist",))
         assert float(coll.penalty(out, root, off)) < 0.5 * float(coll.penalty(rot6d, root, off))
         return (out - rot6d)[0]
 
@@ -162,3 +162,34 @@ def test_the_smoothness_term_spreads_the_push_over_neighbouring_frames():
 
     rough, smooth = change(0.0), change(10.0)
     assert jerk(smooth) < 0.5 * jerk(rough)
+
+
+def test_the_final_push_steps_the_body_back_out_of_a_slab_through_its_hips():
+    """A slab through the pelvis cannot be left by bending: on the last step the root moves
+    back horizontally (not up), frame 0 stays, and the wrist keeps its key joint."""
+    body, rot6d, root, off = _standing(8)
+    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
+    hip = pos[0, 0, 0].numpy()
+    # a slab 4 cm deep into the body's front at hip height, frames 1.. (frame 0 is the start)
+    env = BoxEnvironment(np.array([[hip[0], hip[1], hip[2] + 0.16, 0.5, 0.15, 0.1, 0.0]]))
+    samples = body.sample_surface_points(1024, seed=3)
+    targets = pos[:, :, [0, WRIST]]
+
+    def pushed(root_lr: float):
+        coll = BodyCollision(
+            env, Frame((0.0, 0.0, 0.0), 0.0), body, samples, CollisionConfig(root_lr=root_lr)
+        )
+        out, out_root = coll.push(rot6d, root, off, targets, ("pelvis", "right_wrist"), True)
+        return coll, out, out_root
+
+    coll, still, kept = pushed(0.0)
+    assert torch.equal(kept, root)
+    coll, out, moved = pushed(0.01)
+    before = float(coll.penalty(rot6d, root, off))
+    assert before > 0
+    assert float(coll.penalty(out, moved, off)) < 0.5 * float(coll.penalty(still, root, off))
+    assert torch.equal(moved[:, 0], root[:, 0])  # the start pose stays
+    assert torch.equal(moved[..., 1], root[..., 1])  # no rising: x and z only
+    assert float(moved[0, -1, 2] - root[0, -1, 2]) < -0.01  # back, away from the slab
+    p2, _ = fk(sixd_to_matrix(out), moved, off)
+    assert (p2[0, :, WRIST] - pos[0, :, WRIST]).norm(dim=-1).max() < 0.05
