@@ -474,10 +474,9 @@ paths:
       tags:
       - jobs
       summary: Tasks, their joints, and the progress stages
-      description: 'Every task a job may name, with the joints its goals may use and when they apply,
-        and
+      description: 'Every task a job may name, whether a trained model serves it, the joints its goals
 
-        the span of overall progress each sampler stage covers.'
+        may use and when they apply, and the span of overall progress each sampler stage covers.'
       operationId: list_tasks
       responses:
         '200':
@@ -2005,6 +2004,11 @@ components:
           type: string
           title: Summary
           description: What the task does, for a person.
+        available:
+          type: boolean
+          title: Available
+          description: A trained model serves it here; a job for a task that is not available is refused
+            422 `task_unavailable`.
       type: object
       required:
       - name
@@ -2013,6 +2017,7 @@ components:
       - goal_frames
       - path_joint
       - summary
+      - available
       title: TaskInfo
 tags:
 - name: scenes

@@ -1,4 +1,4 @@
-"""`goalmotion bench stage1 | stage2 | pipeline | real | service`: measured figures (`--json`)."""
+"""`goalmotion bench stage1 | stage2 | pipeline | contact | real | service`: measured figures."""
 
 from __future__ import annotations
 
@@ -110,6 +110,29 @@ def pipeline(
         episodes=episodes,
         threads=threads,
         only=only,
+        log=_log,
+    )
+    _print(res, as_json)
+
+
+@app.command("contact")
+def contact(
+    episodes: Annotated[int, typer.Option(help="Episodes (seen clutter).")] = 50,
+    threads: int = 2,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """The contact task (goals on hands and feet at intermediate frames) vs captured motion."""
+    from bench.contact import run_contact_bench
+    from models.body import load_body
+    from models.data.build import build
+
+    s = get_settings()
+    res = run_contact_bench(
+        build(s.mocap_dir, s.cache_dir),
+        load_body(s.body_dir),
+        s.cache_dir,
+        episodes=episodes,
+        threads=threads,
         log=_log,
     )
     _print(res, as_json)

@@ -34,9 +34,9 @@ def stage1(
     from models.data.build import build
     from models.stage1.train import train_stage1
 
-    if task != "reach":
+    if task not in ("reach", "contact"):
         raise typer.BadParameter(
-            "only the reach task has training episodes so far", param_hint="--task"
+            "only the reach and contact tasks have training episodes so far", param_hint="--task"
         )
     torch.set_num_threads(threads)
     s = get_settings()

@@ -202,17 +202,17 @@ class Pipeline:
                     f"{where}.position",
                 )
             goals.append((g.joint, f, pos))
-        # the suggestive path of the task's goal joint is the reachability check
+        # the suggestive path of the task's goal joint is the reachability check; a task
+        # without one (contact) checks every goal from its joint's start position
         gj = GOAL_JOINT.get(req.task)
         last = [g for g in goals if g[0] == gj]
-        if last:
-            jf = self._start_key_features(rot6d, root, offsets, (gj,))[0, 0, :3].numpy()
+        check = last[-1:] if gj is not None else goals
+        for goal in check:
+            jf = self._start_key_features(rot6d, root, offsets, (goal[0],))[0, 0, :3].numpy()
             try:
-                env.end_effector_path(
-                    frame.to_world(jf.astype(np.float64)), last[-1][2], 120, height
-                )
+                env.end_effector_path(frame.to_world(jf.astype(np.float64)), goal[2], 120, height)
             except (Unreachable, InvalidStart) as e:
-                i = next(k for k, g in enumerate(goals) if g is last[-1])
+                i = next(k for k, g in enumerate(goals) if g is goal)
                 raise PipelineError(
                     e.reason or "unreachable", f"goals[{i}]: {e.detail}", f"goals[{i}].position"
                 ) from e
@@ -264,6 +264,19 @@ class Pipeline:
             return None, None
         bound = float(prep.start_root[1]) + guidance.ground_rise_m
         return joints.index("pelvis"), bound if guidance.w_ground > 0 else None
+
+    @staticmethod
+    def _support(joints: tuple[str, ...], prep: Prepared, guidance: GuidanceConfig) -> dict:
+        """Without a pelvis key joint but with both toes (contact): the toes' indices and the
+        lower one's highest canonical y (its standing height + `ground_rise_m`)."""
+        toes = ("left_foot", "right_foot")
+        if "pelvis" in joints or not set(toes) <= set(joints) or guidance.w_ground <= 0:
+            return {}
+        standing = max(prep.sole_clearance[2:])  # FEET order: ankles, then toes
+        return {
+            "feet": tuple(joints.index(t) for t in toes),
+            "feet_max_y": standing + guidance.ground_rise_m,
+        }
 
     def _start_key_features(self, rot6d, root, offsets, joints) -> torch.Tensor:
         pos, grot = fk(sixd_to_matrix(rot6d)[None], root[None], torch.as_tensor(offsets).float())
@@ -320,6 +333,7 @@ class Pipeline:
             pelvis_min_y=float(prep.start_root[1]) - guidance.ground_drop_m,
             reach_joints=tuple(sorted({g.joint for g in goals if "wrist" in joints[g.joint]})),
             reach_m=guidance.reach_horizontal_m * req.body.height_m / 1.70,
+            **self._support(joints, prep, guidance),
         )
         hint = None
         gj = GOAL_JOINT.get(req.task)

@@ -6,6 +6,7 @@ validation and the clients (`GET /v1/tasks`). Importable without torch.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 GoalFrames = Literal["last", "first_and_last", "any"]
@@ -74,3 +75,13 @@ TASK_KEY_JOINTS: dict[str, tuple[str, ...]] = {n: t.key_joints for n, t in TASKS
 GOAL_JOINT: dict[str, str] = {n: t.path_joint for n, t in TASKS.items() if t.path_joint}
 # the union of every task's key joints: Stage 2's conditioning channels, in this order
 ALL_KEY_JOINTS: tuple[str, ...] = ("pelvis", "left_wrist", "right_wrist", "left_foot", "right_foot")
+
+
+def stage1_checkpoint(task: str, folder: Path) -> Path:
+    """Where a task's trained Stage 1 model lives (`goalmotion train stage1 --task T`)."""
+    return folder / f"stage1_{task}.pt"
+
+
+def available_tasks(folder: Path) -> set[str]:
+    """The tasks with a trained Stage 1 model in `folder` (the others are refused)."""
+    return {n for n in TASKS if stage1_checkpoint(n, folder).exists()}

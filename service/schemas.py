@@ -174,6 +174,10 @@ class TaskInfo(BaseModel):
         description="The joint whose suggestive path (A*) conditions Stage 1, if the task has one."
     )
     summary: str = Field(description="What the task does, for a person.")
+    available: bool = Field(
+        description="A trained model serves it here; a job for a task that is not available "
+        "is refused 422 `task_unavailable`."
+    )
 
 
 class TaskCatalog(BaseModel):

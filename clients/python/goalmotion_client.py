@@ -164,6 +164,7 @@ class TaskInfo:
     goal_frames: str  # when its goals apply: last | first_and_last | any
     path_joint: str | None
     summary: str
+    available: bool = True  # a trained model serves it (else jobs get `task_unavailable`)
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TaskInfo:
@@ -174,6 +175,7 @@ class TaskInfo:
             d.get("goal_frames", "last"),
             d.get("path_joint"),
             d.get("summary", ""),
+            bool(d.get("available", True)),
         )
 
 

@@ -7,11 +7,12 @@ from pathlib import Path
 from models.settings import get_settings
 from models.stage1.boxmlp import BoxMLP
 from models.stage1.model import KeyJointDenoiser, Stage1Config
+from models.tasks import stage1_checkpoint
 from models.training import load_checkpoint
 
 
 def stage1_path(task: str, folder: Path | None = None) -> Path:
-    return (folder or get_settings().checkpoint_dir) / f"stage1_{task}.pt"
+    return stage1_checkpoint(task, folder or get_settings().checkpoint_dir)
 
 
 def load_stage1(path: Path) -> tuple[KeyJointDenoiser, BoxMLP]:

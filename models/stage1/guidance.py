@@ -6,6 +6,7 @@ estimate's key-joint features (B, N, K, 9) in the canonical frame.
   L_coll  = mean_f sum_{b, p} relu(m - SDF(T(box_{f,b}(p))))^2    (eq. 3, smoothed)
   L_grnd  = sum_f relu(y_pelvis(f) - y_max)^2 + relu(y_min - y_pelvis(f))^2  (ours)
   L_rch   = sum_f relu(||xz_wrist(f) - xz_pelvis(f)|| - r)^2                 (ours)
+  L_sup   = sum_f relu(min_k y_foot_k(f) - y_foot_max)^2                    (ours, no pelvis)
 
 The paper's collision term counts points inside obstacles with an indicator, which has no
 gradient; here each point sampled in the two body boxes (predicted by the box MLP from the key
@@ -18,6 +19,10 @@ a crouch, not a kneel on the way to the goal. The reach term keeps each guided w
 horizontally of the pelvis (`reach_horizontal_m`, scaled by body height; captured motion: 99 %
 of frames within 0.65 m for a 1.70 m body): without it the goal term pulls the wrist alone
 and a pelvis left 0.9 m away leaves Stage 2 a key joint no arm can reach (10-14 cm misses).
+A task whose key joints are the hands and feet (contact) has no pelvis to hold down; its
+support term keeps the lower foot key joint within `ground_rise_m` of its standing height in
+every frame (it is part of "ground"): Stage 2 puts the root where the limbs say, and limbs
+that drift up lift the whole body off the floor.
 Every weight and schedule is in `GuidanceConfig`.
 """
 
@@ -60,6 +65,8 @@ class Objective:
     pelvis_min_y: float = -1e9  # canonical
     reach_joints: tuple[int, ...] = ()  # key joints (wrists) held within reach of the pelvis
     reach_m: float = 0.0  # horizontal reach r (m) of this body
+    feet: tuple[int, ...] = ()  # key joints (toes) of which the lower one stays down
+    feet_max_y: float | None = None  # canonical; None: no support term
     unit: torch.Tensor = field(init=False)
 
     def __post_init__(self) -> None:
@@ -99,6 +106,9 @@ class Objective:
             y = feats[:, :, self.pelvis, 1]
             rise, drop = y - self.pelvis_max_y, self.pelvis_min_y - y
             out["ground"] = (rise.clamp_min(0).square() + drop.clamp_min(0).square()).sum(-1)
+        elif self.feet and self.feet_max_y is not None:
+            low = feats[:, :, list(self.feet), 1].min(-1).values
+            out["ground"] = (low - self.feet_max_y).clamp_min(0).square().sum(-1)
         if self.pelvis is not None and self.reach_joints and self.reach_m > 0:
             xz = feats[..., [0, 2]]
             hub = xz[:, :, self.pelvis : self.pelvis + 1]

@@ -8,6 +8,11 @@ with p = 0.3, and the suggestive-path branch is switched off with p = 0.25 (so t
 weights serve the "w/o feature" ablation, and requests that switch the feature off). The path
 hint is jittered by N(0, 2 cm) per point so the model does not trust it blindly.
 Windows: grounded ones only (see TRAIN_STRIDE).
+
+A task without a path joint (contact: both wrists and both feet, DESIGN.md) trains on the
+reach task's episodes (the same windows and clutter; their features hold every key joint) with
+no path branch, and its goals are any of its joints at any frame: per sample 1-4 goals, each a
+random key joint's xyz at a random frame (the last one with p = 0.5), given with p = 0.9.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from models.tasks import ALL_KEY_JOINTS
 from models.training import CHECKPOINT_DIR, loss_png, save_checkpoint, train_loop
 
 P_START, P_GOAL, P_EXTRA, P_NO_PATH = 0.9, 0.8, 0.3, 0.25
+P_ANY_GOALS, P_LAST = 0.9, 0.5  # tasks without a path joint (contact)
 # Training windows: every 5th frame, grounded only (a foot on the floor in >= 95% of frames,
 # `models.data.support`): the playground climbs and "uneven terrain" walks stand on geometry
 # the data does not have, and a model trained on them over a flat floor learns to float.
@@ -53,6 +59,20 @@ def goal_masks(
     return mask.flatten(-2).transpose(1, 2)
 
 
+def any_goal_masks(b: int, n: int, k: int, gen: torch.Generator) -> torch.Tensor:
+    """(B, C, N) mask for a task whose goals are any joint at any frame: the start with
+    P_START, and with P_ANY_GOALS 1-4 goals (a joint's xyz at a frame, the last frame with
+    P_LAST, else uniform over 1..n-1)."""
+    mask = torch.zeros(b, n, k, 9)
+    mask[torch.rand(b, generator=gen) < P_START, 0] = 1.0
+    for i in torch.where(torch.rand(b, generator=gen) < P_ANY_GOALS)[0].tolist():
+        for _ in range(int(torch.randint(1, 5, (1,), generator=gen))):
+            last = float(torch.rand(1, generator=gen)) < P_LAST
+            f = n - 1 if last else int(torch.randint(1, n, (1,), generator=gen))
+            mask[i, f, int(torch.randint(0, k, (1,), generator=gen)), :3] = 1.0
+    return mask.flatten(-2).transpose(1, 2)
+
+
 def train_stage1(
     data: MotionData,
     body: BodyModel,
@@ -70,11 +90,12 @@ def train_stage1(
     torch.manual_seed(seed)
     cfg = Stage1Config(task=task)
     t0 = time.perf_counter()
+    path_task = task in GOAL_JOINT
     ep = build_episodes(
         data,
         body,
         "train",
-        task,
+        task if path_task else "reach",
         TRAIN_TYPES,
         draws=2,
         mirror=True,
@@ -104,10 +125,14 @@ def train_stage1(
         t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
         noise = torch.randn(x0.shape, generator=gen)
         x_t = sched.q_sample(x0, t, noise).float()
-        mask = goal_masks(batch, n, cfg.joints, GOAL_JOINT[task], gen)
-        jitter = 0.02 * torch.randn(path[idx].shape, generator=gen)
-        hint = model.hint(path[idx] + jitter, bps[idx])
-        scale = (torch.rand(batch, generator=gen) >= P_NO_PATH).float()
+        if path_task:
+            mask = goal_masks(batch, n, cfg.joints, GOAL_JOINT[task], gen)
+            jitter = 0.02 * torch.randn(path[idx].shape, generator=gen)
+            hint = model.hint(path[idx] + jitter, bps[idx])
+            scale = (torch.rand(batch, generator=gen) >= P_NO_PATH).float()
+        else:
+            mask = any_goal_masks(batch, n, len(cfg.joints), gen)
+            hint, scale = None, None
         pred = model(x_t, t, x0, mask, shape[idx], hint, scale)
         loss = (pred - x0).square().mean()
         return loss, {}
@@ -127,6 +152,8 @@ def train_stage1(
         "seed": seed,
         "loss_png": png.name,
         "windows": {"stride": stride, "grounded": grounded},
+        "episodes_of": task if path_task else "reach",
+        "path_branch": path_task,
         "parameters": sum(p.numel() for p in model.parameters()),
         "box_mlp": boxes["metrics"],
     }

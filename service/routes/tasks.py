@@ -7,15 +7,23 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from jobs.records import STAGE_SPAN
-from models.tasks import TASKS
+from models.settings import get_settings
+from models.tasks import TASKS, available_tasks
 from service.schemas import TaskCatalog, TaskInfo
 
 router = APIRouter(tags=["jobs"])
 
-CATALOG = TaskCatalog(
-    tasks=[TaskInfo.model_validate(t.as_dict()) for t in TASKS.values()],
-    stage_spans=dict(STAGE_SPAN),
-)
+
+def catalog() -> TaskCatalog:
+    """The table, each task marked available where its trained Stage 1 model is installed."""
+    ready = available_tasks(get_settings().checkpoint_dir)
+    return TaskCatalog(
+        tasks=[
+            TaskInfo.model_validate({**t.as_dict(), "available": t.name in ready})
+            for t in TASKS.values()
+        ],
+        stage_spans=dict(STAGE_SPAN),
+    )
 
 
 @router.get(
@@ -25,6 +33,6 @@ CATALOG = TaskCatalog(
     summary="Tasks, their joints, and the progress stages",
 )
 async def list_tasks() -> TaskCatalog:
-    """Every task a job may name, with the joints its goals may use and when they apply, and
-    the span of overall progress each sampler stage covers."""
-    return CATALOG
+    """Every task a job may name, whether a trained model serves it, the joints its goals
+    may use and when they apply, and the span of overall progress each sampler stage covers."""
+    return catalog()

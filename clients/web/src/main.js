@@ -70,10 +70,12 @@ async function loadTasks() {
   for (const t of catalog.tasks) {
     const opt = document.createElement("option");
     opt.value = t.name;
-    opt.textContent = `${t.name} — ${t.summary.replace(/\.$/, "")}`;
+    opt.textContent = `${t.name} — ${t.summary.replace(/\.$/, "")}${t.available === false ? " (no trained model yet)" : ""}`;
+    opt.disabled = t.available === false;
     select.append(opt);
   }
-  if (!catalog.goals[state.task] && catalog.tasks.length) state.task = catalog.tasks[0].name;
+  const usable = catalog.tasks.filter((t) => t.available !== false);
+  if (!usable.some((t) => t.name === state.task) && usable.length) state.task = usable[0].name;
   select.value = state.task;
   renderLegend();
   renderPlacement();

@@ -169,3 +169,17 @@ def test_the_snap_carries_a_near_miss_onto_its_goal_and_fades_in():
     lift = out[0, 20:31, 1, 2] - feats[0, 20:31, 1, 2]
     assert (lift[1:] >= lift[:-1]).all()  # a monotone fade-in
     assert torch.equal(out[..., 0, :], feats[..., 0, :])  # other joints untouched
+
+
+def test_the_support_term_holds_the_lower_foot_down_without_a_pelvis():
+    far = BoxEnvironment(np.zeros((0, 7)), floor_y=-100.0)
+    obj = _objective(far, collision=False)
+    obj.goals, obj.feet, obj.feet_max_y = [], (0, 1), 0.1
+    feats = torch.zeros(1, 3, 2, 9, dtype=torch.float64)
+    feats[..., 3] = feats[..., 7] = 1.0
+    # frame 0: one foot down; frame 1: both 0.3 m up (mid-air); frame 2: one at 0.15
+    feats[0, :, 0, 1] = torch.tensor([0.05, 0.3, 0.4], dtype=torch.float64)
+    feats[0, :, 1, 1] = torch.tensor([0.5, 0.3, 0.15], dtype=torch.float64)
+    assert obj.losses(feats)["ground"].item() == pytest.approx(0.2**2 + 0.05**2)
+    obj.feet_max_y = None
+    assert obj.losses(feats)["ground"].item() == 0.0
