@@ -37,7 +37,11 @@ def load_staged_mesh(store: BlobStore, scene_id: str) -> SceneMesh | None:
     path = store.fetch(mesh_blob_key(scene_id))
     if path is None:
         return None
-    with np.load(io.BytesIO(path.read_bytes())) as z:
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:  # deleted between the lookup and the read (a concurrent DELETE)
+        return None
+    with np.load(io.BytesIO(raw)) as z:
         source = json.loads(z["source"].tobytes().decode())
         return SceneMesh(vertices=z["vertices"], faces=z["faces"], key=scene_id, source=source)
 

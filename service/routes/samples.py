@@ -197,7 +197,10 @@ async def get_scene_mesh(scene_id: str, ctx: Ctx):
         if rec.get("status") != "ready":
             loaders.reverse()
         for load in loaders:
-            mesh = load()
+            try:
+                mesh = load()
+            except FileNotFoundError:  # its files went away meanwhile (deleted, evicted)
+                continue
             if mesh is not None:
                 return scene_to_glb(mesh)
         return None
