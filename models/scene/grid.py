@@ -150,25 +150,29 @@ class _TrilinearSdf(torch.autograd.Function):
         c10, c11 = c100 * gz + c101 * fz, c110 * gz + c111 * fz
         c0, c1 = c00 * gy + c01 * fy, c10 * gy + c11 * fy
         val = c0 * gx + c1 * fx
-        dz = ((c001 - c000) * gy + (c011 - c010) * fy) * gx + (
-            (c101 - c100) * gy + (c111 - c110) * fy
-        ) * fx
-        grad = torch.stack([c1 - c0, (c01 - c00) * gx + (c11 - c10) * fx, dz], -1) * inv_h
-        outside = u != uc
-        grad = grad.masked_fill(outside, 0.0)
+        need_grad = ctx.needs_input_grad[0]  # a metric's query (no grad) skips the gradient
         delta = (u - uc) / inv_h
         d_out = delta.norm(dim=-1)
         sign = torch.where(val >= 0, 1.0, -1.0)
         val = val + sign * d_out
-        grad = grad + (sign / d_out.clamp(min=1e-12))[:, None] * delta
+        grad = None
+        if need_grad:
+            dz = ((c001 - c000) * gy + (c011 - c010) * fy) * gx + (
+                (c101 - c100) * gy + (c111 - c110) * fy
+            ) * fx
+            grad = torch.stack([c1 - c0, (c01 - c00) * gx + (c11 - c10) * fx, dz], -1) * inv_h
+            grad = grad.masked_fill(u != uc, 0.0)  # outside the grid: the distance's gradient
+            grad = grad + (sign / d_out.clamp(min=1e-12))[:, None] * delta
         if floor is not None:  # open floor: at most the height above it, off the mesh
             x, y, z = pf.unbind(-1)
             plane = y - floor[0]
             off = (x < floor[1]) | (z < floor[2]) | (x > floor[3]) | (z > floor[4])
             use = off & (plane < val)
             val = torch.where(use, plane, val)
-            grad = torch.where(use[:, None], grad.new_tensor([0.0, 1.0, 0.0]), grad)
-        ctx.save_for_backward(grad.to(dtype))
+            if grad is not None:
+                grad = torch.where(use[:, None], grad.new_tensor([0.0, 1.0, 0.0]), grad)
+        if grad is not None:
+            ctx.save_for_backward(grad.to(dtype))
         return val.to(dtype)
 
     @staticmethod
