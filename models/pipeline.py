@@ -396,12 +396,23 @@ class Pipeline:
             start=(prep.start_rot6d, prep.start_root),
             progress=report("stage2"),
             smoothing=opt.smoothing_sigma,
+            root_y_range=None
+            if "pelvis" in joints or guidance.w_ground <= 0
+            else (
+                float(prep.start_root[1]) - guidance.ground_drop_m,
+                float(prep.start_root[1]) + guidance.ground_rise_m,
+            ),
         )
         rot6d, root = res2.rot6d, res2.root
         if opt.polish:
             rot6d, root = polish(rot6d, root, off_t, kf, joints)
         if opt.grounding:
-            rot6d = ground_feet(self.body, rot6d, root, off_t)
+            pins = [
+                (j, f, tuple(frame.to_canonical(p)[[0, 2]].tolist()))
+                for j, f, p in prep.goals
+                if j in ("left_foot", "right_foot", "left_ankle", "right_ankle") and f > 0
+            ]
+            rot6d = ground_feet(self.body, rot6d, root, off_t, pins=pins)
         t_s2 = time.perf_counter() - t0
 
         # ---- metrics + JSON

@@ -23,6 +23,7 @@ and the measure-and-solve loop runs `rounds` times so the peaks the filter softe
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,9 +133,13 @@ def ground_feet(
     offsets: torch.Tensor,
     cfg: GroundingConfig | None = None,
     keep_first: bool = True,
+    pins: Sequence[tuple[str, int, tuple[float, float]]] = (),
 ) -> torch.Tensor:
     """rot6d (S, N, 22, 6), root (S, N, 3) canonical -> rot6d with the feet on the floor and
-    planted feet held still (`keep_first`: frame 0, the start pose, is not changed)."""
+    planted feet held still (`keep_first`: frame 0, the start pose, is not changed). `pins`:
+    foot goals (joint `left_foot` / `right_foot` / an ankle, frame, canonical xz) that the
+    lock must not move: the planted segment holding a pin's frame is held at the pin (the
+    foot's other joint moved by as much), not where the foot first touched down."""
     cfg = cfg or GroundingConfig()
     feet = foot_vertex_ids(body)
     joints = [JOINT_INDEX[f"{s}_{j}"] for j in ("ankle", "foot") for s in SIDES]
@@ -146,7 +151,7 @@ def ground_feet(
             pos, _ = fk(rot, root, offsets)
             xz = pos[:, :, joints][..., [0, 2]]
             on = planted(foot_soles(body, feet, rot, root, offsets), xz, side_of, cfg)
-            hold = xz + lock_offsets(xz, on, cfg)
+            hold = _pin(xz + lock_offsets(xz, on, cfg), on, joints, pins)
             rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, hold)
             # where a held foot was out of the leg's reach, the floor and support again
             rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, None)
@@ -154,6 +159,31 @@ def ground_feet(
     if keep_first:  # exact: the solver's round-off must not move the start pose either
         out[:, 0] = rot6d[:, 0]
     return out
+
+
+def _pin(
+    hold: torch.Tensor,
+    on: torch.Tensor,
+    joints: list[int],
+    pins: Sequence[tuple[str, int, tuple[float, float]]],
+) -> torch.Tensor:
+    """hold (S, N, 4, 2) with each pin's planted segment (or its frame alone, if the foot is
+    not planted there) moved onto the pin, the same side's other foot joint with it."""
+    n = hold.shape[1]
+    for name, f, xz in pins:
+        j = joints.index(JOINT_INDEX[name])
+        other = j + 2 if j < 2 else j - 2  # ankle <-> toe of the same side
+        for s in range(hold.shape[0]):
+            a = b = f
+            if bool(on[s, f, j]):
+                while a > 0 and bool(on[s, a - 1, j]):
+                    a -= 1
+                while b < n - 1 and bool(on[s, b + 1, j]):
+                    b += 1
+            shift = hold.new_tensor(xz) - hold[s, f, j]
+            hold[s, a : b + 1, j] += shift
+            hold[s, a : b + 1, other] += shift
+    return hold
 
 
 def _ground(

@@ -71,10 +71,14 @@ class Stage2Sampler:
         start: tuple[torch.Tensor, torch.Tensor] | None = None,
         progress: Progress | None = None,
         smoothing: float = 0.0,
+        root_y_range: tuple[float, float] | None = None,
     ) -> Stage2Result:
         """key_feats (S, N, 5, 9) in ALL_KEY_JOINTS order + joint_mask (5,) for the
         conditioned model; None for the base alone (then `objective` guides it). `start`:
-        the start pose (local 6D (22, 6), root (3,)), imputed into frame 0 of every x_0."""
+        the start pose (local 6D (22, 6), root (3,)), imputed into frame 0 of every x_0.
+        `root_y_range`: without a pelvis key joint, the root's height is held in this range
+        on every x_0 (the reach rule, standing height - drop .. + rise: hands-and-feet key
+        joints alone let the denoiser lift the whole body off the floor)."""
         m = self.model
         gen = torch.Generator().manual_seed(seed)
         sched = make_scheduler(kind, self.schedule, steps)
@@ -120,6 +124,11 @@ class Stage2Sampler:
             if root_known is not None:
                 x0 = x0.clone()
                 x0[:, ROOT_SLICE] = root_known.transpose(1, 2)
+            elif root_y_range is not None:
+                y = ROOT_SLICE.start + 1
+                lo, hi = ((v - m.mean[y]) / m.std[y] for v in root_y_range)
+                x0 = x0.clone()
+                x0[:, y] = x0[:, y].clamp(min=float(lo), max=float(hi))
             push = collision is not None and i >= n_t - collision.config.last_steps
             proj = (
                 projection is not None

@@ -120,3 +120,24 @@ def test_ground_feet_stops_a_standing_body_sliding_on_its_feet(body):
     assert slide.max() < 0.004  # planted: the legs lean, the feet stay
     soles = foot_soles(body, foot_vertex_ids(body), sixd_to_matrix(out), root, off)
     assert soles.min() > -0.01 and soles.min(-1).values.max() < 0.015  # still on the floor
+
+
+def test_a_pinned_foot_goal_holds_its_planted_segment_at_the_goal(body):
+    """A standing body whose left toe has a goal 6 cm to the side at frame 8: the lock holds
+    that planted segment at the goal, not where the foot first touched down; unpinned, the
+    foot stays put."""
+    n = 16
+    rot, root, off = _standing(body, n)
+    toe = JOINT_INDEX["left_foot"]
+    before, _ = fk(rot, root, off)
+    goal = before[0, 8, toe, [0, 2]] + torch.tensor([0.06, 0.0])
+    free = ground_feet(body, matrix_to_6d(rot), root, off, keep_first=False)
+    pinned = ground_feet(
+        body, matrix_to_6d(rot), root, off, keep_first=False, pins=[("left_foot", 8, goal.tolist())]
+    )
+    p_free, _ = fk(sixd_to_matrix(free), root, off)
+    p_pin, _ = fk(sixd_to_matrix(pinned), root, off)
+    assert (p_free[0, 8, toe, [0, 2]] - goal).norm() > 0.05
+    assert (p_pin[0, 8, toe, [0, 2]] - goal).norm() < 0.015
+    slide = (p_pin[0, 1:, toe, [0, 2]] - p_pin[0, :-1, toe, [0, 2]]).norm(dim=-1)
+    assert slide.max() < 0.004  # the whole planted segment moved with it: no slide
