@@ -151,7 +151,7 @@ def ground_feet(
             pos, _ = fk(rot, root, offsets)
             xz = pos[:, :, joints][..., [0, 2]]
             on = planted(foot_soles(body, feet, rot, root, offsets), xz, side_of, cfg)
-            hold = _pin(xz + lock_offsets(xz, on, cfg), on, joints, pins)
+            hold = _pin(xz + lock_offsets(xz, on, cfg), on, joints, pins, cfg.release)
             rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, hold)
             # where a held foot was out of the leg's reach, the floor and support again
             rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, None)
@@ -166,9 +166,11 @@ def _pin(
     on: torch.Tensor,
     joints: list[int],
     pins: Sequence[tuple[str, int, tuple[float, float]]],
+    release: int,
 ) -> torch.Tensor:
     """hold (S, N, 4, 2) with each pin's planted segment (or its frame alone, if the foot is
-    not planted there) moved onto the pin, the same side's other foot joint with it."""
+    not planted there) moved onto the pin, the same side's other foot joint with it, the move
+    faded in and out over `release` frames around the segment (no jump where it starts)."""
     n = hold.shape[1]
     for name, f, xz in pins:
         j = joints.index(JOINT_INDEX[name])
@@ -181,8 +183,11 @@ def _pin(
                 while b < n - 1 and bool(on[s, b + 1, j]):
                     b += 1
             shift = hold.new_tensor(xz) - hold[s, f, j]
-            hold[s, a : b + 1, j] += shift
-            hold[s, a : b + 1, other] += shift
+            t = torch.arange(n, dtype=hold.dtype)
+            gap = torch.clamp(torch.maximum(a - t, t - b), min=0.0)  # frames outside [a, b]
+            w = (1.0 - gap / (release + 1)).clamp_min(0.0)[:, None]  # faded in and out
+            hold[s, :, j] += w * shift
+            hold[s, :, other] += w * shift
     return hold
 
 
