@@ -32,6 +32,7 @@ from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, split_motion
 from models.stage2.projection import ProjectionConfig, project
 from models.stage2.smoothing import smooth_motion
 from models.tasks import ALL_KEY_JOINTS
+from models.temporal import gaussian_smooth
 
 Progress = Callable[[int, int], None]
 PELVIS = ALL_KEY_JOINTS.index("pelvis")
@@ -184,6 +185,8 @@ class Stage2Sampler:
         if projection is not None:
             r = project(r, root, offsets, targets, names, contacts, projection, final)
         if final and smoothing > 0 and targets is not None:
+            if "pelvis" not in names:  # the root is the model's and the IK's: low-pass it too
+                root = _smooth_root(root, smoothing)
             r = smooth_motion(r, root, offsets, targets, names, smoothing)
         if collision is not None and final:
             r, root = collision.push(r, root, offsets, targets, names, final=True)
@@ -191,3 +194,16 @@ class Stage2Sampler:
         motion[:, :n_frames, :ROT_CH] = r.flatten(-2)
         motion[:, :n_frames, ROOT_SLICE] = root
         return m.normalize(motion)
+
+
+def _smooth_root(root: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Gaussian low-pass of the root translation (S, N, 3) in time, frame 0 (the start) kept
+    and the filter's offset there faded out over ~2 sigma frames. Without a pelvis key joint
+    the per-step IK of the projection moves the root, and its x_0 root jitters (root
+    acceleration 43-74 m/s^2 on the contact bench, 11-14 without the projection)."""
+    y = gaussian_smooth(root, sigma)
+    n = root.shape[1]
+    fade = torch.exp(-torch.arange(n, dtype=root.dtype) / (2 * sigma)).view(1, n, 1)
+    y = y + (root[:, :1] - y[:, :1]) * fade
+    y[:, 0] = root[:, 0]
+    return y
