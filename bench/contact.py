@@ -21,6 +21,7 @@ import time
 import numpy as np
 import torch
 
+from bench.pipeline import single_stage
 from bench.stage1 import test_episodes
 from models.body import BodyModel
 from models.data.build import MotionData
@@ -30,13 +31,10 @@ from models.environment import Frame
 from models.kinematics import fk
 from models.metrics import foot_skating_ratio, mean_acceleration
 from models.pipeline import Pipeline, Prepared
-from models.request import FPS, GuidanceConfig, JobRequest
+from models.request import FPS, JobRequest
 from models.rotations import sixd_to_matrix
-from models.skeleton import JOINT_INDEX, shape_vector
+from models.skeleton import JOINT_INDEX
 from models.skinned_metrics import skinned_report
-from models.stage1.guidance import Goal, Objective
-from models.stage1.keyjoints import key_joint_features
-from models.tasks import TASK_KEY_JOINTS
 
 TASK = "contact"
 MARGIN = 20  # goals at frames MARGIN .. N - 1 - MARGIN
@@ -88,35 +86,6 @@ def _score(env, pipe: Pipeline, rot6d, root, offsets, gt, goals) -> dict:
     }
 
 
-def _single_stage(
-    pipe: Pipeline, env, prep: Prepared, n_frames: int, seed: int
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The base full-body model guided through FK on the task's key joints (no Stage 1)."""
-    joints = TASK_KEY_JOINTS[TASK]
-    off = torch.as_tensor(prep.offsets, dtype=torch.float32)
-    shape = torch.from_numpy(shape_vector(prep.offsets)).float()
-    p0, g0 = fk(sixd_to_matrix(prep.start_rot6d)[None], prep.start_root[None], off)
-    start = key_joint_features(p0, g0, joints)[0]
-    goals = [Goal(joints.index(j), f, p) for j, f, p in prep.goals]
-    s1 = pipe.stage1[TASK]
-    obj = Objective(GuidanceConfig(), env, prep.frame, s1.box_mlp, shape, start, goals)
-    res = pipe.stage2.sample(
-        shape,
-        off,
-        n_frames,
-        None,
-        None,
-        1,
-        20,
-        "ddim",
-        seed,
-        objective=obj,
-        task_joints=joints,
-        start=(prep.start_rot6d, prep.start_root),
-    )
-    return res.rot6d[0], res.root[0]
-
-
 def run_contact_bench(
     data: MotionData, body: BodyModel, cache_dir, episodes: int = 50, threads: int = 2, log=print
 ) -> dict:
@@ -165,7 +134,7 @@ def run_contact_bench(
         rot6d, root = torch.tensor(m["rotations_6d"]), torch.tensor(m["root_translation"])
         rows["two-stage (default)"].append(_score(env, pipe, rot6d, root, off, gt, goals))
         t0 = time.perf_counter()
-        r6, rt = _single_stage(pipe, env, prep, n, i)
+        r6, rt = single_stage(pipe, env, prep, n, 20, i, task=TASK)
         secs["single-stage"].append(time.perf_counter() - t0)
         rows["single-stage"].append(_score(env, pipe, r6, rt, off, gt, goals))
         if len(counts) % 10 == 0:

@@ -82,19 +82,18 @@ def _score(env, pipe: Pipeline, rot6d, root, offsets, gt, goal) -> dict:
 
 
 def single_stage(
-    pipe: Pipeline, env, prep: Prepared, n_frames: int, steps: int, seed: int
+    pipe: Pipeline, env, prep: Prepared, n_frames: int, steps: int, seed: int, task: str = "reach"
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The base full-body model guided directly (no Stage 1, no key-joint condition)."""
-    joints = TASK_KEY_JOINTS["reach"]
+    """The base full-body model guided directly on the task's key joints and every goal of
+    `prep` (no Stage 1, no key-joint condition)."""
+    joints = TASK_KEY_JOINTS[task]
     off = torch.as_tensor(prep.offsets, dtype=torch.float32)
     shape = torch.from_numpy(shape_vector(prep.offsets)).float()
     p0, g0 = fk(sixd_to_matrix(prep.start_rot6d)[None], prep.start_root[None], off)
     start = key_joint_features(p0, g0, joints)[0]
-    j, f, p = prep.goals[0]
-    s1 = pipe.stage1["reach"]
-    obj = Objective(
-        GuidanceConfig(), env, prep.frame, s1.box_mlp, shape, start, [Goal(joints.index(j), f, p)]
-    )
+    goals = [Goal(joints.index(j), f, p) for j, f, p in prep.goals]
+    s1 = pipe.stage1[task]
+    obj = Objective(GuidanceConfig(), env, prep.frame, s1.box_mlp, shape, start, goals)
     res = pipe.stage2.sample(
         shape,
         off,
