@@ -838,10 +838,11 @@ components:
         frame:
           anyOf:
           - type: integer
-            minimum: 1.0
+            minimum: 0.0
           - type: 'null'
           title: Frame
-          description: Frame index; null = the last frame.
+          description: Frame index; null = the last frame. Frame 0 only where the task's goals apply at
+            the first frame (climb).
       additionalProperties: false
       type: object
       required:
@@ -1070,7 +1071,11 @@ components:
           title: Task
           default: reach
         start:
-          $ref: '#/components/schemas/StartSpec'
+          anyOf:
+          - $ref: '#/components/schemas/StartSpec'
+          - type: 'null'
+          description: Where the body starts. Required by every task but climb, whose start pose is solved
+            from its frame-0 goals (and which refuses a start).
         goals:
           items:
             $ref: '#/components/schemas/GoalSpec'
@@ -1105,7 +1110,6 @@ components:
       additionalProperties: false
       type: object
       required:
-      - start
       - goals
       title: JobRequest
     JobResource:
@@ -1420,6 +1424,13 @@ components:
           type: object
           title: Seconds
           description: 'Wall seconds by stage: stage1, stage2, metrics, total.'
+        warnings:
+          items:
+            type: string
+          type: array
+          title: Warnings
+          description: 'In words, what falls short: a goal missed by over 10 cm, the body over 4 cm inside
+            the scene, feet off or below the floor (every task but climb). Empty: none.'
       type: object
       required:
       - dist_to_goal_m

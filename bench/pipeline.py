@@ -91,7 +91,7 @@ def single_stage(
     shape = torch.from_numpy(shape_vector(prep.offsets)).float()
     p0, g0 = fk(sixd_to_matrix(prep.start_rot6d)[None], prep.start_root[None], off)
     start = key_joint_features(p0, g0, joints)[0]
-    goals = [Goal(joints.index(j), f, p) for j, f, p in prep.goals]
+    goals = [Goal(joints.index(j), f, prep.frame.to_canonical(p)) for j, f, p in prep.goals]
     s1 = pipe.stage1[task]
     obj = Objective(GuidanceConfig(), env, prep.frame, s1.box_mlp, shape, start, goals)
     res = pipe.stage2.sample(

@@ -49,20 +49,24 @@ def reach_figure(
     moments: int = 5,
     title: str = "",
     crop_m: float = 1.2,
+    side_axis: int | None = None,
 ) -> Path:
-    """Side view (along the axis across the motion) and top view of the body at `moments`
-    evenly spaced frames, the scene around the motion (`crop_m` margin) and the goal."""
+    """Side view (along the axis across the motion, or the horizontal axis `side_axis`: 0 = x,
+    2 = z, shown against y) and top view of the body at `moments` evenly spaced frames, the
+    scene around the motion (`crop_m` margin) and the goal(s) (3,) or (G, 3)."""
     verts = skinned_vertices(glb)
     faces = skinned_faces(glb)
     frames = np.linspace(0, len(verts) - 1, moments).round().astype(int)
-    lo = np.minimum(verts.min((0, 1)), goal) - crop_m
-    hi = np.maximum(verts.max((0, 1)), goal) + crop_m
+    goals = np.atleast_2d(np.asarray(goal, dtype=np.float64))
+    lo = np.minimum(verts.min((0, 1)), goals.min(0)) - crop_m
+    hi = np.maximum(verts.max((0, 1)), goals.max(0)) + crop_m
     sv = np.asarray(scene_vertices)
     st = sv[np.asarray(scene_faces)]
     keep = ((st.max(1) > lo) & (st.min(1) < hi)).all(1)
     st = st[keep]
     travel = verts[-1, :, [0, 2]].mean(1) - verts[0, :, [0, 2]].mean(1)
     across = 0 if abs(travel[0]) >= abs(travel[1]) else 2  # the side view looks across it
+    across = across if side_axis is None else side_axis
     side_axes, side_depth = (across, 1), 2 - across
     cmap = plt.get_cmap("viridis")
     fig, axs = plt.subplots(1, 2, figsize=(12, 5.2), dpi=110)
@@ -73,8 +77,9 @@ def reach_figure(
             color = np.array(cmap(0.15 + 0.7 * k / max(1, moments - 1)))
             _draw(ax, tri, _shade(tri, color), axes, depth, sign)
         ax.plot(
-            goal[axes[0]],
-            goal[axes[1]],
+            goals[:, axes[0]],
+            goals[:, axes[1]],
+            linestyle="none",
             marker="*",
             color="crimson",
             markersize=16,

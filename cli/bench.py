@@ -138,6 +138,28 @@ def contact(
     _print(res, as_json)
 
 
+@app.command("climb")
+def climb(
+    episodes: Annotated[int, typer.Option(help="Episodes (held-out climbing takes).")] = 200,
+    threads: int = 2,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """The climb task (both hands and feet on holds at the first and last frame), Table 2."""
+    from bench.climb import run_climb_bench
+    from models.body import load_body
+    from models.data.build import build
+
+    s = get_settings()
+    res = run_climb_bench(
+        build(s.mocap_dir, s.cache_dir),
+        load_body(s.body_dir),
+        episodes=episodes,
+        threads=threads,
+        log=_log,
+    )
+    _print(res, as_json)
+
+
 @app.command("service")
 def service(
     jobs: Annotated[int, typer.Option(help="Jobs for the 1-worker run (2x for 2 workers).")] = 6,

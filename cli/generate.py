@@ -23,11 +23,51 @@ def _floats(text: str, n: tuple[int, ...], what: str) -> list[float]:
     return vals
 
 
+def parse_goal(text: str) -> dict:
+    """`JOINT=X,Y,Z`, `JOINT=X,Y,Z@FRAME` or `JOINT@FRAME=X,Y,Z` -> a goal object."""
+    if "=" not in text:
+        raise typer.BadParameter(f"--goal {text!r}: expected JOINT[@FRAME]=X,Y,Z[@FRAME]")
+    joint, rest = text.split("=", 1)
+    frame = None
+    for part in (joint, rest):
+        if "@" in part:
+            if frame is not None:
+                raise typer.BadParameter(f"--goal {text!r}: two frames")
+            head, f = part.split("@", 1)
+            try:
+                frame = int(f)
+            except ValueError as e:
+                raise typer.BadParameter(f"--goal {text!r}: frame {f!r} is not an integer") from e
+            joint, rest = (head, rest) if part is joint else (joint, head)
+    return {"joint": joint.strip(), "position": _floats(rest, (3,), "--goal"), "frame": frame}
+
+
+def read_goals_file(path: Path) -> list[dict]:
+    """A goals JSON file: a list of goal objects ({joint, position, frame}) or {"goals": [...]}."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise typer.BadParameter(f"--goals {path}: {e}") from e
+    goals = data.get("goals") if isinstance(data, dict) else data
+    if not isinstance(goals, list):
+        raise typer.BadParameter(f"--goals {path}: expected a list of goals or {{'goals': [...]}}")
+    return goals
+
+
 def generate(
     scene: Annotated[Path, typer.Option(help="Scene mesh (glb, gltf, obj, ply, zip...).")],
-    goal: Annotated[list[str], typer.Option(help="JOINT=X,Y,Z[@FRAME] (repeatable).")],
-    start: Annotated[str, typer.Option(help="X,Z,YAW_DEG on the floor.")],
     out: Annotated[Path, typer.Option(help="Motion JSON to write.")],
+    goal: Annotated[
+        list[str] | None,
+        typer.Option(help="JOINT=X,Y,Z, JOINT=X,Y,Z@FRAME or JOINT@FRAME=X,Y,Z (repeatable)."),
+    ] = None,
+    goals_file: Annotated[
+        Path | None,
+        typer.Option("--goals", help="JSON file of goals ({joint, position, frame} objects)."),
+    ] = None,
+    start: Annotated[
+        str | None, typer.Option(help="X,Z,YAW_DEG on the floor (every task but climb).")
+    ] = None,
     task: str = "reach",
     frames: int = 120,
     samples: int = 1,
@@ -49,24 +89,20 @@ def generate(
 
     t0 = time.perf_counter()
     s = get_settings()
-    x, z, yaw = _floats(start, (3,), "--start")
-    goals = []
-    for g in goal:
-        if "=" not in g:
-            raise typer.BadParameter(f"--goal {g!r}: expected JOINT=X,Y,Z[@FRAME]")
-        joint, rest = g.split("=", 1)
-        frame = None
-        if "@" in rest:
-            rest, f = rest.split("@", 1)
-            frame = int(f)
-        goals.append(
-            {"joint": joint.strip(), "position": _floats(rest, (3,), "--goal"), "frame": frame}
-        )
+    start_spec = None
+    if start is not None:
+        x, z, yaw = _floats(start, (3,), "--start")
+        start_spec = {"position": [x, z], "facing_deg": yaw}
+    goals = [parse_goal(g) for g in goal or []]
+    if goals_file is not None:
+        goals += read_goals_file(goals_file)
+    if not goals:
+        raise typer.BadParameter("give goals with --goal or --goals")
     options = {} if steps is None else {"stage1_steps": steps}
     try:
         req = JobRequest(
             task=task,
-            start={"position": [x, z], "facing_deg": yaw},
+            start=start_spec,
             goals=goals,
             frames=frames,
             samples=samples,

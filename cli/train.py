@@ -28,19 +28,36 @@ def stage1(
     seed: int = 0,
     threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
     out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+    init: Annotated[
+        Path | None, typer.Option(help="climb: the contact checkpoint it is fine-tuned from.")
+    ] = None,
 ) -> None:
-    """Train the Stage 1 key-joint denoiser + box MLP on clutter episodes."""
+    """Train the Stage 1 key-joint denoiser + box MLP on clutter episodes (climb: fine-tune
+    the contact model on the climbing takes)."""
     from models.body import load_body
     from models.data.build import build
     from models.stage1.train import train_stage1
 
-    if task not in ("reach", "contact"):
-        raise typer.BadParameter(
-            "only the reach and contact tasks have training episodes so far", param_hint="--task"
-        )
+    if task not in ("reach", "contact", "climb", "sit"):
+        raise typer.BadParameter(f"unknown task {task!r}", param_hint="--task")
     torch.set_num_threads(threads)
     s = get_settings()
     data = build(s.mocap_dir, s.cache_dir)
+    if task == "climb":
+        from models.stage1.train_windows import train_stage1_climb
+
+        init = init or s.checkpoint_dir / "stage1_contact.pt"
+        card = train_stage1_climb(data, init, minutes, steps, batch, seed, out=out, log=_log)
+        print(json.dumps(card))
+        return
+    if task == "sit":
+        from models.stage1.train_windows import train_stage1_sit
+
+        card = train_stage1_sit(
+            data, load_body(s.body_dir), minutes, steps, batch, seed, out=out, log=_log
+        )
+        print(json.dumps(card))
+        return
     card = train_stage1(
         data,
         load_body(s.body_dir),
@@ -102,3 +119,18 @@ def start_pose() -> None:
     START_POSE_PATH.parent.mkdir(parents=True, exist_ok=True)
     START_POSE_PATH.write_text(json.dumps(pose) + "\n")
     print(json.dumps(pose["source"]))
+
+
+@app.command("climb-poses")
+def climb_poses() -> None:
+    """The climb task's start-pose library: captured poses holding on with all four limbs
+    (models/checkpoints/climb_poses.npz)."""
+    from models.climb_start import CLIMB_POSES_PATH, compute_climb_poses, save_climb_poses
+    from models.data.build import build
+    from models.startpose import START_POSE_PATH, load_start_pose
+
+    s = get_settings()
+    standing = load_start_pose(START_POSE_PATH)["rotations_6d"]
+    poses = compute_climb_poses(build(s.mocap_dir, s.cache_dir), standing)
+    path = save_climb_poses(poses, CLIMB_POSES_PATH)
+    print(json.dumps({"path": str(path), "poses": len(poses["rot6d"])}))

@@ -16,6 +16,30 @@ from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 from models.skinned_metrics import skinned_report
 
+GOAL_WARN_M = 0.10  # a goal missed by more than this is reported
+PENETRATION_WARN_M = 0.04  # so is a body deeper than this inside the scene
+
+
+def warnings(goals: list, dists: list[float], rep: dict, task: str) -> list[str]:
+    """What a person should know before using the motion: missed goals, a body inside the
+    scene, feet off or below the floor (not for climb, whose feet are on holds)."""
+    out = [
+        f"goals[{i}] ({j} at frame {f}) is missed by {100 * d:.0f} cm"
+        for i, ((j, f, _), d) in enumerate(zip(goals, dists, strict=True))
+        if d > GOAL_WARN_M
+    ]
+    if rep["max_penetration_m"] > PENETRATION_WARN_M:
+        out.append(
+            f"the body goes {100 * rep['max_penetration_m']:.0f} cm into the scene at its "
+            f"deepest ({100 * rep['collision_frame_ratio']:.0f} % of frames over 5 cm)"
+        )
+    if task != "climb" and not rep["grounded"]:
+        out.append(
+            f"the feet are off the floor in {100 * rep['unsupported_frame_ratio']:.0f} % of "
+            f"frames, {100 * rep['below_floor_m']:.0f} cm below it at worst"
+        )
+    return out
+
 
 def motion_json(
     env: Environment,
@@ -62,6 +86,7 @@ def motion_json(
             "dist_to_goal_m": [round(d, 4) for d in dists],
             **rep.as_dict(),
             "foot_skating_ratio": round(foot_skating_ratio(pos_w, env.floor_y), 4),
+            "warnings": warnings(goals, dists, rep.as_dict(), req.task),
         },
         "seed": int(req.seed),
         "sample": index,

@@ -29,6 +29,15 @@ import torch
 import torch.nn.functional as F
 
 from models.body.model import BodyModel, load_body
+from models.climb_start import (
+    CLIMB_POSES_PATH,
+    GRIP_RADIUS_M,
+    load_climb_poses,
+    solve_climb_start,
+)
+from models.climb_start import MAX_MISS_M as CLIMB_MAX_MISS_M
+from models.climb_start import MAX_PENETRATION_M as CLIMB_MAX_PENETRATION_M
+from models.data.climb import LIMBS
 from models.environment import Environment, Frame, SceneEnvironment
 from models.kinematics import fk
 from models.motion_json import motion_json
@@ -51,10 +60,13 @@ from models.stage2.grounding import foot_vertex_ids, ground_feet
 from models.stage2.projection import FLOOR_CLEARANCE_M, ProjectionConfig
 from models.stage2.sampler import Stage2Sampler
 from models.startpose import START_POSE_PATH, load_start_pose
-from models.tasks import ALL_KEY_JOINTS, GOAL_JOINT, TASK_KEY_JOINTS
+from models.tasks import ALL_KEY_JOINTS, GOAL_JOINT, TASK_KEY_JOINTS, TASKS
 
 MAX_WALK_SPEED = 1.5  # m/s: a goal farther than this x duration + arm reach is refused
 ARM_REACH_M = 0.9
+CLIMB_LIMB_SPEED = 1.0  # m/s: a limb moving farther than this x duration + slack is refused
+CLIMB_LIMB_SLACK_M = 0.3
+CLIMB_GOAL_DEPTH_M = 0.05  # a hold goal deeper than this inside the scene is refused
 
 
 @dataclass
@@ -106,6 +118,7 @@ class Pipeline:
         self._foot_vertices = foot_vertex_ids(body)
         self.threads = threads
         self.versions: dict = {}
+        self.climb_poses: torch.Tensor | None = None  # the climb start's pose library
 
     @classmethod
     def load(
@@ -129,6 +142,8 @@ class Pipeline:
         stage2 = Stage2Sampler(load_stage2(p2))
         pose = load_start_pose(folder / START_POSE_PATH.name)
         pipe = cls(stage1, stage2, load_body(s.body_dir), pose, SceneConfig(), threads)
+        if "climb" in stage1:
+            pipe.climb_poses = load_climb_poses(folder / CLIMB_POSES_PATH.name)
         pipe.versions = {"stage1": versions, "stage2": _card_version(p2)}
         return pipe
 
@@ -157,6 +172,21 @@ class Pipeline:
                     f"segment scale {name}={sc} is outside 0.8..1.25",
                     f"body.segment_scales.{name}",
                 )
+        goals = self._parse_goals(req, joints)
+        if req.task == "climb":
+            if req.start is not None:
+                raise PipelineError(
+                    "invalid_start",
+                    "a climb starts on its frame-0 holds: its start pose is solved from the "
+                    "frame-0 goals; leave start out",
+                    "start",
+                )
+            self._check_climb(env, req, offsets, goals)
+            frame, rot6d, root, start = self._climb_start(env, req, offsets, goals)
+            clearance = self._sole_height(sixd_to_matrix(rot6d), offsets)[1]
+            return Prepared(frame, offsets, rot6d, root, goals, start, clearance)
+        if req.start is None:
+            raise PipelineError("invalid_start", f"task {req.task} needs a start", "start")
         try:
             start = np.asarray(env.validate_start(tuple(req.start.position)), dtype=np.float64)
         except SceneError as e:
@@ -168,29 +198,9 @@ class Pipeline:
         )
         rot6d, root = self._start_pose(req, offsets)
         clearance = self._sole_height(sixd_to_matrix(rot6d), offsets)[1]
-        goals = []
         height = req.body.height_m
-        for i, g in enumerate(req.goals):
+        for i, (_, f, pos) in enumerate(goals):
             where = f"goals[{i}]"
-            if g.joint not in joints:
-                raise PipelineError(
-                    "invalid_goal",
-                    f"{where}: joint {g.joint!r} is not a key "
-                    f"joint of {req.task} ({', '.join(joints)})",
-                    f"{where}.joint",
-                )
-            f = req.frames - 1 if g.frame is None else g.frame
-            if not 1 <= f <= req.frames - 1:
-                raise PipelineError(
-                    "invalid_goal",
-                    f"{where}: frame {f} is outside 1..{req.frames - 1}",
-                    f"{where}.frame",
-                )
-            pos = np.asarray(g.position, dtype=np.float64)
-            if not np.all(np.isfinite(pos)):
-                raise PipelineError(
-                    "invalid_goal", f"{where}: position is not finite", f"{where}.position"
-                )
             horiz = float(np.linalg.norm((pos - start)[[0, 2]]))
             limit = MAX_WALK_SPEED * f / FPS + ARM_REACH_M
             if horiz > limit:
@@ -201,7 +211,6 @@ class Pipeline:
                     " m (give more frames)",
                     f"{where}.position",
                 )
-            goals.append((g.joint, f, pos))
         # the suggestive path of the task's goal joint is the reachability check; a task
         # without one (contact) checks every goal from its joint's start position
         gj = GOAL_JOINT.get(req.task)
@@ -217,6 +226,152 @@ class Pipeline:
                     e.reason or "unreachable", f"goals[{i}]: {e.detail}", f"goals[{i}].position"
                 ) from e
         return Prepared(frame, offsets, rot6d, root, goals, start, clearance)
+
+    def _parse_goals(
+        self, req: JobRequest, joints: tuple[str, ...]
+    ) -> list[tuple[str, int, np.ndarray]]:
+        """The request's goals as (joint, frame, world position), checked against the task
+        table: key joints only, frames where the task's goals apply, climb's eight all there."""
+        spec = TASKS[req.task]
+        last = req.frames - 1
+        goals = []
+        for i, g in enumerate(req.goals):
+            where = f"goals[{i}]"
+            if g.joint not in joints:
+                raise PipelineError(
+                    "invalid_goal",
+                    f"{where}: joint {g.joint!r} is not a key "
+                    f"joint of {req.task} ({', '.join(joints)})",
+                    f"{where}.joint",
+                )
+            f = last if g.frame is None else g.frame
+            if spec.goal_frames == "first_and_last":
+                if f not in (0, last):
+                    raise PipelineError(
+                        "invalid_goal",
+                        f"{where}: a {req.task} goal applies at frame 0 or at the last frame "
+                        f"({last}), not {f}",
+                        f"{where}.frame",
+                    )
+            elif not 1 <= f <= last:
+                raise PipelineError(
+                    "invalid_goal",
+                    f"{where}: frame {f} is outside 1..{last}",
+                    f"{where}.frame",
+                )
+            pos = np.asarray(g.position, dtype=np.float64)
+            if not np.all(np.isfinite(pos)):
+                raise PipelineError(
+                    "invalid_goal", f"{where}: position is not finite", f"{where}.position"
+                )
+            if any(j == g.joint and k == f for j, k, _ in goals):
+                raise PipelineError(
+                    "invalid_goal",
+                    f"{where}: a second goal for {g.joint} at frame {f}",
+                    f"{where}.frame",
+                )
+            goals.append((g.joint, f, pos))
+        if spec.goal_frames == "first_and_last":
+            have = {(j, f) for j, f, _ in goals}
+            missing = [
+                f"{j}@{f}" for f in (0, last) for j in spec.goal_joints if (j, f) not in have
+            ]
+            if missing:
+                raise PipelineError(
+                    "missing_goals",
+                    f"a {req.task} needs every one of {', '.join(spec.goal_joints)} at frame 0 "
+                    f"and at the last frame ({last}); missing: {', '.join(missing)}",
+                    "goals",
+                )
+        return goals
+
+    def _climb_start(
+        self, env: Environment, req: JobRequest, offsets: np.ndarray, goals: list
+    ) -> tuple[Frame, torch.Tensor, torch.Tensor, np.ndarray]:
+        """The climb's start: the pose holding the four frame-0 goals (`models.climb_start`),
+        as the canonical frame (origin on the floor under the pelvis, facing the pose's way)
+        and the canonical start pose."""
+        first = {j: p for j, f, p in goals if f == 0}
+        holds = np.stack([first[j] for j in LIMBS])
+        off_t = torch.as_tensor(offsets, dtype=torch.float32)
+        res = solve_climb_start(
+            self.climb_poses, off_t, holds, self._grip_penetration(env, holds, off_t)
+        )
+        worst = int(np.argmax(res.miss_m))
+        if res.miss_m[worst] > CLIMB_MAX_MISS_M:
+            raise PipelineError(
+                "unreachable",
+                f"no {req.body.height_m:.2f} m body holds the four frame-0 goals at once: the "
+                f"best pose misses {LIMBS[worst]} by {100 * res.miss_m[worst]:.0f} cm",
+                "goals",
+            )
+        if res.penetration_m > CLIMB_MAX_PENETRATION_M:
+            raise PipelineError(
+                "inside_obstacle",
+                f"every pose holding the four frame-0 goals is {100 * res.penetration_m:.0f} cm "
+                "inside the scene",
+                "goals",
+            )
+        root_w = res.root.numpy().astype(np.float64)
+        frame = Frame((float(root_w[0]), float(env.floor_y), float(root_w[2])), res.yaw)
+        m = sixd_to_matrix(res.rot6d).clone()
+        m[0] = yaw_matrix(torch.tensor(-res.yaw)) @ m[0]
+        root_c = torch.from_numpy(frame.to_canonical(root_w)).float()
+        return frame, matrix_to_6d(m), root_c, np.array(frame.origin)
+
+    def _grip_penetration(self, env: Environment, holds: np.ndarray, offsets: torch.Tensor):
+        """For the climb start's candidates: each one's deepest skinned-surface point inside
+        the scene, the points within GRIP_RADIUS_M of a hold left out."""
+        holds_t = torch.as_tensor(holds, dtype=torch.float32)
+
+        def penetration(rot6d: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+            with torch.no_grad():
+                pts = self.body.skin_surface_points(self.samples, rot6d, root, offsets)
+                d = env.sdf(pts)
+                near = (pts[:, :, None] - holds_t).norm(dim=-1).min(-1).values < GRIP_RADIUS_M
+                return (-d).clamp_min(0).masked_fill(near, 0.0).amax(-1)
+
+        return penetration
+
+    def _check_climb(
+        self, env: Environment, req: JobRequest, offsets: np.ndarray, goals: list
+    ) -> None:
+        """The last-frame holds: one body must hold all four, and each limb must get there."""
+        end = {j: p for j, f, p in goals if f > 0}
+        first = {j: p for j, f, p in goals if f == 0}
+        holds = np.stack([end[j] for j in LIMBS])
+        off_t = torch.as_tensor(offsets, dtype=torch.float32)
+        res = solve_climb_start(self.climb_poses, off_t, holds)
+        worst = int(np.argmax(res.miss_m))
+        if res.miss_m[worst] > CLIMB_MAX_MISS_M:
+            raise PipelineError(
+                "unreachable",
+                f"no {req.body.height_m:.2f} m body holds the four last-frame goals at once: "
+                f"the best pose misses {LIMBS[worst]} by {100 * res.miss_m[worst]:.0f} cm",
+                "goals",
+            )
+        seconds = (req.frames - 1) / FPS
+        limit = CLIMB_LIMB_SPEED * seconds + CLIMB_LIMB_SLACK_M
+        for j in LIMBS:
+            moved = float(np.linalg.norm(end[j] - first[j]))
+            if moved > limit:
+                i = next(k for k, g in enumerate(goals) if g[0] == j and g[1] > 0)
+                raise PipelineError(
+                    "too_far",
+                    f"goals[{i}]: {j} moves {moved:.2f} m between its holds; in {seconds:.1f} s "
+                    f"a climber's limb gets about {limit:.1f} m (give more frames)",
+                    f"goals[{i}].position",
+                )
+        pts = torch.as_tensor(np.stack([p for _, _, p in goals]), dtype=torch.float32)
+        with torch.no_grad():
+            depth = env.sdf(pts).numpy()
+        for i, d in enumerate(depth):
+            if d < -CLIMB_GOAL_DEPTH_M:
+                raise PipelineError(
+                    "inside_obstacle",
+                    f"goals[{i}]: the goal is {100 * -float(d):.0f} cm inside the scene",
+                    f"goals[{i}].position",
+                )
 
     def _start_pose(
         self, req: JobRequest, offsets: np.ndarray
@@ -264,6 +419,19 @@ class Pipeline:
             return None, None
         bound = float(prep.start_root[1]) + guidance.ground_rise_m
         return joints.index("pelvis"), bound if guidance.w_ground > 0 else None
+
+    @staticmethod
+    def _pelvis_min_y(
+        joints: tuple[str, ...], goals: list[Goal], prep: Prepared, guidance: GuidanceConfig
+    ) -> float:
+        """The pelvis key joint's lowest canonical y: its standing height - `ground_drop_m`
+        (a crouch), or lower where a pelvis goal is (a seat), 5 cm below that goal."""
+        low = float(prep.start_root[1]) - guidance.ground_drop_m
+        if "pelvis" in joints:
+            k = joints.index("pelvis")
+            seats = [float(g.position[1]) - 0.05 for g in goals if g.joint == k]
+            low = min([low, *seats])
+        return low
 
     @staticmethod
     def _support(joints: tuple[str, ...], prep: Prepared, guidance: GuidanceConfig) -> dict:
@@ -330,10 +498,10 @@ class Pipeline:
             start_feats,
             goals,
             *self._ground_bound(joints, prep, guidance),
-            pelvis_min_y=float(prep.start_root[1]) - guidance.ground_drop_m,
+            pelvis_min_y=self._pelvis_min_y(joints, goals, prep, guidance),
             reach_joints=tuple(sorted({g.joint for g in goals if "wrist" in joints[g.joint]})),
             reach_m=guidance.reach_horizontal_m * req.body.height_m / 1.70,
-            **self._support(joints, prep, guidance),
+            **(self._support(joints, prep, guidance) if req.task != "climb" else {}),
         )
         hint = None
         gj = GOAL_JOINT.get(req.task)
@@ -397,7 +565,7 @@ class Pipeline:
             progress=report("stage2"),
             smoothing=opt.smoothing_sigma,
             root_y_range=None
-            if "pelvis" in joints or guidance.w_ground <= 0
+            if "pelvis" in joints or guidance.w_ground <= 0 or req.task == "climb"
             else (
                 float(prep.start_root[1]) - guidance.ground_drop_m,
                 float(prep.start_root[1]) + guidance.ground_rise_m,
@@ -406,7 +574,7 @@ class Pipeline:
         rot6d, root = res2.rot6d, res2.root
         if opt.polish:
             rot6d, root = polish(rot6d, root, off_t, kf, joints)
-        if opt.grounding:
+        if opt.grounding and req.task != "climb":  # a climber's feet are on holds
             pins = [
                 (j, f, tuple(frame.to_canonical(p)[[0, 2]].tolist()))
                 for j, f, p in prep.goals

@@ -125,7 +125,12 @@ class GoalSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     joint: str = Field(..., description="A key joint of the task.", examples=["right_wrist"])
     position: list[float] = Field(..., min_length=3, max_length=3, description="World (m).")
-    frame: int | None = Field(None, ge=1, description="Frame index; null = the last frame.")
+    frame: int | None = Field(
+        None,
+        ge=0,
+        description="Frame index; null = the last frame. Frame 0 only where the task's goals "
+        "apply at the first frame (climb).",
+    )
 
 
 class BodySpec(BaseModel):
@@ -179,7 +184,11 @@ class JobRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     scene_id: str | None = Field(None, description="Scene resource id (content address).")
     task: TaskName = Field("reach")
-    start: StartSpec
+    start: StartSpec | None = Field(
+        None,
+        description="Where the body starts. Required by every task but climb, whose start "
+        "pose is solved from its frame-0 goals (and which refuses a start).",
+    )
     goals: list[GoalSpec] = Field(..., min_length=1, max_length=8)
     body: BodySpec = Field(default_factory=BodySpec)
     frames: int = Field(120, ge=MIN_FRAMES, le=MAX_FRAMES, description="30 fps frames.")
@@ -244,6 +253,11 @@ class MotionMetrics(BaseModel):
     )
     seconds: dict[str, float] = Field(
         default_factory=dict, description="Wall seconds by stage: stage1, stage2, metrics, total."
+    )
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="In words, what falls short: a goal missed by over 10 cm, the body over 4 cm "
+        "inside the scene, feet off or below the floor (every task but climb). Empty: none.",
     )
 
 

@@ -362,7 +362,7 @@ class GoalMotionClient:
         self,
         scene_id: str,
         task: Task,
-        start: StartSpec | tuple[Sequence[float], float],
+        start: StartSpec | tuple[Sequence[float], float] | None,
         goals: Sequence[GoalSpec | tuple[str, Sequence[float]] | tuple[str, Sequence[float], int]],
         *,
         frames: int | None = None,
@@ -374,8 +374,9 @@ class GoalMotionClient:
         idempotency_key: str | None = None,
     ) -> Job:
         """Submit a motion job (202). `start` is {position, facing_deg} or (position, facing);
-        goals are {joint, position, frame?} or (joint, position[, frame]). Length from `frames`
-        or `seconds` (30 fps); default the service's (120 frames)."""
+        None for a climb (its start pose is solved from its frame-0 goals). Goals are {joint,
+        position, frame?} or (joint, position[, frame]). Length from `frames` or `seconds`
+        (30 fps); default the service's (120 frames)."""
         if isinstance(start, tuple):
             start = {"position": [float(x) for x in start[0]], "facing_deg": float(start[1])}
         goal_list: list[dict[str, Any]] = []
@@ -390,11 +391,12 @@ class GoalMotionClient:
         body: dict[str, Any] = {
             "scene_id": scene_id,
             "task": task,
-            "start": dict(start),
             "goals": goal_list,
             "samples": samples,
             "seed": seed,
         }
+        if start is not None:
+            body["start"] = dict(start)
         if seconds is not None and frames is None:
             frames = round(seconds * FPS)
         if frames is not None:

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import anyio
@@ -34,6 +35,7 @@ class Sample:
     title: str
     good_for: str
     up_axis: str = "y"
+    generated: bool = False  # made by committed code (`models.scene.climbing_wall`), not shared
 
 
 SAMPLES: tuple[Sample, ...] = (
@@ -96,6 +98,13 @@ SAMPLES: tuple[Sample, ...] = (
         "recast_nav_test", "nav_test.obj", "Navigation test level", "stairs, ramps, ledges (large)"
     ),
     Sample("recast_dungeon", "dungeon.obj", "Dungeon", "many staircases (large)"),
+    Sample(
+        "climbing_wall",
+        "climbing_wall.glb",
+        "Climbing wall (procedural)",
+        "climb: hands and feet on holds",
+        generated=True,
+    ),
 )
 BY_NAME = {s.folder: s for s in SAMPLES}
 
@@ -112,7 +121,21 @@ class SampleScene(BaseModel):
 def _path(sample: Sample):
     from models.settings import get_settings
 
+    if sample.generated:
+        return _generated(get_settings().cache_dir / "samples" / sample.file)
     return get_settings().scenes_dir / sample.folder / sample.file
+
+
+def _generated(path):
+    """The procedural climbing wall's GLB, written once (atomically) where the server caches."""
+    if not path.exists():
+        from models.scene.climbing_wall import climbing_wall
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}.glb")
+        climbing_wall().export(tmp)
+        os.replace(tmp, path)
+    return path
 
 
 @router.get(

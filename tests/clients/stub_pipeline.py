@@ -60,6 +60,8 @@ class StubPipeline:
                 f"task {req.task!r} has no trained model yet; available: {', '.join(self.tasks)}",
                 "task",
             )
+        if req.start is None:
+            raise PipelineError("invalid_start", f"task {req.task} needs a start", "start")
         try:
             start = np.asarray(env.validate_start(tuple(req.start.position)), dtype=np.float64)
         except SceneError as e:

@@ -30,7 +30,7 @@ def test_browser_end_to_end(service_url):
         cwd=WEB_DIR,
         capture_output=True,
         text=True,
-        timeout=240,
+        timeout=420,
     )
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     assert lines, f"no result from the browser test:\n{proc.stdout}\n{proc.stderr}"

@@ -32,6 +32,8 @@ class StubPipeline:
         env = SceneEnvironment(scene)
         if req.task not in self.tasks:
             raise PipelineError("task_unavailable", f"task {req.task!r} has no model", "task")
+        if req.start is None:
+            raise PipelineError("invalid_start", f"task {req.task} needs a start", "start")
         try:
             start = np.asarray(env.validate_start(tuple(req.start.position)))
         except InvalidStart as e:

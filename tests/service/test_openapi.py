@@ -56,7 +56,7 @@ def test_framework_errors_are_problems():
         assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
         body = r.json()
         assert body["code"] == "validation_error" and body["title"] == "Unprocessable Content"
-        assert {tuple(e["loc"]) for e in body["errors"]} == {("body", "start"), ("body", "goals")}
-        assert "start: Field required" in body["detail"]
+        assert {tuple(e["loc"]) for e in body["errors"]} == {("body", "goals")}
+        assert "goals: Field required" in body["detail"]
         assert client.get("/healthz").json() == {"status": "ok"}
         assert client.get("/openapi.json").json()["paths"].keys() == schema()["paths"].keys()

@@ -72,6 +72,7 @@ export function taskCatalog(body) {
   return {
     tasks,
     goals: Object.fromEntries(tasks.map((t) => [t.name, t.goal_joints || []])),
+    frames: Object.fromEntries(tasks.map((t) => [t.name, t.goal_frames || "last"])),
     joints: [...new Set(tasks.flatMap((t) => t.key_joints || []))],
     spans: body?.stage_spans || {},
   };
@@ -79,6 +80,25 @@ export function taskCatalog(body) {
 
 // The overall fraction (0..1) of a progress event or a job's `progress`: its own `fraction`,
 // else step / total placed in its stage's span; null when neither says.
+// The goals a task needs, one slot each: `first_and_last` tasks (climb) have every goal joint
+// at frame 0 ("start") and at the last frame ("end"); the others one per goal joint, whose
+// frame is the last unless set (`any`: any frame, set on a slider).
+export function goalSlots(catalog, task) {
+  const joints = catalog.goals[task] || [];
+  if (catalog.frames?.[task] === "first_and_last") {
+    return [
+      ...joints.map((j) => ({ key: `${j}@start`, joint: j, frame: 0, phase: "start" })),
+      ...joints.map((j) => ({ key: `${j}@end`, joint: j, frame: null, phase: "end" })),
+    ];
+  }
+  return joints.map((j) => ({ key: j, joint: j, frame: null, phase: null }));
+}
+
+// Whether a task's request has a start (climb's is solved from its frame-0 goals).
+export function needsStart(catalog, task) {
+  return catalog.frames?.[task] !== "first_and_last";
+}
+
 export function progressFraction(data, spans) {
   if (typeof data.fraction === "number") return data.fraction;
   if (typeof data.progress === "number") return data.progress;

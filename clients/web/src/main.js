@@ -1,7 +1,7 @@
 // goalmotion web client: pick / upload a scene, place start and goals, submit a job, follow
 // its progress (SSE), then play the motion (motion.glb) in the scene.
 import "./style.css";
-import { api, ApiError, errorTargets, progressFraction, taskCatalog } from "./api.js";
+import { api, ApiError, errorTargets, goalSlots, needsStart, progressFraction, taskCatalog } from "./api.js";
 import { Viewer, jointColor } from "./viewer.js";
 
 const FPS = 30;
@@ -9,7 +9,11 @@ const FPS = 30;
 const SURFACE_OFFSET = { pelvis: 0.1, left_wrist: 0.04, right_wrist: 0.04, left_foot: 0.05, right_foot: 0.05 };
 // The tasks, their goal joints and the progress stages: the service's (GET /v1/tasks).
 let catalog = taskCatalog(null);
-const goalJoints = (task) => catalog.goals[task] || [];
+const slotsOf = (task) => goalSlots(catalog, task);
+const hasStart = (task) => needsStart(catalog, task);
+const slotLabel = (slot) => (slot.phase ? `${pretty(slot.joint)} · ${slot.phase}` : pretty(slot.joint));
+const firstActive = (task) => (hasStart(task) ? "start" : slotsOf(task)[0]?.key ?? "start");
+const motionFrames = () => Math.round((Number($("#duration").value) || 4) * FPS);
 const TERMINAL = new Set(["succeeded", "failed", "canceled"]);
 
 const $ = (sel) => document.querySelector(sel);
@@ -20,8 +24,8 @@ const state = {
   scene: null, // scene resource
   task: "reach",
   start: null, // {position: [x, y, z], facing_deg}
-  goals: [], // {joint, position, frame}
-  active: "start", // what a click places: "start" | joint name
+  goals: [], // {slot, joint, position, frame}
+  active: "start", // what a click places: "start" | a goal slot's key (goalSlots)
   job: null,
   motion: null,
   sample: 0,
@@ -146,7 +150,7 @@ async function useScene(promise, title, sceneKey = title) {
     state.sceneName = null;
     state.start = null;
     state.goals = [];
-    state.active = "start";
+    state.active = firstActive(state.task);
     const box = await viewer.setScene(api.sceneMeshUrl(scene), scene.floor?.y ?? null);
     setupCut(box);
     $("#empty-hint").hidden = true;
@@ -204,65 +208,102 @@ function setActive(what) {
 function renderPlacement() {
   const tools = $("#place-tools");
   tools.innerHTML = "";
-  const items = ["start", ...goalJoints(state.task)];
+  const slots = slotsOf(state.task);
+  const items = [...(hasStart(state.task) ? [{ key: "start", joint: null }] : []), ...slots];
   for (const item of items) {
     const b = document.createElement("button");
     b.type = "button";
-    b.className = "chip" + (state.active === item ? " active" : "");
+    b.className = "chip" + (state.active === item.key ? " active" : "");
     b.setAttribute("role", "radio");
-    b.setAttribute("aria-checked", String(state.active === item));
-    b.dataset.place = item;
-    const placed = item === "start" ? !!state.start : state.goals.some((g) => g.joint === item);
-    const dot = item === "start" ? "#2a7fff" : `#${jointColor(item).toString(16).padStart(6, "0")}`;
-    b.innerHTML = `<i style="background:${dot}"></i>${item === "start" ? "start" : pretty(item)}${placed ? " ✓" : ""}`;
-    b.addEventListener("click", () => setActive(item));
+    b.setAttribute("aria-checked", String(state.active === item.key));
+    b.dataset.place = item.key;
+    const placed = item.key === "start" ? !!state.start : state.goals.some((g) => g.slot === item.key);
+    const dot = item.key === "start" ? "#2a7fff" : `#${jointColor(item.joint).toString(16).padStart(6, "0")}`;
+    b.innerHTML = `<i style="background:${dot}"></i>${item.key === "start" ? "start" : slotLabel(item)}${placed ? " ✓" : ""}`;
+    b.addEventListener("click", () => setActive(item.key));
     tools.append(b);
   }
+  const active = slots.find((sl) => sl.key === state.active);
+  const missing = slots.filter((sl) => !state.goals.some((g) => g.slot === sl.key));
+  const required = catalog.frames[state.task] === "first_and_last";
   const hint = !state.scene
     ? "Pick a scene first."
     : state.active === "start"
       ? "Click the floor to place the start; drag while holding to set the facing."
-      : `Click a surface to place the ${pretty(state.active)} goal. Drag a sphere to move it.`;
+      : `Click a surface to place the ${active ? slotLabel(active) : pretty(state.active)} goal. Drag a sphere to move it.`;
   $("#place-hint").textContent = hint;
+  const need = $("#missing-goals");
+  need.textContent =
+    required && missing.length
+      ? `Still missing (${missing.length} of ${slots.length}): ${missing.map(slotLabel).join(", ")}`
+      : required
+        ? `All ${slots.length} goals placed.`
+        : "";
+  need.hidden = !need.textContent;
 
   const list = $("#goal-list");
   list.innerHTML = "";
-  if (state.start) {
+  if (state.start && hasStart(state.task)) {
     const li = document.createElement("li");
     const p = state.start.position;
     li.innerHTML = `<i style="background:#2a7fff"></i><b>start</b> <code>${fmt(p[0])}, ${fmt(p[2])}</code> · ${Math.round(state.start.facing_deg)}°`;
     list.append(li);
   }
+  const frames = motionFrames();
+  const kind = catalog.frames[state.task] || "last";
   state.goals.forEach((g, i) => {
+    const slot = slots.find((sl) => sl.key === g.slot);
     const li = document.createElement("li");
     li.dataset.goal = String(i);
+    let when;
+    if (kind === "first_and_last") {
+      when = `<span class="frame">${g.frame === 0 ? "frame 0" : "last frame"}</span>`;
+    } else if (kind === "any") {
+      const v = g.frame ?? frames - 1;
+      when =
+        `<label class="frame">frame <input type="range" class="frame-slider" min="1" max="${frames - 1}" step="1" value="${v}">` +
+        `<output>${g.frame === null ? "last" : v}</output></label>`;
+    } else {
+      when = `<label class="frame">frame <input type="number" min="1" step="1" placeholder="last" value="${g.frame ?? ""}"></label>`;
+    }
     li.innerHTML =
-      `<i style="background:#${jointColor(g.joint).toString(16).padStart(6, "0")}"></i><b>${pretty(g.joint)}</b> ` +
+      `<i style="background:#${jointColor(g.joint).toString(16).padStart(6, "0")}"></i><b>${slot ? slotLabel(slot) : pretty(g.joint)}</b> ` +
       `<code>${g.position.map((v) => fmt(v)).join(", ")}</code>` +
-      `<label class="frame">frame <input type="number" min="1" step="1" placeholder="last" value="${g.frame ?? ""}"></label>` +
+      when +
       `<button type="button" class="remove" aria-label="Remove goal">×</button>` +
       `<small class="error" data-error="goals.${i}" role="alert"></small>`;
-    li.querySelector("input").addEventListener("change", (e) => {
-      g.frame = e.target.value === "" ? null : Math.round(Number(e.target.value));
+    const input = li.querySelector("input");
+    input?.addEventListener(kind === "any" ? "input" : "change", (e) => {
+      const v = Math.round(Number(e.target.value));
+      if (kind === "any") {
+        g.frame = v >= frames - 1 ? null : v;
+        li.querySelector("output").textContent = g.frame === null ? "last" : String(v);
+      } else {
+        g.frame = e.target.value === "" ? null : v;
+      }
     });
     li.querySelector(".remove").addEventListener("click", () => {
       state.goals.splice(i, 1);
+      state.active = g.slot;
       renderPlacement();
     });
     list.append(li);
   });
   $("#facing").value = state.start ? Math.round(state.start.facing_deg) : $("#facing").value;
-  viewer.setMarkers(state.goals, state.start);
+  $("#facing-field").hidden = !hasStart(state.task);
+  viewer.setMarkers(state.goals, hasStart(state.task) ? state.start : null);
 }
 
 $("#task").addEventListener("change", (e) => {
   state.task = e.target.value;
-  const allowed = goalJoints(state.task);
-  state.goals = state.goals.filter((g) => allowed.includes(g.joint));
-  if (state.active !== "start" && !allowed.includes(state.active)) state.active = allowed[0] ?? "start";
+  const allowed = slotsOf(state.task).map((sl) => sl.key);
+  state.goals = state.goals.filter((g) => allowed.includes(g.slot));
+  if (!allowed.includes(state.active) && !(state.active === "start" && hasStart(state.task))) state.active = firstActive(state.task);
   clearErrors("task");
   renderPlacement();
 });
+
+$("#duration").addEventListener("change", () => renderPlacement()); // a contact slider's range
 
 $("#facing").addEventListener("change", (e) => {
   if (state.start) {
@@ -277,13 +318,15 @@ function goalPosition(hit, joint) {
   return [p.x, p.y, p.z].map((v) => Math.round(v * 1000) / 1000);
 }
 
-function placeGoal(joint, position) {
-  const existing = state.goals.find((g) => g.joint === joint);
+function placeGoal(key, position) {
+  const slot = slotsOf(state.task).find((sl) => sl.key === key);
+  if (!slot) return;
+  const existing = state.goals.find((g) => g.slot === key);
   if (existing) existing.position = position;
-  else state.goals.push({ joint, position, frame: null });
-  // next unplaced goal joint, if any
-  const next = goalJoints(state.task).find((j) => !state.goals.some((g) => g.joint === j));
-  if (next) state.active = next;
+  else state.goals.push({ slot: key, joint: slot.joint, position, frame: slot.frame });
+  // next unplaced goal, if any
+  const next = slotsOf(state.task).find((sl) => !state.goals.some((g) => g.slot === sl.key));
+  if (next) state.active = next.key;
   clearErrors("goals");
   renderPlacement();
 }
@@ -299,7 +342,7 @@ canvas.addEventListener("pointerdown", (e) => {
   const marker = viewer.pickMarker(e.clientX, e.clientY);
   if (marker?.startsWith("goal:")) {
     drag = { kind: "goal", index: Number(marker.slice(5)) };
-  } else if (state.active === "start" || marker === "start") {
+  } else if (hasStart(state.task) && (state.active === "start" || marker === "start")) {
     const hit = viewer.pick(e.clientX, e.clientY, { floorOnly: true });
     if (!hit) return;
     const facing = state.start ? state.start.facing_deg : Number($("#facing").value) || 0;
@@ -339,7 +382,7 @@ canvas.addEventListener("pointerup", (e) => {
   drag = null;
   viewer.controls.enabled = true;
   if (wasDrag) {
-    if (wasDrag.kind === "start" && state.active === "start") state.active = goalJoints(state.task)[0] ?? "start";
+    if (wasDrag.kind === "start" && state.active === "start") state.active = slotsOf(state.task)[0]?.key ?? "start";
     renderPlacement();
     return;
   }
@@ -347,7 +390,8 @@ canvas.addEventListener("pointerup", (e) => {
   down = null;
   if (state.active !== "start" && state.scene) {
     const hit = viewer.pick(e.clientX, e.clientY);
-    if (hit) placeGoal(state.active, goalPosition(hit, state.active));
+    const slot = slotsOf(state.task).find((sl) => sl.key === state.active);
+    if (hit && slot) placeGoal(slot.key, goalPosition(hit, slot.joint));
   }
 });
 
@@ -358,10 +402,11 @@ function request() {
   return {
     scene_id: state.scene?.id,
     task: state.task,
-    start: state.start ? { position: state.start.position, facing_deg: state.start.facing_deg } : undefined,
+    start:
+      state.start && hasStart(state.task) ? { position: state.start.position, facing_deg: state.start.facing_deg } : undefined,
     goals: state.goals.map((g) => ({ joint: g.joint, position: g.position, frame: g.frame })),
     body: { height_m: Number($("#height").value) || 1.7 },
-    frames: Math.round((Number($("#duration").value) || 4) * FPS),
+    frames: motionFrames(),
     samples: Math.round(Number($("#samples").value) || 1),
     seed: Math.round(Number($("#seed").value) || 0),
     options: { polish: $("#polish").checked, body_collision: $("#body-collision").checked },
@@ -383,12 +428,17 @@ function localChecks() {
     showError({ detail: "Pick a sample scene or upload a mesh first." }, "scene");
     ok = false;
   }
-  if (!state.start) {
+  if (!state.start && hasStart(state.task)) {
     showError({ detail: "Click the floor to place the start." }, "start");
     ok = false;
   }
+  const slots = slotsOf(state.task);
+  const missing = slots.filter((sl) => !state.goals.some((g) => g.slot === sl.key));
   if (!state.goals.length) {
-    showError({ detail: `Click a surface to place the ${pretty(goalJoints(state.task)[0] ?? "goal")} goal.` }, "goals");
+    showError({ detail: `Click a surface to place the ${slots[0] ? slotLabel(slots[0]) : "goal"} goal.` }, "goals");
+    ok = false;
+  } else if (catalog.frames[state.task] === "first_and_last" && missing.length) {
+    showError({ detail: `A ${state.task} needs all ${slots.length} goals; missing: ${missing.map(slotLabel).join(", ")}.` }, "goals");
     ok = false;
   }
   return ok;
@@ -628,6 +678,7 @@ window.__goalmotion = {
     sceneId: state.scene?.id ?? null,
     sceneName: state.sceneName ?? null,
     task: state.task,
+    active: state.active,
     start: state.start,
     goals: state.goals,
     jobId: state.job?.id ?? null,

@@ -181,6 +181,88 @@ try {
     result.screenshot = path.join(out, "web_client.png");
     await page.screenshot({ path: result.screenshot });
   }
+
+  // The other tasks (when the service has their models): a contact job with a goal's frame set
+  // on its slider, then a climb on the climbing-wall sample with all eight holds clicked.
+  const tasks = await gm(async () => (await (await fetch("/v1/tasks")).json()).tasks);
+  const available = new Set(tasks.filter((t) => t.available !== false).map((t) => t.name));
+  const submitAndWait = async (prevJob) => {
+    await page.click("#submit");
+    await page.waitForFunction((prev) => {
+      const s = window.__goalmotion.state();
+      return s.jobId !== prev && (s.status === "failed" || (s.status === "succeeded" && s.firstFrameMs !== null));
+    }, prevJob, { timeout: timeoutMs, polling: 100 });
+    const s = await gm(() => window.__goalmotion.state());
+    const motion = s.status === "succeeded" ? await gm(async (id) => (await fetch(`/v1/jobs/${id}/motion.json`)).json(), s.jobId) : null;
+    return { s, motion, error: await page.textContent('[data-error="general"]') };
+  };
+  const clickWorld = async (p) => {
+    const c = await gm((q) => window.__goalmotion.worldToClient(q), p);
+    await page.mouse.click(c.x, c.y);
+  };
+  if (available.has("contact") && result.status === "succeeded") {
+    await page.selectOption("#task", "contact");
+    st = await gm(() => window.__goalmotion.state());
+    check(st.goals.length === 1 && st.goals[0].joint === "right_wrist", "the right-wrist goal did not carry over to contact");
+    // the right hand's goal at frame 60, set on its slider
+    await page.$eval("#goal-list li[data-goal='0'] input.frame-slider", (el) => {
+      el.value = "60";
+      el.dispatchEvent(new Event("input", { bubbles: true }));
+    });
+    check((await page.textContent("#goal-list li[data-goal='0'] output")) === "60", "the frame slider shows no 60");
+    // the left foot planted beside the start, on the floor (at the last frame)
+    await page.click('#place-tools [data-place="left_foot"]');
+    const footW = [result.start.position[0] + 0.2, floorY, result.start.position[2] - 0.25];
+    await clickWorld(footW);
+    st = await gm(() => window.__goalmotion.state());
+    check(st.goals.length === 2 && st.goals[1].joint === "left_foot", "clicking the floor placed no left-foot goal");
+    const prev = st.jobId;
+    const { s: cs, motion: cm, error } = await submitAndWait(prev);
+    result.contact = { status: cs.status, goals: cm?.goals, dist: cm?.metrics?.dist_to_goal_m };
+    if (check(cs.status === "succeeded", `contact job ${cs.status}: ${error}`)) {
+      check(cm.goals[0].frame === 60 && cm.goals[1].frame === 89, `contact goal frames ${JSON.stringify(cm.goals.map((g) => g.frame))}`);
+      check(cm.metrics.dist_to_goal_m.every((d) => d < 0.15), `contact goals missed: ${cm.metrics.dist_to_goal_m}`);
+    }
+  }
+  if (available.has("climb") && (await page.$('#scene-select option[value="climbing_wall"]'))) {
+    await page.selectOption("#scene-select", "climbing_wall");
+    await page.waitForFunction(() => window.__goalmotion.state().sceneName === "climbing_wall" && window.__goalmotion.sceneBox() !== null, null, { timeout: 60000 });
+    await page.selectOption("#task", "climb");
+    st = await gm(() => window.__goalmotion.state());
+    check(st.active === "left_wrist@start", `climb starts placing ${st.active}`);
+    check(!(await page.isVisible("#facing-field")), "a climb shows a facing field (its start is solved)");
+    await gm(() => window.__goalmotion.frame([0, 1.2, 0], 1.6));
+    // hold tops of the wall (models/scene/climbing_wall.py, seed 0): start, then end holds
+    const holds = [
+      [-0.49, 1.57, 0.05], [0.22, 1.62, 0.05], [-0.45, 0.37, 0.05], [0.24, 0.37, 0.05],
+      [-0.3, 1.92, 0.05], [0.46, 1.92, 0.05], [-0.32, 0.64, 0.05], [0.44, 0.66, 0.05],
+    ];
+    for (const [k, h] of holds.entries()) {
+      await clickWorld(h);
+      if (k === 6) result.climbMissingText = await page.textContent("#missing-goals");
+    }
+    st = await gm(() => window.__goalmotion.state());
+    check(st.goals.length === 8, `8 climb goals placed, not ${st.goals.length}`);
+    check(/1 of 8/.test(result.climbMissingText || ""), `the missing-goals line said ${result.climbMissingText}`);
+    check(/All 8/.test(await page.textContent("#missing-goals")), "the missing-goals line does not say all are placed");
+    const placed = st.goals.map((g) => g.position);
+    const { s: ks, motion: km, error } = await submitAndWait(st.jobId);
+    result.climb = { status: ks.status, dist: km?.metrics?.dist_to_goal_m, goals: placed };
+    if (check(ks.status === "succeeded", `climb job ${ks.status}: ${error}`)) {
+      check(km.metrics.dist_to_goal_m.length === 8 && km.metrics.dist_to_goal_m.every((d) => d <= 0.2), `climb goals missed: ${km.metrics.dist_to_goal_m}`);
+      const ends = await gm(() => {
+        const h = window.__goalmotion;
+        h.setTime(0);
+        const a = h.jointWorldPosition("left_wrist");
+        h.setTime(h.state().duration);
+        return { a, b: h.jointWorldPosition("left_wrist") };
+      });
+      check(dist(ends.a, placed[0]) < 0.2 && dist(ends.b, placed[4]) < 0.2, `three.js left wrist ${ends.a} / ${ends.b} not on its holds`);
+      await gm((t) => window.__goalmotion.setTime(t), (await gm(() => window.__goalmotion.state())).duration * 0.6);
+      await page.waitForTimeout(300);
+      await page.screenshot({ path: path.join(out, "web_client_climb.png") });
+    }
+  }
   mark("checked");
   result.consoleErrors = consoleErrors;
   check(consoleErrors.length === 0, `console errors: ${consoleErrors.join(" | ")}`);
