@@ -986,6 +986,19 @@ components:
           title: Snap Max M
           description: Largest miss the snap carries onto the goal (m).
           default: 0.25
+        w_hold:
+          type: number
+          title: W Hold
+          description: 'Climb: weight of the hold term: in every frame a hand and a foot within `hold_m`
+            of the scene (holds, wall or floor: the climber hangs on).'
+          default: 50.0
+        hold_m:
+          type: number
+          maximum: 0.5
+          minimum: 0.0
+          title: Hold M
+          description: 'Climb: a limb this close to the scene holds on (m).'
+          default: 0.08
         collision_frame_stride:
           type: integer
           minimum: 1.0

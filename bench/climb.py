@@ -15,13 +15,17 @@ which it holds, and each of the eight goals — as a box whose top is `FOOT_TOP_
 joint or `HAND_TOP_M` below a wrist (holds closer than 8 cm merged), plus the floor.
 
 Figures per method (the paper's columns): success (all eight goals within 20 cm), mean
-distance to the goals, MJPE and root-translation error against the captured window; plus
-acceleration and seconds. Rows: two-stage (the service's defaults) and single-stage (the Stage
-2 base alone guided through FK by the same objective), both from the solved start pose.
+distance to the goals, MJPE and root-translation error against the captured window; plus the
+frames in which a hand and a foot are within 8 cm of the structure (holds or floor: hanging
+on), acceleration and seconds. Rows: the captured motion; two-stage (the service's defaults:
+the start solved from the holds); two-stage from the captured start pose and skeleton (the
+paper's setting: its start is given); single-stage (the Stage 2 base alone guided through FK by
+the same objective, from the solved start).
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -31,12 +35,12 @@ from bench.pipeline import single_stage
 from models.body import BodyModel
 from models.data.build import MotionData
 from models.data.climb import LIMB_IDS, LIMBS, climb_clips, is_climb_window, limb_holds
-from models.environment import BoxEnvironment
+from models.environment import BoxEnvironment, Frame
 from models.kinematics import fk
 from models.metrics import mean_acceleration
-from models.pipeline import Pipeline
+from models.pipeline import Pipeline, Prepared
 from models.request import JobRequest, PipelineError
-from models.rotations import sixd_to_matrix
+from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.skeleton import JOINT_INDEX, SEGMENTS, bone_lengths, standing_height
 
 TASK = "climb"
@@ -44,6 +48,7 @@ LENGTHS = (90, 120, 150)
 MIN_GAP = 15
 EPISODE_HOLD_SPEED_MPS = 0.5
 SUCCESS_M = 0.20
+HOLD_M = 0.08
 FOOT_TOP_M, HAND_TOP_M = 0.03, 0.05
 FOOT_HALF, HAND_HALF = (0.08, 0.02, 0.08), (0.06, 0.02, 0.06)
 MIN_RUN = 4
@@ -110,9 +115,34 @@ def matching_body(body: BodyModel, offsets: np.ndarray) -> dict:
     return {"height_m": round(height, 4), "segment_scales": scales}
 
 
-def _score(pos: np.ndarray, root: np.ndarray, gt_pos, gt_root, goals) -> dict:
+def held_frames(env: BoxEnvironment, pos: np.ndarray) -> float:
+    """Share of frames with a hand and a foot joint within HOLD_M of the structure (a hold or
+    the floor): the climber hangs on. pos (N, 22, 3) world."""
+    d = env.sdf_numpy(pos[:, list(LIMB_IDS)])  # (N, 4)
+    return float(((d[:, :2].min(1) <= HOLD_M) & (d[:, 2:].min(1) <= HOLD_M)).mean())
+
+
+def captured_start(pipe: Pipeline, rot6d_w, root_w, offsets: np.ndarray, goals) -> Prepared:
+    """A Prepared request whose start is the captured frame 0 (pose and skeleton): the
+    paper's setting, which gives the start pose; the service solves it from the holds."""
+    m = sixd_to_matrix(torch.as_tensor(np.asarray(rot6d_w[0]), dtype=torch.float32))
+    fwd = m[0, :, 2]
+    yaw = math.atan2(float(fwd[0]), float(fwd[2]))
+    r0 = np.asarray(root_w[0], dtype=np.float64)
+    frame = Frame((float(r0[0]), 0.0, float(r0[2])), yaw)
+    m = m.clone()
+    m[0] = yaw_matrix(torch.tensor(-yaw)) @ m[0]
+    root_c = torch.as_tensor(frame.to_canonical(r0), dtype=torch.float32)
+    clearance = pipe._sole_height(m, offsets)[1]
+    return Prepared(
+        frame, offsets, matrix_to_6d(m), root_c, goals, np.array(frame.origin), clearance
+    )
+
+
+def _score(pos: np.ndarray, root: np.ndarray, gt_pos, gt_root, goals, env) -> dict:
     dist = [float(np.linalg.norm(pos[f, JOINT_INDEX[j]] - p)) for j, f, p in goals]
     return {
+        "held_frames": held_frames(env, pos),
         "success": float(max(dist) <= SUCCESS_M),
         "goal_m": float(np.mean(dist)),
         "goal_max_m": float(np.max(dist)),
@@ -129,7 +159,7 @@ def run_climb_bench(
     pipe = Pipeline.load(threads=threads)
     if TASK not in pipe.stage1:
         raise RuntimeError("no Stage 1 checkpoint for the climb task (goalmotion train stage1)")
-    names = ("two-stage (default)", "single-stage")
+    names = ("captured motion", "two-stage (default)", "two-stage, captured start", "single-stage")
     rows: dict[str, list[dict]] = {k: [] for k in names}
     secs: dict[str, list[float]] = {k: [] for k in names}
     refused: list[str] = []
@@ -159,9 +189,26 @@ def run_climb_bench(
             refused.append(f"{data.clips[c]['name']}:{s}+{n}: {e.code}: {e.detail}")
             continue
         ok_goals = [(g["joint"], g["frame"], np.asarray(g["position"])) for g in goals]
+        rows["captured motion"].append(_score(gt_pos, gt_root, gt_pos, gt_root, ok_goals, env))
         pos = np.asarray(m["positions"])
         rows["two-stage (default)"].append(
-            _score(pos, np.asarray(m["root_translation"]), gt_pos, gt_root, ok_goals)
+            _score(pos, np.asarray(m["root_translation"]), gt_pos, gt_root, ok_goals, env)
+        )
+        cap = captured_start(
+            pipe, a["rot6d"][s : s + n], gt_root, np.asarray(a["offsets"]), ok_goals
+        )
+        t0 = time.perf_counter()
+        mc = pipe.generate(env, req, prepared=cap).motions[0]
+        secs["two-stage, captured start"].append(time.perf_counter() - t0)
+        rows["two-stage, captured start"].append(
+            _score(
+                np.asarray(mc["positions"]),
+                np.asarray(mc["root_translation"]),
+                gt_pos,
+                gt_root,
+                ok_goals,
+                env,
+            )
         )
         t0 = time.perf_counter()
         r6, rt = single_stage(pipe, env, prep, n, 20, i, task=TASK)
@@ -169,7 +216,7 @@ def run_climb_bench(
         p1, _ = fk(sixd_to_matrix(r6), rt, torch.as_tensor(prep.offsets, dtype=torch.float32))
         p1w = prep.frame.to_world(p1.numpy().astype(np.float64))
         rtw = prep.frame.to_world(rt.numpy().astype(np.float64))
-        rows["single-stage"].append(_score(p1w, rtw, gt_pos, gt_root, ok_goals))
+        rows["single-stage"].append(_score(p1w, rtw, gt_pos, gt_root, ok_goals, env))
         if (i + 1) % 10 == 0:
             log(f"{i + 1} / {len(eps)} episodes")
     table = []

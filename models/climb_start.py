@@ -11,6 +11,10 @@ A climb request gives no start position: its four frame-0 goals are the start. T
    captured pose) + `W_MISS` x the miss left + `W_PENETRATION` x the deepest penetration of the
    skinned body into the scene (points within `GRIP_RADIUS_M` of a goal excluded: the hand or
    foot on its hold);
+   Before scoring, with a scene: `PUSH_ROUNDS` rounds of moving the pelvis out of the geometry
+   (the mean SDF-gradient push of the skinned points inside it, grips excluded) and IK back
+   onto the holds: the captured poses hung from jungle-gym bars, a wall needs the body in
+   front of the holds;
 4. the best one, or a refusal when even it misses a goal by more than `MAX_MISS_M` (the holds
    are farther apart than this body spans) or sits deeper than `MAX_PENETRATION_M` in the scene.
 
@@ -43,6 +47,7 @@ MAX_MISS_M = 0.10
 MAX_PENETRATION_M = 0.10
 W_PENETRATION = 2.0
 W_MISS = 3.0
+PUSH_ROUNDS = 6
 
 
 def compute_climb_poses(data: MotionData, standing_rot6d: list) -> dict:
@@ -105,9 +110,12 @@ def solve_climb_start(
     offsets: torch.Tensor,
     goals: np.ndarray,
     penetration=None,
+    push=None,
 ) -> ClimbStart:
     """goals (4, 3) world, LIMBS order; `penetration(rot6d, root) -> (P,)` the deepest
-    penetration (m, >= 0) of each candidate's skinned body, grips excluded (None: not scored)."""
+    penetration (m, >= 0) of each candidate's skinned body, grips excluded (None: not scored);
+    `push(rot6d, root) -> (P, 3)` the root translation that moves each candidate's body out of
+    the scene (None: no push): `PUSH_ROUNDS` rounds of push, then IK back onto the holds."""
     from models.ik import solve_ik
 
     g = torch.as_tensor(goals, dtype=torch.float32)
@@ -123,6 +131,13 @@ def solve_climb_start(
     root = t[pick]
     target = g.expand(len(pick), 4, 3)
     rot = solve_ik(rot, root, offsets, list(LIMB_IDS), target, iters=IK_ITERS)
+    for _ in range(PUSH_ROUNDS if push is not None else 0):
+        moved = root + push(matrix_to_6d(rot), root)
+        bent = solve_ik(rot, moved, offsets, list(LIMB_IDS), target, iters=IK_ITERS)
+        bent = sixd_to_matrix(matrix_to_6d(bent))  # re-orthonormalized
+        ok = torch.isfinite(bent).flatten(1).all(1)  # a diverged IK keeps the last round's
+        rot = torch.where(ok[:, None, None, None], bent, rot)
+        root = torch.where(ok[:, None], moved, root)
     pos, _ = fk(rot, root, offsets)
     miss = (pos[:, list(LIMB_IDS)] - g).norm(dim=-1)  # (K, 4)
     rot6d = matrix_to_6d(rot)

@@ -67,6 +67,7 @@ ARM_REACH_M = 0.9
 CLIMB_LIMB_SPEED = 1.0  # m/s: a limb moving farther than this x duration + slack is refused
 CLIMB_LIMB_SLACK_M = 0.3
 CLIMB_GOAL_DEPTH_M = 0.05  # a hold goal deeper than this inside the scene is refused
+CLIMB_PUSH_MARGIN_M, CLIMB_PUSH_STEP_M = 0.03, 0.06  # the climb start's push out of the scene
 
 
 @dataclass
@@ -295,7 +296,11 @@ class Pipeline:
         holds = np.stack([first[j] for j in LIMBS])
         off_t = torch.as_tensor(offsets, dtype=torch.float32)
         res = solve_climb_start(
-            self.climb_poses, off_t, holds, self._grip_penetration(env, holds, off_t)
+            self.climb_poses,
+            off_t,
+            holds,
+            self._grip_penetration(env, holds, off_t),
+            self._grip_push(env, holds, off_t),
         )
         worst = int(np.argmax(res.miss_m))
         if res.miss_m[worst] > CLIMB_MAX_MISS_M:
@@ -332,6 +337,30 @@ class Pipeline:
                 return (-d).clamp_min(0).masked_fill(near, 0.0).amax(-1)
 
         return penetration
+
+    def _grip_push(self, env: Environment, holds: np.ndarray, offsets: torch.Tensor):
+        """For the climb start's candidates: a root translation (P, 3) out of the scene: the
+        mean of (margin - sdf) x the SDF's gradient over the skinned points closer than
+        CLIMB_PUSH_MARGIN_M to it (grips excluded), at most CLIMB_PUSH_STEP_M long."""
+        holds_t = torch.as_tensor(holds, dtype=torch.float32)
+
+        def push(rot6d: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+            with torch.no_grad():
+                pts = self.body.skin_surface_points(self.samples, rot6d, root, offsets)
+                near = (pts[:, :, None] - holds_t).norm(dim=-1).min(-1).values < GRIP_RADIUS_M
+            p = pts.detach().requires_grad_(True)
+            with torch.enable_grad():
+                d = env.sdf(p)
+                (grad,) = torch.autograd.grad(d.sum(), p)
+            w = (CLIMB_PUSH_MARGIN_M - d.detach()).clamp_min(0).masked_fill(near, 0.0)
+            w = torch.nan_to_num(w)
+            n = torch.nn.functional.normalize(torch.nan_to_num(grad), dim=-1)
+            count = (w > 0).sum(-1, keepdim=True).clamp_min(1)
+            step = (w[..., None] * n).sum(1) / count
+            length = step.norm(dim=-1, keepdim=True)
+            return step * (length.clamp(max=CLIMB_PUSH_STEP_M) / length.clamp_min(1e-9))
+
+        return push
 
     def _check_climb(
         self, env: Environment, req: JobRequest, offsets: np.ndarray, goals: list
@@ -434,6 +463,17 @@ class Pipeline:
         return low
 
     @staticmethod
+    def _holds(joints: tuple[str, ...], task: str) -> dict:
+        """Climb: the hands and the feet among the key joints (one of each stays on the
+        scene in every frame, the hold term)."""
+        if task != "climb":
+            return {}
+        return {
+            "hold_hands": tuple(i for i, j in enumerate(joints) if j.endswith("wrist")),
+            "hold_feet": tuple(i for i, j in enumerate(joints) if j.endswith("foot")),
+        }
+
+    @staticmethod
     def _support(joints: tuple[str, ...], prep: Prepared, guidance: GuidanceConfig) -> dict:
         """Without a pelvis key joint but with both toes (contact): the toes' indices and the
         lower one's highest canonical y (its standing height + `ground_rise_m`)."""
@@ -502,6 +542,7 @@ class Pipeline:
             reach_joints=tuple(sorted({g.joint for g in goals if "wrist" in joints[g.joint]})),
             reach_m=guidance.reach_horizontal_m * req.body.height_m / 1.70,
             **(self._support(joints, prep, guidance) if req.task != "climb" else {}),
+            **self._holds(joints, req.task),
         )
         hint = None
         gj = GOAL_JOINT.get(req.task)

@@ -96,6 +96,14 @@ class GuidanceConfig(BaseModel):
     snap_max_m: float = Field(
         0.25, ge=0.0, le=1.0, description="Largest miss the snap carries onto the goal (m)."
     )
+    w_hold: float = Field(
+        50.0,
+        description="Climb: weight of the hold term: in every frame a hand and a foot "
+        "within `hold_m` of the scene (holds, wall or floor: the climber hangs on).",
+    )
+    hold_m: float = Field(
+        0.08, ge=0.0, le=0.5, description="Climb: a limb this close to the scene holds on (m)."
+    )
     collision_frame_stride: int = Field(
         2, ge=1, description="Guide the collision term on every k-th frame."
     )

@@ -1,11 +1,12 @@
 """A procedural climbing wall (the climb task's sample scene): a floor plate, a vertical wall and
 box holds on its face, seeded.
 
-Frame: +Y up, meters. The wall's face is the plane z = 0 (the wall is behind it, z < 0), it spans
-x in [-WIDTH/2, WIDTH/2] and y in [0, HEIGHT]; a climber stands at z > 0 facing -Z. Holds sit on
-a jittered grid of rows every ROW_M from FIRST_ROW_M, columns every COL_M; each is a box
-HOLD_W wide, HOLD_H tall, protruding HOLD_D from the face. `hold_tops` gives the point on top of
-each hold, front half, where a hand or foot goal goes.
+Frame: +Y up, meters. The wall's face is the plane z = 0; the wall, 1 m thick, is behind it
+(z < 0: a thin slab would let a limb pass through it). It spans x in [-WIDTH/2, WIDTH/2] and
+y in [0, HEIGHT]; a climber stands at z > 0 facing -Z. Holds sit on a jittered grid of rows
+every ROW_M from FIRST_ROW_M, columns every COL_M; each is a box HOLD_W wide, HOLD_H tall,
+protruding HOLD_D from the face. `hold_tops` gives the point on top of each hold, front half,
+where a hand or foot goal goes.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-WIDTH, HEIGHT, THICKNESS = 3.0, 3.6, 0.25
+WIDTH, HEIGHT, THICKNESS = 3.0, 3.6, 1.0
 FLOOR = (4.0, 0.05, 3.5)  # x, y (thickness, below y = 0), z extent of the floor plate
 ROW_M, FIRST_ROW_M, COL_M = 0.32, 0.30, 0.36
 HOLD_W, HOLD_H, HOLD_D = 0.14, 0.05, 0.10

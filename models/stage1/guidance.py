@@ -40,6 +40,7 @@ from models.stage1.boxmlp import BoxMLP
 
 # points per box axis where box penetration is measured (report, ranking, benchmarks)
 REPORT_BOX_GRID = 3
+GRIP_DEPTH_M = 0.02  # climb: a limb joint deeper than this inside the scene is pushed out
 
 
 @dataclass
@@ -67,6 +68,8 @@ class Objective:
     reach_m: float = 0.0  # horizontal reach r (m) of this body
     feet: tuple[int, ...] = ()  # key joints (toes) of which the lower one stays down
     feet_max_y: float | None = None  # canonical; None: no support term
+    hold_hands: tuple[int, ...] = ()  # climb: key joints of which one stays on the scene
+    hold_feet: tuple[int, ...] = ()  # climb: key joints of which one stays on the scene
     unit: torch.Tensor = field(init=False)
 
     def __post_init__(self) -> None:
@@ -89,7 +92,14 @@ class Objective:
         """Per-sample losses (B,) for features (B, N, K, 9)."""
         b = feats.shape[0]
         zero = feats.new_zeros(b)
-        out = {"start": zero, "goal": zero, "collision": zero, "ground": zero, "reach": zero}
+        out = {
+            "start": zero,
+            "goal": zero,
+            "collision": zero,
+            "ground": zero,
+            "reach": zero,
+            "hold": zero,
+        }
         if self.start is not None:
             out["start"] = (feats[:, 0] - self.start).square().sum((-1, -2))
         if self.goals:
@@ -114,6 +124,18 @@ class Objective:
             hub = xz[:, :, self.pelvis : self.pelvis + 1]
             gap = (xz[:, :, list(self.reach_joints)] - hub).norm(dim=-1)
             out["reach"] = (gap - self.reach_m).clamp_min(0).square().sum((1, 2))
+        if self.hold_hands and self.hold_feet and self.env is not None:
+            # a climber hangs on: in every frame a hand and a foot within hold_m of the scene
+            # (holds, wall, floor)
+            # and none of them inside it (a grip is on the surface, not through it)
+            limbs = list(self.hold_hands + self.hold_feet)
+            d = self.env.sdf(self.frame.to_world_torch(feats[:, :, limbs, :3]))  # (B, N, L)
+            nh = len(self.hold_hands)
+            hold = (-d - GRIP_DEPTH_M).clamp_min(0).square().sum((1, 2))
+            for part in (d[..., :nh], d[..., nh:]):
+                near = part.min(-1).values  # (B, N)
+                hold = hold + (near - self.config.hold_m).clamp_min(0).square().sum(-1)
+            out["hold"] = hold
         return out
 
     @property
@@ -138,6 +160,7 @@ class Objective:
             + c.w_collision * ls["collision"]
             + c.w_ground * ls["ground"]
             + c.w_reach * ls["reach"]
+            + c.w_hold * ls["hold"]
         )
 
     @torch.no_grad()

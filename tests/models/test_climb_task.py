@@ -145,3 +145,39 @@ def test_a_climb_puts_both_hands_and_feet_on_their_holds_at_both_ends(pipe, env)
     assert pos[0, JOINT_INDEX["left_wrist"]] == pytest.approx(START["left_wrist"], abs=0.05)
     again = pipe.generate(env, req).motions[0]
     assert np.array_equal(np.asarray(again["positions"]), pos)  # deterministic for a seed
+
+
+def test_the_hold_term_keeps_a_hand_and_a_foot_on_the_scene_but_not_in_it():
+    from models.environment import Frame
+    from models.request import GuidanceConfig
+    from models.stage1.guidance import Objective
+
+    wall = [0.0, 1.0, -0.2, 1.0, 1.0, 0.2, 0.0]  # z -0.4 .. 0, behind the rungs
+    env = BoxEnvironment(np.array([*RUNGS, wall]))  # rungs at y 0.33 .. 1.75, front z = 0.30
+    obj = Objective(
+        GuidanceConfig(),
+        env,
+        Frame((0.0, 0.0, 0.0), 0.0),
+        None,
+        torch.zeros(10),
+        None,
+        [],
+        hold_hands=(0, 1),
+        hold_feet=(2, 3),
+    )
+
+    def frames(limbs) -> torch.Tensor:
+        f = torch.zeros(1, 4, 4, 9)
+        f[..., :3] = torch.tensor(limbs, dtype=torch.float32)
+        return f
+
+    on = [[0.2, 1.80, 0.30], [-0.2, 1.5, 0.9], [0.1, 0.69, 0.30], [-0.1, 0.5, 0.9]]
+    assert float(obj.losses(frames(on))["hold"][0]) == 0.0  # a hand and a foot on rungs
+    off = [[0.2, 1.8, 0.9], [-0.2, 1.5, 0.9], [0.1, 0.69, 0.30], [-0.1, 0.5, 0.9]]
+    assert float(obj.losses(frames(off))["hold"][0]) > 0.0  # both hands 0.5 m away: pulled in
+    inside = [*on[:3], [-0.1, 0.5, -0.1]]  # a foot 10 cm into the wall
+    assert float(obj.losses(frames(inside))["hold"][0]) > 0.0
+    plain = Objective(
+        GuidanceConfig(), env, Frame((0.0, 0.0, 0.0), 0.0), None, torch.zeros(10), None, []
+    )
+    assert float(plain.losses(frames(off))["hold"][0]) == 0.0  # other tasks: no hold term
