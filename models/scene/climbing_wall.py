@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+VERSION = 2  # bump on any change to the geometry (cached GLBs are keyed by it)
 WIDTH, HEIGHT, THICKNESS = 3.0, 3.6, 1.0
 FLOOR = (4.0, 0.05, 3.5)  # x, y (thickness, below y = 0), z extent of the floor plate
 ROW_M, FIRST_ROW_M, COL_M = 0.32, 0.30, 0.36

@@ -122,7 +122,10 @@ def _path(sample: Sample):
     from models.settings import get_settings
 
     if sample.generated:
-        return _generated(get_settings().cache_dir / "samples" / sample.file)
+        from models.scene.climbing_wall import VERSION
+
+        stem, ext = sample.file.rsplit(".", 1)
+        return _generated(get_settings().cache_dir / "samples" / f"{stem}-v{VERSION}.{ext}")
     return get_settings().scenes_dir / sample.folder / sample.file
 
 
