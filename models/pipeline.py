@@ -272,6 +272,10 @@ class Pipeline:
                     f"{where}.frame",
                 )
             goals.append((g.joint, f, pos))
+        if req.task == "sit" and not any(j == "pelvis" for j, _, _ in goals):
+            raise PipelineError(
+                "missing_goals", "a sit needs a pelvis goal (the seat point)", "goals"
+            )
         if spec.goal_frames == "first_and_last":
             have = {(j, f) for j, f, _ in goals}
             missing = [
