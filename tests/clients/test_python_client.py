@@ -219,3 +219,32 @@ def test_tasks_and_stage_spans_are_the_services(client):
     assert tasks["reach"].goal_joints == TASKS["reach"].goal_joints == ("right_wrist",)
     assert tasks["climb"].key_joints == TASKS["climb"].key_joints
     assert client.stage_spans() == STAGE_SPAN
+
+
+def test_a_climb_job_without_a_start(client):
+    """The climbing-wall sample, eight holds, no start: the service solves the start pose."""
+    if not any(t.name == "climb" and t.available for t in client.tasks()):
+        pytest.skip("the service has no climb model")
+    wall = client.use_sample_scene("climbing_wall", timeout=300)
+    holds = {
+        ("left_wrist", 0): [-0.49, 1.57, 0.08],
+        ("right_wrist", 0): [0.22, 1.62, 0.08],
+        ("left_foot", 0): [-0.45, 0.37, 0.08],
+        ("right_foot", 0): [0.24, 0.37, 0.08],
+        ("left_wrist", 89): [-0.30, 1.92, 0.08],
+        ("right_wrist", 89): [0.46, 1.92, 0.08],
+        ("left_foot", 89): [-0.32, 0.64, 0.08],
+        ("right_foot", 89): [0.44, 0.66, 0.08],
+    }
+    goals = [(j, p, f) for (j, f), p in holds.items()]
+    from goalmotion_client import ApiError
+
+    with pytest.raises(ApiError) as err:  # seven of the eight: a 422 naming the missing one
+        client.submit(wall.id, "climb", None, goals[:-1], frames=90)
+    assert (err.value.status, err.value.code) == (422, "missing_goals")
+    assert "right_foot@89" in err.value.detail
+    job = client.wait(client.submit(wall.id, "climb", None, goals, frames=90).id, timeout=300)
+    assert job.status == "succeeded", job
+    motion = client.motion(job.id)
+    d = motion["metrics"]["dist_to_goal_m"]
+    assert len(d) == 8 and max(d) <= 0.20, d
