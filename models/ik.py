@@ -53,9 +53,13 @@ def solve_ik(
     active: torch.Tensor | None = None,
     iters: int = 4,
     damping: float = 1e-3,
+    max_error_m: float | None = None,
 ) -> torch.Tensor:
     """rot (..., 22, 3, 3) local rotations, root (..., 3), targets (..., T, 3) for
-    `target_joints`, active (..., T) in [0, 1] (None: all) -> new local rotations."""
+    `target_joints`, active (..., T) in [0, 1] (None: all) -> new local rotations.
+    `max_error_m`: each iteration moves toward a target at most this far (the error vector
+    clamped, Buss & Kim 2005: a far or unreachable target then pulls steadily instead of
+    swinging the chain)."""
     if not target_joints:
         return rot
     var = sorted({j for t in target_joints for j in chain(t)})
@@ -75,6 +79,9 @@ def solve_ik(
         pos, grot = fk(rot, root, offsets)
         p_t = pos[..., target_joints, :]  # (..., T, 3)
         e = (targets - p_t) * act[..., None]
+        if max_error_m is not None:
+            n = e.norm(dim=-1, keepdim=True)
+            e = e * (n.clamp(max=max_error_m) / n.clamp_min(1e-9))
         # J: (..., 3T, 3V)
         diff = pos[..., None, var, :] - p_t[..., :, None, :]  # (..., T, V, 3)
         blocks = _skew(diff) * (moves[:, :, None, None] * act[..., None, None, None])

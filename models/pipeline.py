@@ -68,6 +68,11 @@ CLIMB_LIMB_SPEED = 1.0  # m/s: a limb moving farther than this x duration + slac
 CLIMB_LIMB_SLACK_M = 0.3
 CLIMB_GOAL_DEPTH_M = 0.05  # a hold goal deeper than this inside the scene is refused
 CLIMB_PUSH_MARGIN_M, CLIMB_PUSH_STEP_M = 0.03, 0.06  # the climb start's push out of the scene
+# a climber's pelvis within 0.6 m (horizontally) of its hands' and feet's centroid and between
+# the lowest limb + 5 cm and the highest + 30 cm (captured climbs: 99 % within 0.56 m, 99 %
+# above the lowest limb + 13 cm, never more than 26 cm above the highest)
+CLIMB_ROOT_NEAR = (0.6, 0.05, 0.30)
+CLIMB_IK_STEP_M = 0.10  # Stage 2's projection: a climb's IK steps at most this far per iteration
 
 
 @dataclass
@@ -467,6 +472,18 @@ class Pipeline:
         return low
 
     @staticmethod
+    def _projection(req: JobRequest, prep: Prepared) -> ProjectionConfig:
+        """Stage 2's key-joint projection; a climber's feet are on holds, not on the floor: no
+        floor support (the lower foot pulled down to the floor) and no foot lock."""
+        climb = req.task == "climb"
+        return ProjectionConfig(
+            clearance=prep.sole_clearance,
+            support=not climb,
+            foot_lock=not climb,
+            max_error_m=CLIMB_IK_STEP_M if climb else None,
+        )
+
+    @staticmethod
     def _holds(joints: tuple[str, ...], task: str) -> dict:
         """Climb: the hands and the feet among the key joints (one of each stays on the
         scene in every frame, the hold term)."""
@@ -602,7 +619,7 @@ class Pipeline:
             opt.stage2_steps,
             opt.sampler,
             req.seed + 1,
-            projection=ProjectionConfig(clearance=prep.sole_clearance) if opt.projection else None,
+            projection=self._projection(req, prep) if opt.projection else None,
             collision=BodyCollision(env, frame, self.body, self.samples)
             if opt.body_collision
             else None,
@@ -615,6 +632,7 @@ class Pipeline:
                 float(prep.start_root[1]) - guidance.ground_drop_m,
                 float(prep.start_root[1]) + guidance.ground_rise_m,
             ),
+            root_near_targets=CLIMB_ROOT_NEAR if req.task == "climb" else None,
         )
         rot6d, root = res2.rot6d, res2.root
         if opt.polish:

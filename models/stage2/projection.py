@@ -54,6 +54,7 @@ class ProjectionConfig:
     target_sigma: float = 2.0  # low-pass (frames) of the foot targets
     damping: float = 1e-3  # DLS damping (m^2) of the key-joint targets
     foot_damping: float = 0.1  # and of the foot targets (a straight leg is singular)
+    max_error_m: float | None = None  # per-iteration step toward a key-joint target (None: any)
 
 
 def foot_anchors(ankle: torch.Tensor, contact: torch.Tensor) -> torch.Tensor:
@@ -156,6 +157,13 @@ def project(
         )
     if joints:
         rot = solve_ik(
-            rot, root, offsets, joints, targets[:, :, keep], iters=iters, damping=cfg.damping
+            rot,
+            root,
+            offsets,
+            joints,
+            targets[:, :, keep],
+            iters=iters,
+            damping=cfg.damping,
+            max_error_m=cfg.max_error_m,
         )
     return matrix_to_6d(rot)

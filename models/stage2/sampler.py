@@ -73,13 +73,19 @@ class Stage2Sampler:
         progress: Progress | None = None,
         smoothing: float = 0.0,
         root_y_range: tuple[float, float] | None = None,
+        root_near_targets: tuple[float, float, float] | None = None,
     ) -> Stage2Result:
         """key_feats (S, N, 5, 9) in ALL_KEY_JOINTS order + joint_mask (5,) for the
         conditioned model; None for the base alone (then `objective` guides it). `start`:
         the start pose (local 6D (22, 6), root (3,)), imputed into frame 0 of every x_0.
         `root_y_range`: without a pelvis key joint, the root's height is held in this range
         on every x_0 (the reach rule, standing height - drop .. + rise: hands-and-feet key
-        joints alone let the denoiser lift the whole body off the floor)."""
+        joints alone let the denoiser lift the whole body off the floor).
+        `root_near_targets` (radius, above_lowest, below_highest) m: without a pelvis key
+        joint, the root is held on every x_0 within `radius` horizontally of its frame's
+        key-joint targets' centroid, and between the lowest target + `above_lowest` and the
+        highest + `below_highest` (a climb: hands and feet alone let the body drift away
+        from them, and the projection then cannot reach them)."""
         m = self.model
         gen = torch.Generator().manual_seed(seed)
         sched = make_scheduler(kind, self.schedule, steps)
@@ -130,6 +136,8 @@ class Stage2Sampler:
                 lo, hi = ((v - m.mean[y]) / m.std[y] for v in root_y_range)
                 x0 = x0.clone()
                 x0[:, y] = x0[:, y].clamp(min=float(lo), max=float(hi))
+            elif root_near_targets is not None and targets is not None:
+                x0 = self._root_near(x0, targets, n_frames, root_near_targets)
             push = collision is not None and i >= n_t - collision.config.last_steps
             proj = (
                 projection is not None
@@ -158,6 +166,32 @@ class Stage2Sampler:
         if contacts is None:
             contacts = torch.zeros(*root.shape[:2], 4)
         return Stage2Result(rot6d.detach(), root.detach(), contacts.detach())
+
+    def _root_near(
+        self,
+        x0: torch.Tensor,
+        targets: torch.Tensor,
+        n_frames: int,
+        box: tuple[float, float, float],
+    ) -> torch.Tensor:
+        """x0's root (normalized channels) clamped near the key-joint targets (S, N, K, 3):
+        see `sample`'s `root_near_targets`."""
+        m = self.model
+        radius, above, below = box
+        mean, std = m.mean[ROOT_SLICE, None], m.std[ROOT_SLICE, None]
+        x0 = x0.clone()
+        r = x0[:, ROOT_SLICE, :n_frames] * std + mean  # (S, 3, N) canonical
+        t = targets.transpose(1, 2)  # (S, K, N, 3)
+        c = t.mean(1).transpose(1, 2)  # (S, 3, N) centroid
+        d = r[:, [0, 2]] - c[:, [0, 2]]
+        n = d.norm(dim=1, keepdim=True)
+        xz = c[:, [0, 2]] + d * (n.clamp(max=radius) / n.clamp_min(1e-9))
+        lo = t[..., 1].min(1).values + above
+        hi = torch.maximum(t[..., 1].max(1).values + below, lo)
+        y = torch.minimum(torch.maximum(r[:, 1], lo), hi)
+        r = torch.stack([xz[:, 0], y, xz[:, 1]], 1)
+        x0[:, ROOT_SLICE, :n_frames] = (r - mean) / std
+        return x0
 
     def _correct(
         self,
