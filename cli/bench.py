@@ -160,6 +160,20 @@ def climb(
     _print(res, as_json)
 
 
+@app.command("sit")
+def sit(
+    threads: int = 2,
+    figures: Annotated[
+        Path | None, typer.Option(help="Write one picture per episode here.")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Sitting on the chair, stool and sofa meshes (pelvis and hand goals), measured."""
+    from bench.sit import run_sit_bench
+
+    _print(run_sit_bench(threads=threads, figures=figures, log=_log), as_json)
+
+
 @app.command("service")
 def service(
     jobs: Annotated[int, typer.Option(help="Jobs for the 1-worker run (2x for 2 workers).")] = 6,

@@ -484,6 +484,21 @@ class Pipeline:
         )
 
     @staticmethod
+    def _sit_facing(joints: tuple[str, ...], goals: list[Goal], task: str):
+        """Sit with both hands given: (pelvis, last frame, the facing direction xz) where the
+        body's left hand is on its left: facing = up x (left - right), canonical."""
+        if task != "sit" or "pelvis" not in joints:
+            return None
+        last = {joints[g.joint]: g for g in goals if g.frame == max(x.frame for x in goals)}
+        if not {"pelvis", "left_wrist", "right_wrist"} <= set(last):
+            return None
+        d = np.asarray(last["left_wrist"].position) - np.asarray(last["right_wrist"].position)
+        want = np.array([-d[2], d[0]])
+        if np.linalg.norm(want) < 0.05:
+            return None
+        return joints.index("pelvis"), last["pelvis"].frame, want / np.linalg.norm(want)
+
+    @staticmethod
     def _holds(joints: tuple[str, ...], task: str) -> dict:
         """Climb: the hands and the feet among the key joints (one of each stays on the
         scene in every frame, the hold term)."""
@@ -564,6 +579,7 @@ class Pipeline:
             reach_m=guidance.reach_horizontal_m * req.body.height_m / 1.70,
             **(self._support(joints, prep, guidance) if req.task != "climb" else {}),
             **self._holds(joints, req.task),
+            facing=self._sit_facing(joints, goals, req.task),
         )
         hint = None
         gj = GOAL_JOINT.get(req.task)

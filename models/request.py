@@ -104,6 +104,11 @@ class GuidanceConfig(BaseModel):
     hold_m: float = Field(
         0.08, ge=0.0, le=0.5, description="Climb: a limb this close to the scene holds on (m)."
     )
+    w_facing: float = Field(
+        20.0,
+        description="Sit: weight of the facing term: with both hands given, the pelvis ends "
+        "facing away from the line between them (the left hand on the body's left).",
+    )
     collision_frame_stride: int = Field(
         2, ge=1, description="Guide the collision term on every k-th frame."
     )

@@ -36,6 +36,7 @@ import torch
 from models.body.boxes import BodyBoxes, box_points, unit_box_grid
 from models.environment import Environment, Frame
 from models.request import GuidanceConfig
+from models.rotations import sixd_to_matrix
 from models.stage1.boxmlp import BoxMLP
 
 # points per box axis where box penetration is measured (report, ranking, benchmarks)
@@ -68,6 +69,7 @@ class Objective:
     reach_m: float = 0.0  # horizontal reach r (m) of this body
     feet: tuple[int, ...] = ()  # key joints (toes) of which the lower one stays down
     feet_max_y: float | None = None  # canonical; None: no support term
+    facing: tuple[int, int, np.ndarray] | None = None  # sit: (joint, frame, unit xz canonical)
     hold_hands: tuple[int, ...] = ()  # climb: key joints of which one stays on the scene
     hold_feet: tuple[int, ...] = ()  # climb: key joints of which one stays on the scene
     unit: torch.Tensor = field(init=False)
@@ -99,6 +101,7 @@ class Objective:
             "ground": zero,
             "reach": zero,
             "hold": zero,
+            "facing": zero,
         }
         if self.start is not None:
             out["start"] = (feats[:, 0] - self.start).square().sum((-1, -2))
@@ -124,6 +127,12 @@ class Objective:
             hub = xz[:, :, self.pelvis : self.pelvis + 1]
             gap = (xz[:, :, list(self.reach_joints)] - hub).norm(dim=-1)
             out["reach"] = (gap - self.reach_m).clamp_min(0).square().sum((1, 2))
+        if self.facing is not None:
+            # sit: the pelvis faces away from the seat's back at the end (its +Z axis)
+            j, f, want = self.facing
+            fwd = sixd_to_matrix(feats[:, f, j, 3:9])[..., [0, 2], 2]  # (B, 2)
+            fwd = torch.nn.functional.normalize(fwd, dim=-1)
+            out["facing"] = 1.0 - (fwd * fwd.new_tensor(want)).sum(-1)
         if self.hold_hands and self.hold_feet and self.env is not None:
             # a climber hangs on: in every frame a hand and a foot within hold_m of the scene
             # (holds, wall, floor)
@@ -161,6 +170,7 @@ class Objective:
             + c.w_ground * ls["ground"]
             + c.w_reach * ls["reach"]
             + c.w_hold * ls["hold"]
+            + c.w_facing * ls["facing"]
         )
 
     @torch.no_grad()
