@@ -999,6 +999,12 @@ components:
           title: Hold M
           description: 'Climb: a limb this close to the scene holds on (m).'
           default: 0.08
+        w_facing:
+          type: number
+          title: W Facing
+          description: 'Sit: weight of the facing term: with both hands given, the pelvis ends facing
+            away from the line between them (the left hand on the body''s left).'
+          default: 20.0
         collision_frame_stride:
           type: integer
           minimum: 1.0

@@ -217,7 +217,7 @@ def test_the_path_feature_can_be_switched_off(pipe, env):
             "goals[0].frame",
         ),
         ({"start": {"position": [0.1, 1.05]}}, "inside_obstacle", "start.position"),
-        ({"task": "climb"}, "task_unavailable", "task"),
+        ({"task": "climb"}, "missing_goals", "goals"),  # one of its eight goals
         (
             {"body": {"height_m": 1.7, "segment_scales": {"tail": 1.1}}},
             "invalid_body",

@@ -21,7 +21,7 @@ def test_tasks_are_the_task_table_and_the_stage_spans():
     assert TaskCatalog.model_validate(body).model_dump(mode="json") == body
     ready = {t["name"] for t in body["tasks"] if t.pop("available")}
     assert body["tasks"] == [t.as_dict() for t in TASKS.values()]
-    assert ready == {"reach", "contact"}  # the committed Stage 1 checkpoints
+    assert ready == {"reach", "contact", "climb", "sit"}  # the committed Stage 1 checkpoints
     assert body["stage_spans"] == {k: list(v) for k, v in STAGE_SPAN.items()}
     for stage, (lo, hi) in STAGE_SPAN.items():  # what a progress event's fraction says
         assert fraction(stage, 0, 10) == lo and fraction(stage, 10, 10) == hi
