@@ -232,13 +232,22 @@ try {
     check(st.active === "left_wrist@start", `climb starts placing ${st.active}`);
     check(!(await page.isVisible("#facing-field")), "a climb shows a facing field (its start is solved)");
     await gm(() => window.__goalmotion.frame([0, 1.2, 0], 1.6));
+    await page.waitForTimeout(600); // the camera settles before points are projected
     // hold tops of the wall (models/scene/climbing_wall.py, seed 0): start, then end holds
     const holds = [
       [-0.49, 1.57, 0.05], [0.22, 1.62, 0.05], [-0.45, 0.37, 0.05], [0.24, 0.37, 0.05],
       [-0.3, 1.92, 0.05], [0.46, 1.92, 0.05], [-0.32, 0.64, 0.05], [0.44, 0.66, 0.05],
     ];
     for (const [k, h] of holds.entries()) {
-      await clickWorld(h);
+      // a click that lands while the page is busy is tried once more
+      for (let attempt = 0; attempt < 2; attempt++) {
+        await clickWorld(h);
+        const placed = await page
+          .waitForFunction((n) => window.__goalmotion.state().goals.length === n, k + 1, { timeout: 3000 })
+          .then(() => true, () => false);
+        if (placed) break;
+        result.climbRetries = (result.climbRetries || 0) + 1;
+      }
       if (k === 6) result.climbMissingText = await page.textContent("#missing-goals");
     }
     st = await gm(() => window.__goalmotion.state());
