@@ -33,6 +33,7 @@ import torch
 
 from models.data.build import MotionData
 from models.data.climb import LIMB_IDS, climb_clips, limb_holds
+from models.ik import solve_ik
 from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.skeleton import MIRROR
@@ -116,8 +117,6 @@ def solve_climb_start(
     penetration (m, >= 0) of each candidate's skinned body, grips excluded (None: not scored);
     `push(rot6d, root) -> (P, 3)` the root translation that moves each candidate's body out of
     the scene (None: no push): `PUSH_ROUNDS` rounds of push, then IK back onto the holds."""
-    from models.ik import solve_ik
-
     g = torch.as_tensor(goals, dtype=torch.float32)
     rot = sixd_to_matrix(library)
     pos, _ = fk(rot, torch.zeros(len(rot), 3), offsets)

@@ -311,14 +311,7 @@ class Pipeline:
             self._grip_penetration(env, holds, off_t),
             self._grip_push(env, holds, off_t),
         )
-        worst = int(np.argmax(res.miss_m))
-        if res.miss_m[worst] > CLIMB_MAX_MISS_M:
-            raise PipelineError(
-                "unreachable",
-                f"no {req.body.height_m:.2f} m body holds the four frame-0 goals at once: the "
-                f"best pose misses {LIMBS[worst]} by {100 * res.miss_m[worst]:.0f} cm",
-                "goals",
-            )
+        _refuse_unheld(res.miss_m, req.body.height_m, "frame-0")
         if res.penetration_m > CLIMB_MAX_PENETRATION_M:
             raise PipelineError(
                 "inside_obstacle",
@@ -380,14 +373,7 @@ class Pipeline:
         holds = np.stack([end[j] for j in LIMBS])
         off_t = torch.as_tensor(offsets, dtype=torch.float32)
         res = solve_climb_start(self.climb_poses, off_t, holds)
-        worst = int(np.argmax(res.miss_m))
-        if res.miss_m[worst] > CLIMB_MAX_MISS_M:
-            raise PipelineError(
-                "unreachable",
-                f"no {req.body.height_m:.2f} m body holds the four last-frame goals at once: "
-                f"the best pose misses {LIMBS[worst]} by {100 * res.miss_m[worst]:.0f} cm",
-                "goals",
-            )
+        _refuse_unheld(res.miss_m, req.body.height_m, "last-frame")
         seconds = (req.frames - 1) / FPS
         limit = CLIMB_LIMB_SPEED * seconds + CLIMB_LIMB_SLACK_M
         for j in LIMBS:
@@ -699,6 +685,19 @@ class Pipeline:
             motions,
             seconds,
             {"stage1_report": {k: v[keep].tolist() for k, v in res1.report.items()}},
+        )
+
+
+def _refuse_unheld(miss_m: np.ndarray, height_m: float, which: str) -> None:
+    """A climb's four holds (`which`: frame-0 | last-frame) that the best solved pose misses by
+    more than CLIMB_MAX_MISS_M: no body of this height spans them."""
+    worst = int(np.argmax(miss_m))
+    if miss_m[worst] > CLIMB_MAX_MISS_M:
+        raise PipelineError(
+            "unreachable",
+            f"no {height_m:.2f} m body holds the four {which} goals at once: the best pose "
+            f"misses {LIMBS[worst]} by {100 * miss_m[worst]:.0f} cm",
+            "goals",
         )
 
 
