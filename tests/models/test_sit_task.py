@@ -43,7 +43,8 @@ def test_a_sit_needs_a_pelvis_goal_at_the_last_frame(pipe, env):
 
 
 def test_a_sit_lowers_the_pelvis_onto_the_seat(pipe, env):
-    m = pipe.generate(env, _request([{"joint": "pelvis", "position": PELVIS_ON_SEAT}])).motions[0]
+    req = _request([{"joint": "pelvis", "position": PELVIS_ON_SEAT}])
+    m = pipe.generate(env, req).motions[0]
     pos = np.asarray(m["positions"])
     assert pos[0, 0, 1] > 0.8  # it starts standing
     d = m["metrics"]["dist_to_goal_m"][0]
@@ -52,3 +53,5 @@ def test_a_sit_lowers_the_pelvis_onto_the_seat(pipe, env):
     # what falls short is said in words, not left for the user to find
     w = m["metrics"]["warnings"]
     assert (m["metrics"]["max_penetration_m"] > 0.04) == any("into the scene" in x for x in w)
+    again = pipe.generate(env, req).motions[0]
+    assert np.array_equal(np.asarray(again["positions"]), pos)  # deterministic for a seed
