@@ -32,6 +32,7 @@ import httpx
 import numpy as np
 
 from bench.glb_skin import skinned_vertices
+from bench.metrics import path_ratio
 from bench.real_episodes import MESHES, Episode, feasible_episodes, infeasible_episodes
 from models.environment import SceneEnvironment
 from models.metrics import foot_skating_ratio, mean_acceleration
@@ -138,12 +139,6 @@ def _wait_job(http: httpx.Client, job_id: str, timeout_s: float = 600) -> dict:
             return rec
         time.sleep(0.2)
     raise RuntimeError(f"job {job_id} did not finish in {timeout_s} s")
-
-
-def path_ratio(wrist: np.ndarray) -> float:
-    """Length of the wrist's path over the straight line from its start to its end."""
-    length = float(np.linalg.norm(np.diff(wrist, axis=0), axis=1).sum())
-    return length / max(1e-6, float(np.linalg.norm(wrist[-1] - wrist[0])))
 
 
 def measure(env: SceneEnvironment, motion: dict, glb: bytes, feet: list[np.ndarray]) -> dict:

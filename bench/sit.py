@@ -136,7 +136,10 @@ def _starts(seat: Seat) -> list[tuple[list[float], float]]:
     return out
 
 
-def run_sit_bench(threads: int = 2, figures: Path | None = None, log=print) -> dict:
+def run_sit_bench(
+    threads: int = 2, figures: Path | None = None, limit: int | None = None, log=print
+) -> dict:
+    """`limit`: stop after this many episodes (seats in order)."""
     from models.gltf import motion_to_glb
 
     torch.set_num_threads(threads)
@@ -147,6 +150,8 @@ def run_sit_bench(threads: int = 2, figures: Path | None = None, log=print) -> d
     cache = SceneCache.local(s.cache_dir / "scenes", SceneConfig())
     rows = []
     for name, rel in SEATS:
+        if limit is not None and len(rows) >= limit:
+            break
         path = s.scenes_dir / rel
         files = [path, *sorted(path.parent.glob("*.bin"))]
         scene, _ = cache.get_or_build(files if len(files) > 1 else path)
@@ -157,6 +162,8 @@ def run_sit_bench(threads: int = 2, figures: Path | None = None, log=print) -> d
         )
         for hands in (False, True):
             for k, (start, facing) in enumerate(_starts(seat)):
+                if limit is not None and len(rows) >= limit:
+                    break
                 goals = sit_goals(seat, hands)
                 req = JobRequest(
                     task="sit",

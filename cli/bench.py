@@ -230,3 +230,46 @@ def real(
         print(json.dumps(res))
     else:
         print(table(res))
+
+
+@app.command("paper")
+def paper(
+    quick: Annotated[bool, typer.Option(help="A few episodes per set: a smoke test.")] = False,
+    threads: int = 2,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Where docs/benchmark.md and its plots go (default: docs/, or "
+            "artifacts/bench-paper-quick with --quick)."
+        ),
+    ] = None,
+    tasks: Annotated[bool, typer.Option(help="Also the climb, contact and sit sets.")] = True,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """The paper's Tables 1, 4 and 5 (and the other tasks) on our data: docs/benchmark.md."""
+    from bench.paper import Sizes, run_paper_bench
+    from bench.paper_report import write_report
+    from models.body import load_body
+    from models.data.build import build
+
+    s = get_settings()
+    sizes = Sizes.quick() if quick else Sizes()
+    folder = out or (s.artifacts_dir / "bench-paper-quick" if quick else PROJECT_ROOT / "docs")
+    res = run_paper_bench(
+        build(s.mocap_dir, s.cache_dir),
+        load_body(s.body_dir),
+        s.cache_dir,
+        sizes,
+        threads=threads,
+        tasks=tasks,
+        gallery_out=s.artifacts_dir
+        / ("bench-paper-quick" if quick else "bench-paper")
+        / "gallery.pkl",
+        log=_log,
+    )
+    res["command"] = "goalmotion bench paper" + (" --quick" if quick else "")
+    raw = s.artifacts_dir / ("bench-paper-quick" if quick else "bench-paper") / "result.json"
+    raw.write_text(json.dumps(res))  # first: a report that fails can be rewritten from it
+    _log(f"report: {write_report(res, folder)}")
+    if as_json:
+        print(json.dumps(res))

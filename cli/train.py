@@ -134,3 +134,24 @@ def climb_poses() -> None:
     poses = compute_climb_poses(build(s.mocap_dir, s.cache_dir), standing)
     path = save_climb_poses(poses, CLIMB_POSES_PATH)
     print(json.dumps({"path": str(path), "poses": len(poses["rot6d"])}))
+
+
+@app.command("motion-encoder")
+def motion_encoder(
+    minutes: Annotated[float, typer.Option(help="Wall-clock budget.")] = 20.0,
+    steps: Annotated[int, typer.Option(help="Step cap.")] = 20000,
+    batch: int = 64,
+    seed: int = 0,
+    threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+) -> None:
+    """Train the benchmark's FID feature extractor (models/checkpoints/motion_encoder.pt)."""
+    from models.data.build import build
+    from models.fid.train import train_motion_encoder
+
+    torch.set_num_threads(threads)
+    s = get_settings()
+    card = train_motion_encoder(
+        build(s.mocap_dir, s.cache_dir), minutes, steps, batch, seed, out=out, log=_log
+    )
+    print(json.dumps(card))

@@ -1,0 +1,1 @@
+"""The motion feature extractor behind the benchmark's FID (`models.fid.encoder`)."""
