@@ -19,6 +19,7 @@ Gaussian noise of 1, 3 and 10 cm (per axis) on every joint.
 
 from __future__ import annotations
 
+import os
 import pickle
 import platform
 import time
@@ -44,6 +45,7 @@ from models.skeleton import JOINT_INDEX
 from models.skinned_metrics import skinned_report
 from models.stage1.clutter import NOVEL_TYPES, TRAIN_TYPES
 from models.stage1.episodes import build_episodes
+from models.training import git_commit
 
 WRIST = JOINT_INDEX["right_wrist"]
 WORLD = Frame((0.0, 0.0, 0.0), 0.0)
@@ -555,6 +557,22 @@ def run_tasks(
     }
 
 
+def machine() -> str:
+    """The CPU model, its cores, the torch threads and version: the report's machine line."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (
+        f"{cpu}, {os.cpu_count()} cores, {torch.get_num_threads()} torch threads, "
+        f"torch {torch.__version__}"
+    )
+
+
 def run_paper_bench(
     data: MotionData,
     body: BodyModel,
@@ -582,10 +600,10 @@ def run_paper_bench(
             if not isinstance(ep.env, SceneEnvironment):
                 _ = ep.env.planner, ep.env.walkable
     result: dict = {
+        "commit": git_commit(),
         "sizes": sizes.__dict__,
         "threads": threads,
-        "machine": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} "
-        f"torch threads, torch {torch.__version__}",
+        "machine": machine(),
         "walk_cycle": cycle.source,
         "sets": {},
     }

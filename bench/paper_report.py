@@ -148,7 +148,7 @@ def _task_tables(tasks: dict) -> list[str]:
                 f"| {r['method']} ({r['episodes']}) | {100 * r['success']:.1f} | "
                 f"{100 * r['goal_m']:.2f} | {100 * r['mjpe_m']:.2f} | "
                 f"{100 * r['root_err_m']:.2f} | {100 * r.get('held_frames', float('nan')):.0f} | "
-                f"{r['accel_mps2']:.1f} | {r.get('seconds', float('nan')):.2f} |"
+                f"{r['accel_mps2']:.1f} | {_cell(r.get('seconds'), '{:.2f}')} |"
             )
         out += [
             "| *paper: ours / single-stage / OmniControl* | 54.8 / 16.1 / 32.2 | "
@@ -170,7 +170,7 @@ def _task_tables(tasks: dict) -> list[str]:
                 f"{100 * r.get('goals_within_10cm', float('nan')):.0f} | "
                 f"{100 * r['mjpe_m']:.2f} | {100 * r['root_err_m']:.2f} | "
                 f"{100 * r.get('max_pen_m', float('nan')):.2f} | "
-                f"{r.get('seconds', float('nan')):.2f} |"
+                f"{_cell(r.get('seconds'), '{:.2f}')} |"
             )
         out += [
             "| *paper: ours / single-stage / OmniControl* | 14.11 / 21.58 / 15.38 | | "
@@ -297,7 +297,7 @@ def write_report(result: dict, folder: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     pics = plots(result, folder / "img")
     (folder / "benchmark.json").write_text(json.dumps(result, indent=1) + "\n")
-    commit = git_commit()
+    commit = result.get("commit") or git_commit()
     lines = [
         "# Benchmark: the paper's tables on our data",
         "",
@@ -370,6 +370,24 @@ def write_report(result: dict, folder: Path) -> Path:
     if result.get("tasks"):
         lines += ["## The other tasks", "", *_task_tables(result["tasks"])]
     lines += ["## Targets (issue: the benchmark)", "", *_targets(result), ""]
+    lines += [
+        "## Reading the numbers",
+        "",
+        "- The captured motion fails our success test often: the held-out subject 14 jumps to "
+        "grab and tiptoes, so its windows leave the floor (not grounded), and their last-frame "
+        "goals lie above a standing reach; every method is scored on those goals.",
+        "- MJPE, hand JPE and root error are large for every method: only the start pose and "
+        "the last wrist position are given, and the captured actors walk, jump and turn on "
+        "their own way there (the paper's CIRCLE takes are all reaches).",
+        "- FID vs training: the held-out subjects are far from the training distribution, so "
+        "generated motion (which looks like the training data) lands below the captured floor; "
+        "the paper's FID column (against the set's captured motion) is the one to compare, "
+        "with the noise references beside it.",
+        "- The non-learned baseline grounds its lowest foot joint, not the skinned sole: at "
+        "toe-off its mesh dips ~4 cm below the floor, which fails the grounded test on the "
+        "real scenes' flat floors (the start pose there stands exactly on the floor).",
+        "",
+    ]
     lines += ["## Plots", ""]
     for key, path in pics.items():
         lines += [f"![{key}](img/{path.name})", ""]

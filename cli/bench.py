@@ -244,6 +244,9 @@ def paper(
         ),
     ] = None,
     tasks: Annotated[bool, typer.Option(help="Also the climb, contact and sit sets.")] = True,
+    gallery: Annotated[
+        bool, typer.Option(help="Render the gallery (headless Chromium) into <out>/img/gallery.")
+    ] = True,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """The paper's Tables 1, 4 and 5 (and the other tasks) on our data: docs/benchmark.md."""
@@ -254,6 +257,7 @@ def paper(
 
     s = get_settings()
     sizes = Sizes.quick() if quick else Sizes()
+    picks = s.artifacts_dir / ("bench-paper-quick" if quick else "bench-paper") / "gallery.pkl"
     folder = out or (s.artifacts_dir / "bench-paper-quick" if quick else PROJECT_ROOT / "docs")
     res = run_paper_bench(
         build(s.mocap_dir, s.cache_dir),
@@ -268,8 +272,31 @@ def paper(
         log=_log,
     )
     res["command"] = "goalmotion bench paper" + (" --quick" if quick else "")
+    if gallery:
+        from bench.gallery import render_gallery
+
+        render_gallery(picks, folder / "img" / "gallery", log=_log)
     raw = s.artifacts_dir / ("bench-paper-quick" if quick else "bench-paper") / "result.json"
     raw.write_text(json.dumps(res))  # first: a report that fails can be rewritten from it
     _log(f"report: {write_report(res, folder)}")
     if as_json:
         print(json.dumps(res))
+
+
+@app.command("paper-report")
+def paper_report(
+    result: Annotated[Path, typer.Option(help="The run's result.json.")] = Path(
+        "artifacts/bench-paper/result.json"
+    ),
+    gallery: Annotated[bool, typer.Option(help="Render the gallery from its picks first.")] = False,
+    out: Annotated[Path, typer.Option(help="Where benchmark.md goes.")] = PROJECT_ROOT / "docs",
+) -> None:
+    """Rewrite docs/benchmark.md (and the gallery) from a finished `bench paper` run."""
+    from bench.paper_report import write_report
+
+    res = json.loads(result.read_text())
+    if gallery:
+        from bench.gallery import render_gallery
+
+        render_gallery(result.with_name("gallery.pkl"), out / "img" / "gallery", log=_log)
+    _log(f"report: {write_report(res, out)}")
