@@ -257,10 +257,13 @@ def plots(result: dict, img: Path) -> dict[str, Path]:
         rest = [
             max(0.0, (r.get("seconds_total") or 0.0) - b) for r, b in zip(rows, bottom, strict=True)
         ]
-        ax.barh(names, rest, left=bottom, color="C7", label="other / whole (no stages)")
-        ax.set_xscale("log")
-        ax.set_xlabel(f"seconds per sample ({result['threads']} CPU threads, log scale)")
-        ax.legend(fontsize=7)
+        ax.barh(names, rest, left=bottom, color="C7", label="whole (no stages)")
+        for k, r in enumerate(rows):
+            total = r.get("seconds_total") or 0.0
+            ax.text(total, k, f" {total:.2f} s", va="center", fontsize=7)
+        ax.set_xlim(0, 1.2 * max((r.get("seconds_total") or 0.0) for r in rows))
+        ax.set_xlabel(f"seconds per sample ({result['threads']} CPU threads)")
+        ax.legend(fontsize=7, loc="lower right")
         ax.tick_params(axis="y", labelsize=7)
         fig.tight_layout()
         paths["time"] = img / "bench_time_per_sample.png"
@@ -281,7 +284,7 @@ def plots(result: dict, img: Path) -> dict[str, Path]:
             )
         ax.plot([], [], "os^"[k % 3], color=f"C{k}", label=name)
     ax.set_xscale("log")
-    ax.set_xlabel("FID vs the training motion (log)")
+    ax.set_xlabel("FID vs the set's captured motion (log; reach-real has none)")
     ax.set_ylabel("success (%)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
