@@ -87,7 +87,11 @@ class _Quiet(SimpleHTTPRequestHandler):
 
 
 def render_gallery(
-    picks_path: Path, out_dir: Path, log=print, keep: Path | None = None
+    picks_path: Path,
+    out_dir: Path,
+    log=print,
+    keep: Path | None = None,
+    frames: int = FRAMES,
 ) -> list[Path]:
     """GIFs of the picks in `picks_path` (the bench's gallery.pkl) into `out_dir`."""
     with open(picks_path, "rb") as f:
@@ -133,8 +137,8 @@ def render_gallery(
                     f"&radius={cam['radius']:.3f}&dir={fmt(cam['dir'])}"
                 )
                 n = len(p["root"])
-                times = [round(t, 4) for t in np.linspace(0, (n - 1) / 30.0, FRAMES)]
-                p["frames"] = [str(root / f"frame_{k}_{i}.png") for i in range(FRAMES)]
+                times = [round(t, 4) for t in np.linspace(0, (n - 1) / 30.0, frames)]
+                p["frames"] = [str(root / f"frame_{k}_{i}.png") for i in range(frames)]
                 jobs.append({"query": query, "times": times, "out": p["frames"]})
             spec = {
                 "base": f"http://127.0.0.1:{server.server_port}",
@@ -158,8 +162,8 @@ def render_gallery(
             if "frames" in p:
                 episodes.setdefault((p["set"], p["label"], p["episode"]), []).append(p)
         for (set_name, label, ep), group in episodes.items():
-            frames = []
-            for i in range(FRAMES):
+            images = []
+            for i in range(frames):
                 panels = [
                     _caption(
                         Image.open(p["frames"][i]).convert("RGB"),
@@ -171,10 +175,10 @@ def render_gallery(
                 sheet = Image.new("RGB", (PANEL[0] * len(panels), PANEL[1]), "white")
                 for j, im in enumerate(panels):
                     sheet.paste(im, (j * PANEL[0], 0))
-                frames.append(sheet.convert("P", palette=Image.Palette.ADAPTIVE, colors=128))
+                images.append(sheet.convert("P", palette=Image.Palette.ADAPTIVE, colors=128))
             path = out_dir / f"{set_name}_{label}_{ep}.gif"
-            frames[0].save(
-                path, save_all=True, append_images=frames[1:], duration=300, loop=0, optimize=True
+            images[0].save(
+                path, save_all=True, append_images=images[1:], duration=300, loop=0, optimize=True
             )
             written.append(path)
             log(f"gallery: {path.name}")

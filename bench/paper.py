@@ -132,12 +132,17 @@ class Sizes:
     sit: int = 6
     real_meshes: tuple[str, ...] | None = None  # None: every mesh, in order
     sweep_steps: tuple[int, ...] = SWEEP_STEPS
+    sample_reach: bool = False  # build only `reach` clutter episodes (a seeded sample)
+    tasks: tuple[str, ...] = ("climb", "contact", "sit")
+    gallery_frames: int = 10
+    diversity_samples: int = 4
+    paper_sets: tuple[str, ...] = ("reach-random", "reach-novel", "reach-real")
 
     @classmethod
     def quick(cls) -> Sizes:
         return cls(
             reach=2,
-            ablation=2,
+            ablation=1,
             real=1,
             paper=1,
             sweep=1,
@@ -147,6 +152,11 @@ class Sizes:
             sit=1,
             real_meshes=("wooden_bookshelf",),  # the smallest: its scene builds in seconds
             sweep_steps=(5, 15),
+            sample_reach=True,
+            tasks=("climb", "sit"),  # contact builds its own episode cache (a minute)
+            gallery_frames=3,
+            diversity_samples=2,
+            paper_sets=("reach-random",),
         )
 
 
@@ -162,12 +172,23 @@ def _request(goal: np.ndarray, frames: int, seed: int) -> JobRequest:
 
 
 def clutter_set(
-    name: str, data: MotionData, body: BodyModel, cache_dir, limit: int
+    name: str, data: MotionData, body: BodyModel, cache_dir, limit: int, sample: bool = False
 ) -> list[Episode]:
-    """reach-random / reach-novel: grounded test windows x 2 clutter draws."""
+    """reach-random / reach-novel: grounded test windows x 2 clutter draws (`sample`: only
+    `limit` of them, drawn by the episode builder's seeded shuffle: a quick run builds few)."""
     types, seed = (TRAIN_TYPES, 1) if name == "reach-random" else (NOVEL_TYPES, 2)
     ep = build_episodes(
-        data, body, "test", "reach", types, 2, False, seed, cache_dir, grounded=True
+        data,
+        body,
+        "test",
+        "reach",
+        types,
+        2,
+        False,
+        seed,
+        cache_dir,
+        limit=limit if sample else None,
+        grounded=True,
     )
     sampler = WindowSampler(data, "test", mirror_prob=0.0, grounded=True)
     row_of = {tuple(r): k for k, r in enumerate(sampler.index)}
@@ -395,7 +416,8 @@ def run_reach_set(
     kept: dict[str, list[tuple]] = {m: [] for m in GALLERY_METHODS}
     for i, ep in enumerate(episodes):
         for m in methods:
-            if (m == PAPER and i >= sizes.paper) or (m in ABLATIONS and i >= sizes.ablation):
+            paper_off = name not in sizes.paper_sets or i >= sizes.paper
+            if (m == PAPER and paper_off) or (m in ABLATIONS and i >= sizes.ablation):
                 continue
             if m == CAPTURED:
                 s = Sample(ep.gt_rot6d, torch.from_numpy(ep.gt_root).float())
@@ -548,13 +570,16 @@ def run_tasks(
     from bench.contact import run_contact_bench
     from bench.sit import run_sit_bench
 
-    return {
-        "climb": run_climb_bench(data, body, episodes=sizes.climb, threads=threads, log=log),
-        "contact": run_contact_bench(
+    out = {}
+    if "climb" in sizes.tasks:
+        out["climb"] = run_climb_bench(data, body, episodes=sizes.climb, threads=threads, log=log)
+    if "contact" in sizes.tasks:
+        out["contact"] = run_contact_bench(
             data, body, cache_dir, episodes=sizes.contact, threads=threads, log=log
-        ),
-        "sit": run_sit_bench(threads=threads, limit=sizes.sit, log=log),
-    }
+        )
+    if "sit" in sizes.tasks:
+        out["sit"] = run_sit_bench(threads=threads, limit=sizes.sit, log=log)
+    return out
 
 
 def machine() -> str:
@@ -591,7 +616,7 @@ def run_paper_bench(
     fid = FidSpace(load_motion_encoder(), data)
     cycle = find_walk_cycle(data)
     sets = {
-        name: clutter_set(name, data, body, cache_dir, sizes.reach)
+        name: clutter_set(name, data, body, cache_dir, sizes.reach, sizes.sample_reach)
         for name in ("reach-random", "reach-novel")
     }
     sets["reach-real"] = real_set(pipe, sizes.real, log, sizes.real_meshes)
@@ -619,7 +644,9 @@ def run_paper_bench(
         with open(gallery_out, "wb") as f:
             pickle.dump(gallery, f)
     random_eps = sets["reach-random"]
-    result["diversity_cm"] = run_diversity(random_eps[: sizes.diversity], pipe, cycle)
+    result["diversity_cm"] = run_diversity(
+        random_eps[: sizes.diversity], pipe, cycle, sizes.diversity_samples
+    )
     result["sweep"] = run_sweep(
         random_eps[: sizes.sweep],
         pipe,

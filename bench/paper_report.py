@@ -348,7 +348,8 @@ def write_report(result: dict, folder: Path) -> Path:
         lines += [
             "## Diversity",
             "",
-            "Mean pairwise joint distance (cm) of 4 motions sampled for one request "
+            "Mean pairwise joint distance (cm) of "
+            f"{result['sizes'].get('diversity_samples', 4)} motions sampled for one request "
             f"(first {result['sizes']['diversity']} reach-random episodes); the paper's "
             "configuration was not sampled 4 times (it costs 4 x its time).",
             "",

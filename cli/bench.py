@@ -275,7 +275,7 @@ def paper(
     if gallery:
         from bench.gallery import render_gallery
 
-        render_gallery(picks, folder / "img" / "gallery", log=_log)
+        render_gallery(picks, folder / "img" / "gallery", log=_log, frames=sizes.gallery_frames)
     raw = s.artifacts_dir / ("bench-paper-quick" if quick else "bench-paper") / "result.json"
     raw.write_text(json.dumps(res))  # first: a report that fails can be rewritten from it
     _log(f"report: {write_report(res, folder)}")

@@ -9,6 +9,8 @@ import pytest
 
 from bench.paper_report import OUR_COLUMNS, PAPER_COLUMNS
 
+pytestmark = pytest.mark.timeout(900)  # the fixture's run is timed with the first test
+
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory, mocap_dir, settings):
@@ -34,6 +36,8 @@ def test_every_column_of_every_reach_table_is_produced(quick):
         has_gt = name != "reach-real"
         for row in table["rows"]:
             for key, _, _ in (*PAPER_COLUMNS, *OUR_COLUMNS):
+                if key.startswith("fid") and row["episodes"] < 2:
+                    continue  # a Frechet distance needs two motions at least
                 gt_only = key in ("fid", "hand_jpe_cm", "mjpe_cm", "root_err_cm")
                 if gt_only and not has_gt:
                     assert row[key] is None, (name, row["method"], key)
@@ -50,9 +54,9 @@ def test_time_diversity_sweep_and_tasks_are_reported(quick):
     assert res["diversity_cm"]["non-learned baseline"] == 0.0  # deterministic by construction
     assert res["diversity_cm"]["single-stage"] > 0
     assert [r["stage1_steps"] for r in res["sweep"]] == [5, 15, 100]
-    assert set(res["tasks"]) == {"climb", "contact", "sit"}
+    assert set(res["tasks"]) == {"climb", "sit"}  # (contact: the full run only)
     md = (out / "benchmark.md").read_text()
-    for title in ("Table 1", "Table 4", "Table 5", "Table 2", "Table 3", "Targets"):
+    for title in ("Table 1", "Table 4", "Table 5", "Table 2", "Sit", "Targets"):
         assert title in md
     for png in (
         "bench_success_vs_steps.png",
@@ -60,3 +64,5 @@ def test_time_diversity_sweep_and_tasks_are_reported(quick):
         "bench_fid_vs_success.png",
     ):
         assert (out / "img" / png).stat().st_size > 1000
+    gifs = list((out / "img" / "gallery").glob("*.gif"))
+    assert gifs and all(g.stat().st_size > 1000 for g in gifs)  # drawn by the web viewer
