@@ -1,4 +1,4 @@
-"""`goalmotion bench stage1 | stage2 | pipeline | contact | real | service`: measured figures."""
+"""`goalmotion bench stage1 | stage2 | pipeline | contact | real | speed | ...`: figures."""
 
 from __future__ import annotations
 
@@ -172,6 +172,48 @@ def sit(
     from bench.sit import run_sit_bench
 
     _print(run_sit_bench(threads=threads, figures=figures, log=_log), as_json)
+
+
+@app.command("speed")
+def speed(
+    clutter: Annotated[int, typer.Option(help="reach-random episodes (the first N).")] = 40,
+    real: Annotated[int, typer.Option(help="reach-real episodes (the first N).")] = 20,
+    paper: Annotated[int, typer.Option(help="Episodes per set for the paper config.")] = 10,
+    samples_episodes: Annotated[int, typer.Option(help="Episodes for samples 1 vs 4.")] = 10,
+    threads: int = 2,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """New default vs previous default vs the paper's configuration, in one run."""
+    from bench.speed import run_speed_bench
+    from models.body import load_body
+    from models.data.build import build
+
+    s = get_settings()
+    res = run_speed_bench(
+        build(s.mocap_dir, s.cache_dir),
+        load_body(s.body_dir),
+        s.cache_dir,
+        clutter=clutter,
+        real=real,
+        paper=paper,
+        samples_episodes=samples_episodes,
+        threads=threads,
+        log=_log,
+    )
+    res["command"] = (
+        f"goalmotion bench speed --clutter {clutter} --real {real} --paper {paper} "
+        f"--samples-episodes {samples_episodes} --threads {threads}"
+    )
+    out = s.artifacts_dir / "bench-speed.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res))
+    if as_json:
+        print(json.dumps(res))
+        return
+    for name, st in res["sets"].items():
+        for row in st["rows"]:
+            keys = ("success_pct", "fid", "accel_mps2", "goal_cm", "seconds_total")
+            print(name, row["config"], {k: row.get(k) for k in keys})
 
 
 @app.command("service")

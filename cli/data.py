@@ -8,8 +8,6 @@ from typing import Annotated
 
 import typer
 
-from models.data.build import build
-from models.data.card import contact_sheet, data_card
 from models.settings import get_settings
 
 app = typer.Typer(no_args_is_help=True, add_completion=False)
@@ -22,6 +20,8 @@ def build_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print the card as JSON.")] = False,
 ) -> None:
     """Retarget every CMU take to our skeleton (cached; rebuilt only when inputs change)."""
+    from models.data.build import build
+
     s = get_settings()
     print(f"building the motion dataset from {s.mocap_dir} ...", file=sys.stderr)
     data = build(s.mocap_dir, s.cache_dir, workers=workers, force=force)
@@ -34,11 +34,15 @@ def card_cmd(
 ) -> None:
     """Print the data card and write the contact-sheet PNG."""
     s = get_settings()
+    from models.data.build import build
+
     data = build(s.mocap_dir, s.cache_dir)
     _report(data, as_json)
 
 
 def _report(data, as_json: bool) -> None:
+    from models.data.card import contact_sheet, data_card
+
     s = get_settings()
     card = data_card(data)
     card["contact_sheet"] = str(contact_sheet(data, s.artifacts_dir / "data_contact_sheet.png"))

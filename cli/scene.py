@@ -13,11 +13,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from bench.scene import markdown_table, run_bench
-from bench.scene_render import render_scene_png
-from models.scene.cache import SceneCache
 from models.scene.config import SceneConfig
-from models.scene.errors import SceneError
 from models.settings import get_settings
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help=__doc__)
@@ -49,6 +45,9 @@ def ingest(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """Ingest a scene into the cache (or find it there) and report what was computed."""
+    from models.scene.cache import SceneCache
+    from models.scene.errors import SceneError
+
     settings = get_settings()
     config = _config(voxel)
     cache = SceneCache.local(settings.cache_dir / "scenes", config)
@@ -75,6 +74,8 @@ def ingest(
         "source": meta["source"],
     }
     if png:
+        from bench.scene_render import render_scene_png
+
         target = settings.artifacts_dir / "scenes" / f"{scene.key[:16]}.png"
         out["png"] = str(render_scene_png(scene.grid, scene.walkable(), target, paths[0].name))
     _emit(out, as_json)
@@ -90,6 +91,8 @@ def bench(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """Benchmark ingest, cache hits, SDF accuracy and queries, A* on the real meshes."""
+    from bench.scene import markdown_table, run_bench
+
     settings = get_settings()
     if not settings.scenes_dir.is_dir():
         err.print(f"[red]no scenes at {settings.scenes_dir}[/red]")

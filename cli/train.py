@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
-import torch
 import typer
 
 from models.settings import get_settings
@@ -40,6 +39,8 @@ def stage1(
 
     if task not in ("reach", "contact", "climb", "sit"):
         raise typer.BadParameter(f"unknown task {task!r}", param_hint="--task")
+    import torch
+
     torch.set_num_threads(threads)
     s = get_settings()
     data = build(s.mocap_dir, s.cache_dir)
@@ -88,6 +89,8 @@ def stage2(
     lambda_key: Annotated[float, typer.Option(help="Weight of the key-joint FK loss.")] = 1.0,
 ) -> None:
     """Train the Stage 2 full-body denoiser on captured windows."""
+    import torch
+
     from models.data.build import build
     from models.stage2.train import train_stage2
 
@@ -146,6 +149,8 @@ def motion_encoder(
     out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
 ) -> None:
     """Train the benchmark's FID feature extractor (models/checkpoints/motion_encoder.pt)."""
+    import torch
+
     from models.data.build import build
     from models.fid.train import train_motion_encoder
 

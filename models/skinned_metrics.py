@@ -5,9 +5,21 @@ grounding figures and success all come from here).
 - Penetration: a vertex's depth inside the scene = -SDF where the exact signed distance is
   negative (`models.scene.sdf.SignedDistance`: the distance to the nearest triangle, the sign by
   per-part winding numbers and the room-shell rule of ingest) and the depth below the floor.
-  The exact evaluation is costly, so it runs on the vertices the SDF grid puts within
-  `EXACT_BAND_M` of a surface other than the floor (the grid's error is about a voxel; farther
-  vertices cannot be inside); the floor is a plane and is measured analytically.
+  The exact evaluation is costly (libigl's winding numbers: ~10 us a point near a surface),
+  so it runs only on the vertices that the SDF grid cannot prove outside (`exact_band`): the
+  grid holds the exact SDF f at its lattice points (to float16 rounding), f is 1-Lipschitz,
+  and the trilinear weights' mean distance to a cell's corners is at most sqrt(3)/2 voxel
+  (sum_axes t(1-t) <= 3/4 voxel^2, then Jensen), so grid(p) <= f(p) + sqrt(3)/2 voxel: a
+  vertex whose grid value is larger than that (plus `EXACT_MARGIN_M`) has f(p) > 0. At 4 cm
+  that band is 4.0 cm instead of the former fixed 12 cm: a third of the winding numbers on a
+  reach beside a kitchen counter, the same report. The floor is a plane, measured
+  analytically.
+- Culling (`parts`: each vertex's body part): the same bound proves whole parts far from the
+  scene without querying their vertices. With c a part's centroid in a frame and r its
+  radius there, every vertex v of it has grid(v) >= f(v) - sqrt(3)/2 voxel >= f(c) - r -
+  sqrt(3)/2 voxel >= grid(c) - r - sqrt(3) voxel; where that is at least the band, no vertex
+  of the part can be near or inside, and its grid values are not needed (a reach: about three
+  quarters of the 1.6 M vertex-frames). The report is the same as without culling.
 - Grounding: the lowest vertex of each foot above the floor per frame; a frame is unsupported
   when neither foot is within `SUPPORT_M` of it; `max_hover_m` is the highest the body's lowest
   vertex gets above the floor (a body in mid-air); `below_floor_m` the deepest vertex under it.
@@ -18,6 +30,7 @@ part of success in every benchmark.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -29,7 +42,8 @@ from models.environment import BoxEnvironment, Environment, Frame, SceneEnvironm
 from models.metrics import COLLISION_DEPTH_M
 from models.stage2.grounding import foot_vertex_ids
 
-EXACT_BAND_M = 0.12  # grid SDF below this -> exact evaluation
+EXACT_MARGIN_M = 0.005  # on top of the grid's error bound (float16 rounding: < 0.1 mm)
+BOX_BAND_M = 0.002  # procedural boxes: their "grid" is the analytic SDF in float32
 FLOOR_ONLY_M = 0.01  # grid SDF within this of the height above the floor: the floor is nearest
 SUPPORT_M = 0.03  # a foot within this of the floor supports the body
 MAX_UNSUPPORTED = 0.05  # grounded: at most this share of frames without a supporting foot
@@ -85,6 +99,45 @@ def _exact(scene) -> object:
     )
 
 
+def body_parts(body: BodyModel) -> np.ndarray:
+    """(V,) each vertex's part: the joint with its largest skin weight."""
+    return np.asarray(body.dense_weights).argmax(1)
+
+
+def _far_parts(env: Environment, verts: np.ndarray, parts: np.ndarray, band: float) -> np.ndarray:
+    """(F, V) bool: vertices whose part the grid proves at least `band` from the scene in
+    that frame (see the module's doc)."""
+    order = np.argsort(parts, kind="stable")
+    _, start = np.unique(parts[order], return_index=True)
+    count = np.diff(np.r_[start, len(order)])
+    v = verts[:, order]  # (F, V, 3), grouped by part
+    centre = np.add.reduceat(v, start, axis=1) / count[None, :, None]  # (F, P, 3)
+    dist = np.linalg.norm(v - np.repeat(centre, count, axis=1), axis=-1)
+    radius = np.maximum.reduceat(dist, start, axis=1)  # (F, P)
+    at_c = env.sdf(torch.from_numpy(centre.reshape(-1, 3)).float()).double().numpy()
+    slack = 2.0 * grid_error_m(env)
+    far_part = at_c.reshape(radius.shape) - radius - slack >= band  # (F, P)
+    out = np.empty(verts.shape[:2], dtype=bool)
+    out[:, order] = np.repeat(far_part, count, axis=1)
+    return out
+
+
+def grid_error_m(env: Environment) -> float:
+    """The most the grid SDF can differ from the exact one at a point (m)."""
+    if isinstance(env, BoxEnvironment):
+        return 0.0
+    if isinstance(env, SceneEnvironment):
+        return 0.5 * math.sqrt(3.0) * env.scene.spec.voxel
+    raise TypeError(f"no grid error bound for {type(env).__name__}")
+
+
+def exact_band(env: Environment) -> float:
+    """The grid SDF below which a point may be inside the scene (see the module's doc)."""
+    if isinstance(env, BoxEnvironment):
+        return BOX_BAND_M
+    return grid_error_m(env) + EXACT_MARGIN_M
+
+
 def exact_sdf(env: Environment, points: np.ndarray) -> np.ndarray:
     """Exact signed distance (m) of world points (P, 3), floor included."""
     if isinstance(env, BoxEnvironment):
@@ -113,19 +166,30 @@ def skinned_report(
 ) -> SkinnedReport:
     """The report of a canonical motion on `body` in `env` (world)."""
     verts = skinned_world_vertices(body, frame, rot6d, root, offsets)
-    return vertex_report(env, verts, foot_vertex_ids(body))
+    return vertex_report(env, verts, foot_vertex_ids(body), body_parts(body))
 
 
-def vertex_report(env: Environment, verts: np.ndarray, feet: list[np.ndarray]) -> SkinnedReport:
+def vertex_report(
+    env: Environment,
+    verts: np.ndarray,
+    feet: list[np.ndarray],
+    parts: np.ndarray | None = None,
+) -> SkinnedReport:
     """The report of world vertices (F, V, 3) of a body whose feet are the vertex ids `feet`
-    (left, right): the pipeline's own skinning or a viewer's (bench/glb_skin.py)."""
+    (left, right): the pipeline's own skinning or a viewer's (bench/glb_skin.py). `parts`
+    (V,) int: each vertex's body part, for culling (None: every vertex is queried)."""
     f, v = verts.shape[:2]
+    band = exact_band(env)
     flat = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
     height = flat[:, 1] - env.floor_y
-    grid = env.sdf(torch.from_numpy(flat).float()).double().numpy()
+    grid = np.full(len(flat), np.inf)
+    query = np.ones(len(flat), dtype=bool)
+    if parts is not None:
+        query = ~_far_parts(env, np.asarray(verts, dtype=np.float64), parts, band).reshape(-1)
+    grid[query] = env.sdf(torch.from_numpy(flat[query]).float()).double().numpy()
     below = np.maximum(-height, 0.0)
     # the floor is measured analytically; the exact test is for the rest of the scene
-    near = (grid < EXACT_BAND_M) & (np.abs(grid - height) > FLOOR_ONLY_M) & (height > 0)
+    near = (grid < band) & (np.abs(grid - height) > FLOOR_ONLY_M) & (height > 0)
     depth = np.zeros(len(flat))
     if near.any():
         depth[near] = np.maximum(-exact_sdf(env, flat[near]), 0.0)

@@ -1,11 +1,13 @@
 """A loaded scene, as a job uses it: the SDF grid (memory-mapped), floor, walkable maps, mesh,
 BPS basis, and the queries (SDF, start validation, suggestive paths, BPS features)."""
 
+from __future__ import annotations
+
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-import trimesh
 
 from models.scene.bps import BpsEncoder
 from models.scene.config import SceneConfig
@@ -13,6 +15,9 @@ from models.scene.grid import GridSpec, OpenFloor, SdfGrid
 from models.scene.path import PathPlanner, SuggestivePath
 from models.scene.surfaces import Surfaces
 from models.scene.walkable import Floor, WalkableMap
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 def open_floor(meta: dict) -> OpenFloor | None:
@@ -54,6 +59,8 @@ class Scene:
 
     @cached_property
     def mesh(self) -> trimesh.Trimesh:
+        import trimesh  # only callers that draw or export the mesh pay its import
+
         return trimesh.Trimesh(np.asarray(self.vertices), np.asarray(self.faces), process=False)
 
     # ----------------------------------------------------------------- queries

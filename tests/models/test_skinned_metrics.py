@@ -63,3 +63,45 @@ def test_the_floor_counts_below_it_and_feet_on_it_support():
     hover = vertex_report(env, _body((0.2, 0.3), [[0.0, 1.0, 0.0]]), FEET)
     assert hover.unsupported_ratio == 1.0 and hover.max_hover_m == pytest.approx(0.2)
     assert not hover.grounded
+
+
+def test_the_grid_band_misses_no_penetration(slab_env):
+    """Every point the band skips is outside: the report's per-frame depth equals the exact
+    SDF evaluated on every point (points within 15 cm of the slab and the post)."""
+    rng = np.random.default_rng(0)
+    frames, n = 6, 3000
+    centre = np.array([0.0, 1.015, 1.0])
+    pts = centre + rng.uniform(-1, 1, (frames, n, 3)) * np.array([0.65, 0.15, 0.65])
+    verts = np.concatenate([_body((0.0, 0.0), [], frames), pts], axis=1)
+    rep = vertex_report(slab_env, verts, FEET)
+    exact = np.maximum(-exact_sdf(slab_env, verts.reshape(-1, 3)), 0.0).reshape(frames, -1)
+    exact = np.maximum(exact, np.maximum(-verts[..., 1], 0.0))
+    assert exact.max() > 0.01  # some points are inside
+    np.testing.assert_allclose(rep.penetration, exact.max(1), atol=1e-9)
+
+
+@pytest.mark.parametrize("which", ["slab", "boxes"])
+def test_culling_far_parts_gives_the_same_report(slab_env, which):
+    """One part per frame (400 points, ~30 cm across) whose centre is 0-60 cm above the top
+    of the slab (or of a box), plus a far part: the report with culling equals the report
+    that queries every vertex, frame by frame, and culling did skip parts."""
+    from models.skinned_metrics import _far_parts, exact_band
+
+    box = np.array([[0.0, 0.5, 1.0, 0.5, 0.515, 0.5, 0.0]])  # top at 1.03, as the slab's
+    env = slab_env if which == "slab" else BoxEnvironment(box)
+    rng = np.random.default_rng(1)
+    frames, per = 60, 400
+    lift = np.linspace(0.0, 0.6, frames)
+    near = np.array([0.0, 1.03, 1.0]) + lift[:, None] * [0, 1, 0]
+    far = near + np.array([0.0, 0.0, -2.5])
+    cloud = np.concatenate([near[:, None], far[:, None]], 1)[:, :, None]
+    cloud = cloud + rng.normal(0, 0.05, (frames, 2, per, 3))
+    verts = np.concatenate([_body((0.0, 0.0), [], frames), cloud.reshape(frames, -1, 3)], 1)
+    parts = np.r_[np.zeros(4, dtype=int), np.repeat([1, 2], per)]
+    full, culled = vertex_report(env, verts, FEET), vertex_report(env, verts, FEET, parts)
+    skipped = _far_parts(env, verts, parts, exact_band(env))
+    assert skipped[:, 4 : 4 + per].any() and skipped[:, 4 + per :].all()
+    assert (full.penetration > 0.01).sum() >= 3  # the low parts dip into the top
+    np.testing.assert_array_equal(full.penetration, culled.penetration)
+    np.testing.assert_array_equal(full.grid_penetration, culled.grid_penetration)
+    assert full.as_dict() == culled.as_dict()
