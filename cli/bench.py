@@ -216,6 +216,28 @@ def speed(
             print(name, row["config"], {k: row.get(k) for k in keys})
 
 
+@app.command("process")
+def process(
+    runs: Annotated[int, typer.Option(help="Fresh processes per timing (median).")] = 3,
+    jobs: Annotated[int, typer.Option(help="Jobs for the worker-memory figure.")] = 100,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """`goalmotion generate` wall clock, worker cold start, worker memory over many jobs."""
+    from bench.process import run_process_bench
+
+    s = get_settings()
+    res = run_process_bench(
+        s.scenes_dir, s.artifacts_dir / "bench-process", runs=runs, jobs=jobs, log=_log
+    )
+    res["command"] = f"goalmotion bench process --runs {runs} --jobs {jobs}"
+    (s.artifacts_dir / "bench-process.json").write_text(json.dumps(res))
+    if as_json:
+        print(json.dumps(res))
+    else:
+        for k, v in res.items():
+            print(k, v)
+
+
 @app.command("service")
 def service(
     jobs: Annotated[int, typer.Option(help="Jobs for the 1-worker run (2x for 2 workers).")] = 6,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import torch
 
+from models.adam import Adam
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX
@@ -25,7 +26,7 @@ def polish(
     ids = [JOINT_INDEX[j] for j in joints]
     r = rot6d.clone().requires_grad_(True)
     t = root.clone().requires_grad_(True)
-    opt = torch.optim.Adam([r, t], lr=lr)
+    opt = Adam([r, t], lr=lr)
     target = kf[..., :3]
     for _ in range(steps):
         with torch.enable_grad():

@@ -246,9 +246,11 @@ class BodyModel:
         positions: torch.Tensor,
         offsets: torch.Tensor,
         vertex_ids: np.ndarray | None = None,
+        axis: int | None = None,
     ) -> torch.Tensor:
         """LBS from FK output: global rotations (..., 22, 3, 3), joint positions (..., 22, 3)
-        and the rest offsets they were computed with."""
+        and the rest offsets they were computed with -> (..., V, 3); `axis` (0, 1, 2): that
+        coordinate alone, (..., V), a third of the work (the feet's heights)."""
         rest_j = rest_positions_torch(offsets)  # (..., 22, 3)
         rest_v = self.rest_vertices_for(offsets, vertex_ids)  # (..., V, 3)
         trans = positions - (global_rot @ rest_j[..., None])[..., 0]  # (..., 22, 3)
@@ -256,8 +258,15 @@ class BodyModel:
         w = self.tensor("dense_weights", global_rot)  # (V, 22)
         if vertex_ids is not None:
             w = w[vertex_ids]
-        blended = (w @ mats.flatten(-2)).unflatten(-1, (3, 4))  # (..., V, 3, 4)
-        return (blended[..., :3] @ rest_v[..., None])[..., 0] + blended[..., 3]
+        rows = mats if axis is None else mats[..., axis : axis + 1, :]  # (..., 22, R, 4)
+        lead, r = rows.shape[:-3], rows.shape[-2]
+        # the blend as one GEMM, (B * R * 4, 22) @ (22, V): a broadcast matmul of (V, 22) with
+        # every frame's (22, R * 4) is 5-7x slower on the CPU (its inner sizes are tiny)
+        flat = rows.reshape(-1, 22, r * 4).transpose(1, 2).reshape(-1, 22)
+        blended = (flat @ w.T).reshape(*lead, r, 4, -1)  # (..., R, 4, V), vertex-last
+        rv = rest_v.transpose(-1, -2)[..., None, :, :]  # (..., 1, 3, V)
+        out = (blended[..., :3, :] * rv).sum(-2) + blended[..., 3, :]  # (..., R, V)
+        return out[..., 0, :] if axis is not None else out.transpose(-1, -2)
 
     # --- surface samples and boxes
     def sample_surface_points(self, n: int, seed: int = 0) -> SurfaceSamples:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import torch
 
+from models.adam import Adam
 from models.diffusion import make_scheduler
 from models.diffusion.cpu import native_convolutions
 from models.diffusion.schedule import cosine_schedule
@@ -142,7 +143,7 @@ class Stage1Sampler:
         fixed[:, 0] = objective.start is not None  # the start frame stays; goals are pulled
         base = feats.detach()
         delta = torch.zeros_like(base[..., :3], requires_grad=True)
-        opt = torch.optim.Adam([delta], lr=cfg.refine_lr)
+        opt = Adam([delta], lr=cfg.refine_lr)
         for _ in range(cfg.refine_steps):
             with torch.enable_grad():
                 pos = base[..., :3] + torch.where(fixed, 0.0, delta)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import torch
 
+from models.adam import Adam
 from models.body.model import BodyModel, SurfaceSamples
 from models.environment import Environment, Frame
 from models.kinematics import fk
@@ -162,7 +163,7 @@ class BodyCollision:
         droot = torch.zeros_like(sub_root, requires_grad=True)
         if move_root:
             params.append({"params": [droot], "lr": c.root_lr})
-        opt = torch.optim.Adam(params)
+        opt = Adam(params)
         zero = torch.zeros_like(base[:, :, :1])
 
         def spread(x: torch.Tensor) -> torch.Tensor:  # near frames -> every frame (zeros)

@@ -76,7 +76,7 @@ def foot_soles(
     """(..., N, 2) lowest vertex height of each foot; rot (..., N, 22, 3, 3) local."""
     pos, grot = fk(rot, root, offsets)
     ids = np.concatenate(feet)
-    v = body.skin_from_globals(grot, pos, offsets, ids)[..., 1]  # (..., N, V)
+    v = body.skin_from_globals(grot, pos, offsets, ids, axis=1)  # (..., N, V) heights
     n = len(feet[0])
     return torch.stack([v[..., :n].min(-1).values, v[..., n:].min(-1).values], -1)
 

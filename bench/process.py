@@ -1,0 +1,186 @@
+"""`goalmotion bench process`: what a process costs before and around its jobs.
+
+- CLI: wall clock of `goalmotion generate` (a reach on a cached real scene), start to exit, the
+  median of `runs` fresh processes, with the command's own per-stage seconds beside it.
+- Worker cold start: a fresh process that imports the worker and loads the pipeline the way
+  `goalmotion worker` does before it takes its first job (`jobs.runtime.get_pipeline`), start
+  to ready; median of `runs`.
+- Worker memory: one fresh process runs `jobs` reach jobs round-robin over three real scenes
+  through the worker's own objects (`get_pipeline`, `SceneLRU` over the scene cache), and
+  reports its resident set (VmRSS) after the pipeline loads and after jobs 1, 10, 25, 50, 100
+  (growth = the last minus the one after job 10), and its peak (VmHWM).
+
+Every figure comes from a subprocess, so the benchmark's own imports do not count.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SCENES = (  # (mesh under the scenes folder, up axis): three real meshes of ../shared
+    ("adept_kitchen/adept_kitchen_assembled_visual_yup.glb", "y"),
+    ("drake_furnished_living_room_composite/furnished_living_room_geometry_yup.glb", "y"),
+    ("habitat_simple_room/simple_room.glb", "z"),
+)
+GENERATE = (  # the README's living-room reach
+    "--scene",
+    "{scenes}/" + SCENES[1][0],
+    "--goal",
+    "right_wrist=-2.15,1.0,-1.19",
+    "--start=-2.5,-1.79,0",
+)
+CHECKPOINTS = (1, 10, 25, 50, 100)
+
+_COLD = """
+import time
+t0 = time.perf_counter()
+from jobs.runtime import get_pipeline
+from jobs.settings import get_job_settings
+from worker.worker import GoalmotionWorker  # noqa: F401  (what `goalmotion worker` imports)
+get_pipeline(get_job_settings())
+print(time.perf_counter() - t0)
+"""
+
+
+def _rss_kb(field: str = "VmRSS") -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    return 0
+
+
+def cli_wall(scenes_dir: Path, out: Path, runs: int = 3) -> dict:
+    args = [a.format(scenes=scenes_dir) for a in GENERATE]
+    cmd = [sys.executable, "-m", "cli.app", "generate", *args, "--out", str(out), "--json"]
+    subprocess.run(cmd, check=True, capture_output=True)  # the scene's cache, built once
+    walls, seconds = [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        p = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        walls.append(time.perf_counter() - t0)
+        seconds.append(json.loads(p.stdout)["seconds"])
+    mid = sorted(range(runs), key=lambda i: walls[i])[runs // 2]
+    return {
+        "wall_s": round(walls[mid], 2),
+        "walls_s": [round(w, 2) for w in walls],
+        "seconds": seconds[mid],
+        "command": "goalmotion generate " + " ".join(args),
+    }
+
+
+def worker_cold_start(runs: int = 3) -> dict:
+    walls, ready = [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        p = subprocess.run(
+            [sys.executable, "-c", _COLD], check=True, capture_output=True, text=True
+        )
+        walls.append(time.perf_counter() - t0)
+        ready.append(float(p.stdout.strip().splitlines()[-1]))
+    return {
+        "wall_s": round(statistics.median(walls), 2),
+        "imports_and_load_s": round(statistics.median(ready), 2),
+    }
+
+
+def worker_memory(jobs: int = 100) -> dict:
+    p = subprocess.run(
+        [sys.executable, "-m", "bench.process", "--memory-child", str(jobs)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _memory_child(jobs: int) -> dict:
+    """Runs in the child process: the worker's objects, `jobs` reach jobs on three scenes."""
+    import torch
+
+    from bench.real_episodes import MESHES, feasible_episodes
+    from jobs.runtime import SceneLRU, get_pipeline, make_scene_cache
+    from jobs.settings import get_job_settings
+    from models.request import JobRequest, PipelineError
+
+    settings = get_job_settings()
+    t0 = time.perf_counter()
+    pipe = get_pipeline(settings)
+    rss = {"loaded": _rss_kb()}
+    cache = make_scene_cache(settings)
+    lru = SceneLRU(cache, settings.scene_lru)
+    from models.settings import get_settings
+
+    scenes_dir = get_settings().scenes_dir
+    ids, episodes = [], []
+    for (mesh, up), real in zip(SCENES, _real_meshes(MESHES), strict=True):
+        scene, _ = cache.get_or_build(scenes_dir / mesh, up_axis=up)
+        ids.append(scene.key)
+        eps = feasible_episodes(real, scene, 0)[:5] if real is not None else []
+        episodes.append(eps)
+    t_jobs = time.perf_counter()
+    done = failed = 0
+    for k in range(jobs):
+        s = k % len(ids)
+        scene = lru.get(ids[s])
+        eps = episodes[s]
+        if eps:
+            ep = eps[(k // len(ids)) % len(eps)]
+            req = JobRequest.model_validate(ep.request("bench", k) | {"scene_id": None})
+        else:  # the simple room: a reach from its middle
+            req = JobRequest(
+                task="reach",
+                start={"position": [0.0, 0.0], "facing_deg": 0},
+                goals=[{"joint": "right_wrist", "position": [0.5, 1.2, 0.6]}],
+                seed=k,
+            )
+        try:
+            pipe.generate(scene, req)
+            done += 1
+        except PipelineError:  # a refused episode (validation) still exercises the process
+            failed += 1
+        if k + 1 in CHECKPOINTS:
+            rss[f"after_{k + 1}"] = _rss_kb()
+    last = max(c for c in CHECKPOINTS if c <= jobs)
+    mb = {k: round(v / 1024, 1) for k, v in rss.items()}
+    return {
+        "jobs": jobs,
+        "succeeded_runs": done,
+        "refused": failed,
+        "threads": torch.get_num_threads(),
+        "rss_mb": mb,
+        "growth_mb_10_to_last": round(
+            (rss[f"after_{last}"] - rss.get("after_10", rss["loaded"])) / 1024, 1
+        ),
+        "peak_mb": round(_rss_kb("VmHWM") / 1024, 1),
+        "load_s": round(t_jobs - t0, 2),
+        "seconds_per_job": round((time.perf_counter() - t_jobs) / jobs, 3),
+    }
+
+
+def _real_meshes(meshes) -> list:
+    """The `bench.real_episodes` mesh of each of SCENES (None: none there)."""
+    by_file = {m.files[0]: m for m in meshes}
+    return [by_file.get(mesh) for mesh, _ in SCENES]
+
+
+def run_process_bench(
+    scenes_dir: Path, out_dir: Path, runs: int = 3, jobs: int = 100, log=print
+) -> dict:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    res = {"cli": cli_wall(scenes_dir, out_dir / "motion.json", runs)}
+    log(f"cli: {res['cli']}")
+    res["worker_cold_start"] = worker_cold_start(runs)
+    log(f"worker cold start: {res['worker_cold_start']}")
+    res["worker_memory"] = worker_memory(jobs)
+    log(f"worker memory: {res['worker_memory']}")
+    return res
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--memory-child":
+        print(json.dumps(_memory_child(int(sys.argv[2]))))
