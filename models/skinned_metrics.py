@@ -106,20 +106,21 @@ def body_parts(body: BodyModel) -> np.ndarray:
 
 def _far_parts(env: Environment, verts: np.ndarray, parts: np.ndarray, band: float) -> np.ndarray:
     """(F, V) bool: vertices whose part the grid proves at least `band` from the scene in
-    that frame (see the module's doc)."""
-    order = np.argsort(parts, kind="stable")
-    _, start = np.unique(parts[order], return_index=True)
-    count = np.diff(np.r_[start, len(order)])
-    v = verts[:, order]  # (F, V, 3), grouped by part
-    centre = np.add.reduceat(v, start, axis=1) / count[None, :, None]  # (F, P, 3)
-    dist = np.linalg.norm(v - np.repeat(centre, count, axis=1), axis=-1)
-    radius = np.maximum.reduceat(dist, start, axis=1)  # (F, P)
-    at_c = env.sdf(torch.from_numpy(centre.reshape(-1, 3)).float()).double().numpy()
-    slack = 2.0 * grid_error_m(env)
-    far_part = at_c.reshape(radius.shape) - radius - slack >= band  # (F, P)
-    out = np.empty(verts.shape[:2], dtype=bool)
-    out[:, order] = np.repeat(far_part, count, axis=1)
-    return out
+    that frame (see the module's doc). In float32 torch: its rounding (< 0.01 mm at 10 m) is
+    far inside EXACT_MARGIN_M."""
+    v = torch.from_numpy(np.asarray(verts)).float()  # (F, V, 3)
+    part = torch.from_numpy(np.asarray(parts, dtype=np.int64))
+    n = int(part.max()) + 1
+    count = torch.bincount(part, minlength=n).clamp_min(1).float()
+    centre = v.new_zeros(v.shape[0], n, 3).index_add_(1, part, v) / count[:, None]
+    dist = (v - centre[:, part]).norm(dim=-1)  # (F, V)
+    radius = v.new_zeros(v.shape[0], n).scatter_reduce_(
+        1, part.expand(v.shape[0], -1), dist, "amax"
+    )
+    with torch.no_grad():
+        at_c = env.sdf(centre.reshape(-1, 3)).reshape(radius.shape)
+    far_part = at_c - radius - 2.0 * grid_error_m(env) >= band  # (F, P)
+    return far_part[:, part].numpy()
 
 
 def grid_error_m(env: Environment) -> float:
@@ -181,27 +182,29 @@ def vertex_report(
     f, v = verts.shape[:2]
     band = exact_band(env)
     flat = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
-    height = flat[:, 1] - env.floor_y
-    grid = np.full(len(flat), np.inf)
-    query = np.ones(len(flat), dtype=bool)
-    if parts is not None:
-        query = ~_far_parts(env, np.asarray(verts, dtype=np.float64), parts, band).reshape(-1)
-    grid[query] = env.sdf(torch.from_numpy(flat[query]).float()).double().numpy()
-    below = np.maximum(-height, 0.0)
-    # the floor is measured analytically; the exact test is for the rest of the scene
+    h = flat[:, 1].reshape(f, v) - env.floor_y  # height above the floor
+    below = np.maximum(-h.min(1), 0.0)  # (F,) the deepest vertex under the floor
+    if parts is None:
+        query = np.arange(len(flat))
+    else:
+        query = np.flatnonzero(~_far_parts(env, verts, parts, band))
+    grid = env.sdf(torch.from_numpy(flat[query]).float()).double().numpy()
+    height, frame_of = h.reshape(-1)[query], query // v
+    # per frame: the deepest vertex inside the scene as the grid sees it (above the floor) ...
+    grid_depth = below.copy()
+    np.maximum.at(grid_depth, frame_of, np.where(height > 0, -grid, 0.0))
+    # ... and exactly: the floor is measured analytically, the exact test is for the rest of
+    # the scene, on the vertices the grid cannot prove outside
     near = (grid < band) & (np.abs(grid - height) > FLOOR_ONLY_M) & (height > 0)
-    depth = np.zeros(len(flat))
+    depth = below.copy()
     if near.any():
-        depth[near] = np.maximum(-exact_sdf(env, flat[near]), 0.0)
-    depth = np.maximum(depth, below).reshape(f, v)
-    grid_depth = np.maximum(np.where(height > 0, -grid, 0.0), 0.0)
-    grid_depth = np.maximum(grid_depth, below).reshape(f, v)
-    h = height.reshape(f, v)
+        inside = np.maximum(-exact_sdf(env, flat[query[near]]), 0.0)
+        np.maximum.at(depth, frame_of[near], inside)
     soles = np.stack([h[:, ids].min(1) for ids in feet], -1)  # (F, 2)
     lowest = h.min(1)
     return SkinnedReport(
-        penetration=depth.max(1),
-        grid_penetration=grid_depth.max(1),
+        penetration=depth,
+        grid_penetration=grid_depth,
         below_floor_m=float(max(0.0, -lowest.min())),
         unsupported_ratio=float((soles.min(1) > SUPPORT_M).mean()),
         max_hover_m=float(max(0.0, lowest.max())),

@@ -62,6 +62,30 @@ def _barycentric(tri: torch.Tensor, bary: np.ndarray) -> torch.Tensor:
     return (w[..., None] * tri).sum(dim=-2)
 
 
+def joint_transforms(
+    global_rot: torch.Tensor, positions: torch.Tensor, offsets: torch.Tensor
+) -> torch.Tensor:
+    """(..., 22, 3, 4): each joint's rest-to-posed affine map [R_j | p_j - R_j rest_j]."""
+    rest_j = rest_positions_torch(offsets)  # (..., 22, 3)
+    trans = positions - (global_rot @ rest_j[..., None])[..., 0]
+    return torch.cat([global_rot, trans[..., None]], dim=-1)
+
+
+def apply_lbs(mats: torch.Tensor, basis: torch.Tensor, axis: int | None = None) -> torch.Tensor:
+    """Posed points (..., V, 3) (`axis`: that coordinate, (..., V)) from joint maps (..., 22,
+    3, 4) and an LBS basis (V, 88) or (..., V, 88). With one basis for the whole batch this is
+    a single (B * 3, 88) @ (88, V) GEMM: 2x faster than blending matrices per vertex and
+    applying them, and 5-7x faster than a broadcast matmul of the weights with every frame's
+    matrices (its inner sizes, 22 and 12, are tiny)."""
+    rows = mats if axis is None else mats[..., axis : axis + 1, :]  # (..., 22, R, 4)
+    m = rows.transpose(-3, -2).flatten(-2)  # (..., R, 88), index j * 4 + k
+    if basis.dim() == 2:
+        out = (m.reshape(-1, m.shape[-1]) @ basis.T).reshape(*m.shape[:-1], basis.shape[0])
+    else:
+        out = m @ basis.transpose(-1, -2)  # (..., R, V), batched bases broadcast
+    return out[..., 0, :] if axis is not None else out.transpose(-1, -2)
+
+
 @dataclass(frozen=True)
 class SurfaceSamples:
     """Fixed points on the mesh surface: face index and barycentric coordinates."""
@@ -251,22 +275,19 @@ class BodyModel:
         """LBS from FK output: global rotations (..., 22, 3, 3), joint positions (..., 22, 3)
         and the rest offsets they were computed with -> (..., V, 3); `axis` (0, 1, 2): that
         coordinate alone, (..., V), a third of the work (the feet's heights)."""
-        rest_j = rest_positions_torch(offsets)  # (..., 22, 3)
+        basis = self.lbs_basis(offsets, vertex_ids)
+        return apply_lbs(joint_transforms(global_rot, positions, offsets), basis, axis)
+
+    def lbs_basis(self, offsets: torch.Tensor, vertex_ids: np.ndarray | None = None):
+        """(..., V, 22 * 4): w_vj * (rest_v, 1) per vertex and joint, the rest mesh fitted to
+        `offsets`. LBS is linear in it: v = sum_j w_vj M_j (rest_v, 1) = M (flattened
+        (3, 22 * 4)) @ basis_v, one GEMM for every frame and vertex (`apply_lbs`)."""
         rest_v = self.rest_vertices_for(offsets, vertex_ids)  # (..., V, 3)
-        trans = positions - (global_rot @ rest_j[..., None])[..., 0]  # (..., 22, 3)
-        mats = torch.cat([global_rot, trans[..., None]], dim=-1)  # (..., 22, 3, 4)
-        w = self.tensor("dense_weights", global_rot)  # (V, 22)
+        w = self.tensor("dense_weights", offsets)  # (V, 22)
         if vertex_ids is not None:
             w = w[vertex_ids]
-        rows = mats if axis is None else mats[..., axis : axis + 1, :]  # (..., 22, R, 4)
-        lead, r = rows.shape[:-3], rows.shape[-2]
-        # the blend as one GEMM, (B * R * 4, 22) @ (22, V): a broadcast matmul of (V, 22) with
-        # every frame's (22, R * 4) is 5-7x slower on the CPU (its inner sizes are tiny)
-        flat = rows.reshape(-1, 22, r * 4).transpose(1, 2).reshape(-1, 22)
-        blended = (flat @ w.T).reshape(*lead, r, 4, -1)  # (..., R, 4, V), vertex-last
-        rv = rest_v.transpose(-1, -2)[..., None, :, :]  # (..., 1, 3, V)
-        out = (blended[..., :3, :] * rv).sum(-2) + blended[..., 3, :]  # (..., R, V)
-        return out[..., 0, :] if axis is not None else out.transpose(-1, -2)
+        rest_h = torch.cat([rest_v, torch.ones_like(rest_v[..., :1])], dim=-1)  # (..., V, 4)
+        return (w[..., :, :, None] * rest_h[..., :, None, :]).flatten(-2)
 
     # --- surface samples and boxes
     def sample_surface_points(self, n: int, seed: int = 0) -> SurfaceSamples:
@@ -309,10 +330,17 @@ class BodyModel:
     ) -> torch.Tensor:
         """Like `skin_surface_points`, from FK output (global rotations (..., 22, 3, 3), joint
         positions (..., 22, 3)): for callers that need the joints too (one FK, not two)."""
+        basis = self.surface_basis(samples, offsets)
+        return apply_lbs(joint_transforms(global_rot, positions, offsets), basis)
+
+    def surface_basis(self, samples: SurfaceSamples, offsets: torch.Tensor) -> torch.Tensor:
+        """The LBS basis (`lbs_basis`) of surface samples (..., n, 88): the barycentric blend
+        of their corners' (LBS is linear in it, so posing it is posing the samples)."""
         ids, inverse = np.unique(self.faces[samples.face_index], return_inverse=True)
-        verts = self.skin_from_globals(global_rot, positions, offsets, vertex_ids=ids)
-        corners = torch.as_tensor(inverse.reshape(-1, 3), device=verts.device)
-        return _barycentric(verts[..., corners, :], samples.barycentric)
+        basis = self.lbs_basis(offsets, ids)  # (..., U, 88)
+        corners = torch.as_tensor(inverse.reshape(-1, 3), device=basis.device)
+        w = torch.as_tensor(samples.barycentric, dtype=basis.dtype, device=basis.device)
+        return (w[..., None] * basis[..., corners, :]).sum(dim=-2)
 
     def boxes(
         self,
