@@ -156,7 +156,9 @@ class BodySpec(BaseModel):
 
 class Options(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    stage1_steps: int = Field(15, ge=2, le=1000, description="Stage 1 denoising steps.")
+    # 5: DDIM-5 matched DDIM-15's success on 40 clutter + 20 real-scene episodes (81.7 vs
+    # 83.3 %; `goalmotion bench speed`) at FID 61.9 vs 80.0 and a third of Stage 1's time
+    stage1_steps: int = Field(5, ge=2, le=1000, description="Stage 1 denoising steps.")
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
     sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")
