@@ -51,7 +51,10 @@ WRIST = JOINT_INDEX["right_wrist"]
 WORLD = Frame((0.0, 0.0, 0.0), 0.0)
 
 CAPTURED = "captured motion"
-OURS = "ours (DDIM-15/10, best-of-4)"
+_DEFAULTS = Options()
+OURS = (  # the service's defaults (an older run's result.json says "ours (DDIM-15/10, ...)")
+    f"ours (DDIM-{_DEFAULTS.stage1_steps}/{_DEFAULTS.stage2_steps}, best-of-{_DEFAULTS.best_of})"
+)
 PAPER = "paper config (DDPM-100 both stages)"
 SINGLE = "single-stage"
 NO_COLLISION = "ours w/o collision guidance"

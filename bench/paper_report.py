@@ -55,7 +55,7 @@ def _table(rows: list[dict], paper: dict[str, list[float]] | None) -> list[str]:
         "|---|" + "---|" * len(cols),
     ]
     for r in rows:
-        name = f"**{r['method']}**" if r["method"] == OURS else r["method"]
+        name = f"**{r['method']}**" if _is(r["method"], OURS) else r["method"]
         out.append(
             f"| {name} ({r['episodes']}) | "
             + " | ".join(_cell(r.get(k), f) for k, _, f in cols)
@@ -67,8 +67,14 @@ def _table(rows: list[dict], paper: dict[str, list[float]] | None) -> list[str]:
     return out
 
 
+def _is(name: str, method: str) -> bool:
+    """`name` (a result's row) is `method`; any "ours (...)" row is OURS (its label names the
+    defaults of the run's commit)."""
+    return name == method or (method == OURS and name.startswith("ours ("))
+
+
 def _row(res: dict, method: str) -> dict | None:
-    return next((r for r in res["rows"] if r["method"] == method), None)
+    return next((r for r in res["rows"] if _is(r["method"], method)), None)
 
 
 def _targets(result: dict) -> list[str]:

@@ -316,6 +316,16 @@ async def _poll(url: str, path: str, pollers: int, seconds: float, interval: flo
     }
 
 
+def _memory_mb(pid: int) -> dict[str, float]:
+    """Resident set now and at its peak (VmRSS, VmHWM) of a process, MB."""
+    out = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key = line.split(":")[0]
+        if key in ("VmRSS", "VmHWM"):
+            out["rss_mb" if key == "VmRSS" else "peak_mb"] = round(int(line.split()[1]) / 1024, 1)
+    return out
+
+
 def _cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -359,6 +369,7 @@ def run_service_bench(
         dep.start_worker()
         dep.wait_api()
         dep.wait_workers(1)
+        memory = {"api_started": _memory_mb(dep.procs[0].pid)}
         http = httpx.Client(base_url=dep.url, timeout=600)
         with scene_file.open("rb") as f:
             r = http.post("/v1/scenes", files={"file": (name, f)}, data={"up_axis": up})
@@ -395,6 +406,9 @@ def run_service_bench(
         log(f"throughput: {2 * jobs} jobs, 2 workers")
         two = _throughput(dep, http, body, 2 * jobs)
         http.close()
+        memory["api_end"] = _memory_mb(dep.procs[0].pid)
+        for i, w in enumerate(dep.workers):
+            memory[f"worker{i}_end"] = _memory_mb(w.pid)
     finally:
         dep.close()
     speedup = round(two["jobs_per_min"] / one["jobs_per_min"], 2)
@@ -416,6 +430,7 @@ def run_service_bench(
         "status_poll": paced,
         "status_poll_closed_loop": closed,
         "throughput": {"1_worker": one, "2_workers": two, "speedup": speedup},
+        "memory": memory,
         "targets": TARGETS,
         "meets": {
             "queue_overhead_ms": q["p50"] <= TARGETS["queue_overhead_ms"],
@@ -437,5 +452,16 @@ def run_service_bench(
         {"metric": "jobs/min 1 worker", "value": one["jobs_per_min"]},
         {"metric": "jobs/min 2 workers", "value": two["jobs_per_min"]},
         {"metric": "speedup", "value": speedup},
+        {
+            "metric": "API RSS started / end (peak) MB",
+            "value": f"{memory['api_started']['rss_mb']} / {memory['api_end']['rss_mb']} "
+            f"({memory['api_end']['peak_mb']})",
+        },
+        {
+            "metric": "worker RSS end (peak) MB",
+            "value": ", ".join(
+                f"{v['rss_mb']} ({v['peak_mb']})" for k, v in memory.items() if k.startswith("w")
+            ),
+        },
     ]
     return result

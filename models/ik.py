@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import torch
 
-from models.kinematics import fk
+from models.kinematics import fk_subset
 from models.rotations import axis_angle_to_matrix
 from models.skeleton import JOINT_NAMES, PARENTS
 
@@ -63,7 +63,10 @@ def solve_ik(
     if not target_joints:
         return rot
     var = sorted({j for t in target_joints for j in chain(t)})
-    parents = [PARENTS[j] for j in var]
+    joints = sorted({0, *var, *target_joints})  # what FK must compute (ancestor-closed)
+    at = {j: i for i, j in enumerate(joints)}
+    t_at, v_at = [at[t] for t in target_joints], [at[j] for j in var]
+    parents = [at[PARENTS[j]] for j in var]
     cost = torch.tensor(
         [SPINE_COST if JOINT_NAMES[j] in SPINE else 1.0 for j in var], dtype=rot.dtype
     ).repeat_interleave(3)
@@ -76,14 +79,14 @@ def solve_ik(
     eye = torch.eye(3 * n_t, dtype=rot.dtype)
     rot = rot.clone()
     for _ in range(iters):
-        pos, grot = fk(rot, root, offsets)
-        p_t = pos[..., target_joints, :]  # (..., T, 3)
+        pos, grot = fk_subset(rot, root, offsets, joints)
+        p_t = pos[..., t_at, :]  # (..., T, 3)
         e = (targets - p_t) * act[..., None]
         if max_error_m is not None:
             n = e.norm(dim=-1, keepdim=True)
             e = e * (n.clamp(max=max_error_m) / n.clamp_min(1e-9))
         # J: (..., 3T, 3V)
-        diff = pos[..., None, var, :] - p_t[..., :, None, :]  # (..., T, V, 3)
+        diff = pos[..., None, v_at, :] - p_t[..., :, None, :]  # (..., T, V, 3)
         blocks = _skew(diff) * (moves[:, :, None, None] * act[..., None, None, None])
         jac = blocks.transpose(-3, -2).reshape(*blocks.shape[:-4], 3 * n_t, 3 * n_v)
         jc = jac / cost

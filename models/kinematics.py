@@ -34,6 +34,31 @@ def fk(
     return torch.stack(glob_p, dim=-2), torch.stack(glob_r, dim=-3)
 
 
+def fk_subset(
+    local_rot: torch.Tensor,
+    root_translation: torch.Tensor,
+    offsets: torch.Tensor,
+    joints: list[int],
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`fk` of `joints` only (sorted, the root and every ancestor included): positions
+    (..., len(joints), 3) and global rotations in that order. IK on the legs needs 9 of the
+    22 joints: the same arithmetic for those, none for the rest."""
+    at = {j: i for i, j in enumerate(joints)}
+    offsets = offsets.to(local_rot.dtype).expand(*local_rot.shape[:-3], local_rot.shape[-3], 3)
+    glob_r: list[torch.Tensor] = []
+    glob_p: list[torch.Tensor] = []
+    for j in joints:
+        p = PARENTS[j]
+        if p < 0:
+            glob_r.append(local_rot[..., j, :, :])
+            glob_p.append(root_translation)
+        else:
+            gr = glob_r[at[p]]
+            glob_r.append(gr @ local_rot[..., j, :, :])
+            glob_p.append(glob_p[at[p]] + (gr @ offsets[..., j, :, None])[..., 0])
+    return torch.stack(glob_p, dim=-2), torch.stack(glob_r, dim=-3)
+
+
 def fk_6d(
     local_6d: torch.Tensor, root_translation: torch.Tensor, offsets: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:

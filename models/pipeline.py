@@ -19,8 +19,9 @@ at the requested length directly (padded to a multiple of 4).
 from __future__ import annotations
 
 import math
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,6 +76,30 @@ CLIMB_ROOT_NEAR = (0.6, 0.05, 0.30)
 CLIMB_IK_STEP_M = 0.10  # Stage 2's projection: a climb's IK steps at most this far per iteration
 
 
+class LazyStage1(Mapping):
+    """task -> Stage1Sampler, each checkpoint loaded on its task's first use (a worker that
+    serves reaches does not pay for the other tasks' models at start-up); thread-safe."""
+
+    def __init__(self, paths: dict[str, Path]) -> None:
+        self._paths = paths
+        self._loaded: dict[str, Stage1Sampler] = {}
+        self._lock = threading.Lock()
+
+    def __getitem__(self, task: str) -> Stage1Sampler:
+        if task not in self._loaded:
+            with self._lock:
+                if task not in self._loaded:
+                    model, box = load_stage1(self._paths[task])
+                    self._loaded[task] = Stage1Sampler(model, box)
+        return self._loaded[task]
+
+    def __iter__(self):
+        return iter(self._paths)
+
+    def __len__(self) -> int:
+        return len(self._paths)
+
+
 @dataclass
 class ProgressEvent:
     stage: str  # stage1 | stage2 | metrics
@@ -107,7 +132,7 @@ class GenerateResult:
 class Pipeline:
     def __init__(
         self,
-        stage1: dict,
+        stage1: Mapping,
         stage2,
         body: BodyModel,
         start_pose: dict,
@@ -137,13 +162,10 @@ class Pipeline:
         if threads:
             torch.set_num_threads(threads)
         folder = checkpoint_dir or s.checkpoint_dir
-        stage1, versions = {}, {}
-        for task in TASK_KEY_JOINTS:
-            p = stage1_path(task, folder)
-            if p.exists():
-                model, box = load_stage1(p)
-                stage1[task] = Stage1Sampler(model, box)
-                versions[task] = _card_version(p)
+        paths = {t: stage1_path(t, folder) for t in TASK_KEY_JOINTS}
+        paths = {t: p for t, p in paths.items() if p.exists()}
+        stage1 = LazyStage1(paths)
+        versions = {t: _card_version(p) for t, p in paths.items()}
         p2 = stage2_path(folder)
         stage2 = Stage2Sampler(load_stage2(p2))
         pose = load_start_pose(folder / START_POSE_PATH.name)

@@ -115,6 +115,21 @@ def _read_obj(path: Path) -> tuple[np.ndarray, list[tuple[str, list[int]]]]:
     return np.asarray(verts, dtype=np.float64), faces
 
 
+def _fan_triangles(obj_faces: list[tuple[str, list[int]]], new_id: np.ndarray) -> np.ndarray:
+    """(T, 3) triangles (fans 0-k-k+1, in face order) of the faces whose vertices all stay
+    (`new_id` >= 0), renumbered."""
+    lens = np.fromiter((len(f) for _, f in obj_faces), dtype=np.int64, count=len(obj_faces))
+    ids = new_id[np.fromiter((v for _, f in obj_faces for v in f), dtype=np.int64)]
+    start = np.r_[0, np.cumsum(lens)[:-1]]
+    kept = np.add.reduceat((ids < 0).astype(np.int64), start) == 0
+    n_tri = lens - 2
+    face = np.repeat(np.arange(len(lens)), n_tri)
+    k = np.arange(len(face)) - np.repeat(np.cumsum(n_tri) - n_tri, n_tri) + 1
+    first = start[face]
+    tris = np.stack([ids[first], ids[first + k], ids[first + k + 1]], axis=1)
+    return tris[kept[face]].astype(np.int64)
+
+
 def _ranges(spans: list[list[int]]) -> np.ndarray:
     """Inclusive [start, end] ranges -> sorted index array."""
     return np.concatenate([np.arange(a, b + 1) for a, b in spans])
@@ -186,13 +201,7 @@ def parse_body(body_dir: Path) -> BodyData:
     keep = np.flatnonzero(~excluded)
     new_id = np.full(len(verts), -1, dtype=np.int64)
     new_id[keep] = np.arange(len(keep))
-    tris: list[list[int]] = []
-    for _, face in obj_faces:
-        ids = new_id[face]
-        if np.any(ids < 0):
-            continue
-        tris.extend([ids[0], ids[k], ids[k + 1]] for k in range(1, len(ids) - 1))
-    faces = np.asarray(tris, dtype=np.int64)
+    faces = _fan_triangles(obj_faces, new_id)
 
     # Our joints at the rig bones' heads (position column of the mb mapping).
     apose_joints = np.stack(

@@ -8,16 +8,20 @@ rename wins and both return a valid scene. `load(key)` is the fast path for jobs
 know the scene id: one header read, a checksum pass, memory maps.
 """
 
+from __future__ import annotations
+
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from models.scene.build import build_scene
 from models.scene.config import SceneConfig
 from models.scene.container import read_container, write_container
 from models.scene.errors import CacheCorrupt
-from models.scene.ingest import SceneMesh, ingest
 from models.scene.scene import Scene
 from models.scene.store import BlobStore, LocalBlobStore
+
+if TYPE_CHECKING:
+    from models.scene.ingest import SceneMesh
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +31,7 @@ class SceneCache:
         self.store, self.config, self.verify = store, config, verify
 
     @classmethod
-    def local(cls, root: Path, config: SceneConfig) -> "SceneCache":
+    def local(cls, root: Path, config: SceneConfig) -> SceneCache:
         """The default: a directory store (e.g. `get_settings().cache_dir / "scenes"`)."""
         return cls(LocalBlobStore(root, config.cache_budget_bytes), config)
 
@@ -45,6 +49,8 @@ class SceneCache:
         self, paths: Path | list[Path], up_axis: str = "y", scale: float = 1.0
     ) -> tuple[Scene, bool]:
         """(scene, hit) for an upload; raises `SceneError` subclasses for refused uploads."""
+        from models.scene.ingest import ingest  # trimesh, libigl: only to build
+
         mesh = ingest(paths, self.config, up_axis=up_axis, scale=scale)
         return self.get_or_build_mesh(mesh)
 
@@ -60,6 +66,8 @@ class SceneCache:
         return self._build(mesh), False
 
     def _build(self, mesh: SceneMesh) -> Scene:
+        from models.scene.build import build_scene
+
         data = build_scene(mesh, self.config)
         staged = self.store.staging_path(mesh.key)
         try:

@@ -12,17 +12,22 @@ the field is additionally bounded above by the height above that plane: f(p) = m
 floor), so free space beyond the grid stays free up to the floor and below it is solid, as
 inside the grid of a scene on an implicit floor (whose grid holds the same half-space).
 
-The torch query is a custom autograd function: one gather of the 8 corner values gives both the
-trilinear value and its exact (piecewise-linear-cell) gradient, which backward only scales;
-cheaper than `grid_sample` forward + backward. It is first-order only
+The torch query (`models/scene/grid_query.py`, imported on the first query: the API process
+loads scenes without importing torch) is a custom autograd function: one gather of the 8 corner
+values gives both the trilinear value and its exact (piecewise-linear-cell) gradient, which
+backward only scales; cheaper than `grid_sample` forward + backward. It is first-order only
 (double backward raises).
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from torch.autograd.function import once_differentiable
+
+if TYPE_CHECKING:
+    import torch
 
 _CORNERS = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)])
 
@@ -100,6 +105,8 @@ class SdfGrid:
     # ---------------------------------------------------------------- torch
     def _tensors(self, device: torch.device) -> tuple[torch.Tensor, ...]:
         """float32 volume and index helpers on `device`, made on first use there."""
+        import torch
+
         if device not in self._torch:
             vol = torch.from_numpy(np.asarray(self.values, dtype=np.float32)).contiguous()
             strides = torch.tensor(vol.stride(), dtype=torch.long)
@@ -123,60 +130,11 @@ class SdfGrid:
     def query(self, points: torch.Tensor) -> torch.Tensor:
         """Differentiable SDF at points [..., 3] (torch, any float dtype, any device; the grid
         is copied to that device once); returns [...] in the points' dtype."""
+        from models.scene.grid_query import TrilinearSdf
+
         flat, strides, offsets, shape_f, origin, floor = self._tensors(points.device)
         p = points.reshape(-1, 3)
-        out = _TrilinearSdf.apply(
+        out = TrilinearSdf.apply(
             p, flat, strides, offsets, shape_f, origin, 1.0 / self.spec.voxel, floor
         )
         return out.reshape(points.shape[:-1])
-
-
-class _TrilinearSdf(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx, p, flat, strides, offsets, shape_f, origin, inv_h, floor):
-        dtype = p.dtype
-        pf = p.detach().to(torch.float32)
-        u = (pf - origin) * inv_h
-        hi = shape_f - 1
-        uc = torch.minimum(torch.clamp(u, min=0.0), hi)
-        i0 = torch.minimum(uc.floor(), hi - 1)
-        f = uc - i0
-        base = (i0.long() * strides).sum(-1)
-        c = flat[base[:, None] + offsets]
-        c000, c001, c010, c011, c100, c101, c110, c111 = c.unbind(-1)
-        fx, fy, fz = f.unbind(-1)
-        gx, gy, gz = 1 - fx, 1 - fy, 1 - fz
-        c00, c01 = c000 * gz + c001 * fz, c010 * gz + c011 * fz
-        c10, c11 = c100 * gz + c101 * fz, c110 * gz + c111 * fz
-        c0, c1 = c00 * gy + c01 * fy, c10 * gy + c11 * fy
-        val = c0 * gx + c1 * fx
-        need_grad = ctx.needs_input_grad[0]  # a metric's query (no grad) skips the gradient
-        delta = (u - uc) / inv_h
-        d_out = delta.norm(dim=-1)
-        sign = torch.where(val >= 0, 1.0, -1.0)
-        val = val + sign * d_out
-        grad = None
-        if need_grad:
-            dz = ((c001 - c000) * gy + (c011 - c010) * fy) * gx + (
-                (c101 - c100) * gy + (c111 - c110) * fy
-            ) * fx
-            grad = torch.stack([c1 - c0, (c01 - c00) * gx + (c11 - c10) * fx, dz], -1) * inv_h
-            grad = grad.masked_fill(u != uc, 0.0)  # outside the grid: the distance's gradient
-            grad = grad + (sign / d_out.clamp(min=1e-12))[:, None] * delta
-        if floor is not None:  # open floor: at most the height above it, off the mesh
-            x, y, z = pf.unbind(-1)
-            plane = y - floor[0]
-            off = (x < floor[1]) | (z < floor[2]) | (x > floor[3]) | (z > floor[4])
-            use = off & (plane < val)
-            val = torch.where(use, plane, val)
-            if grad is not None:
-                grad = torch.where(use[:, None], grad.new_tensor([0.0, 1.0, 0.0]), grad)
-        if grad is not None:
-            ctx.save_for_backward(grad.to(dtype))
-        return val.to(dtype)
-
-    @staticmethod
-    @once_differentiable
-    def backward(ctx, grad_out):
-        (grad,) = ctx.saved_tensors
-        return grad_out[:, None] * grad, None, None, None, None, None, None, None

@@ -7,7 +7,6 @@ from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from models.scene.bps import BpsEncoder
 from models.scene.config import SceneConfig
@@ -17,6 +16,7 @@ from models.scene.surfaces import Surfaces
 from models.scene.walkable import Floor, WalkableMap
 
 if TYPE_CHECKING:
+    import torch
     import trimesh
 
 
