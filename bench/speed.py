@@ -8,6 +8,9 @@ its captured motion in the motion encoder's latent space (reach-random only: rea
 captured motion). Seconds are the pipeline's own per-stage figures (Stage 1, Stage 2, metrics)
 for one returned motion, so ratios between rows are measured in the same process.
 
+The previous code's row comes from the same module run in a checkout of that commit
+(`run_speed_bench(..., configs={NEW: {}})` there), on the same machine right after.
+
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
 episodes (Stage 1 draws max(samples, best_of) either way; Stage 2 and the metrics run on each
 returned motion in one batch).
@@ -37,11 +40,11 @@ from models.pipeline import Pipeline
 from models.training import git_commit
 
 NEW = "new default"
-PREVIOUS = "previous default (DDIM-15 / DDIM-10)"
+FEWER_STEPS = "DDIM-5 in Stage 1"
 PAPER = "paper config (DDPM-100 both stages, 1 draw)"
 CONFIGS: dict[str, dict] = {  # name -> request options
     NEW: {},
-    PREVIOUS: {"stage1_steps": 15, "stage2_steps": 10},
+    FEWER_STEPS: {"stage1_steps": 5},
     PAPER: PAPER_OPTIONS,
 }
 SAMPLES = 4

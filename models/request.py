@@ -156,9 +156,10 @@ class BodySpec(BaseModel):
 
 class Options(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    # 5: DDIM-5 matched DDIM-15's success on 40 clutter + 20 real-scene episodes (81.7 vs
-    # 83.3 %; `goalmotion bench speed`) at FID 61.9 vs 80.0 and a third of Stage 1's time
-    stage1_steps: int = Field(5, ge=2, le=1000, description="Stage 1 denoising steps.")
+    # 15: DDIM-5 (`goalmotion bench speed`) matched it on the 158 clutter episodes (83.5 vs
+    # 82.3 % success, FID 59 vs 64) but not on the real scenes (75 vs 80 %, collision frames
+    # 0.5 vs 0.08 %), where Stage 2 then spent 0.27 s of the 0.47 s it saved correcting
+    stage1_steps: int = Field(15, ge=2, le=1000, description="Stage 1 denoising steps.")
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
     sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")

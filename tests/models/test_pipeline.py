@@ -76,8 +76,8 @@ def test_the_motion_json_has_the_design_shape(result):
 
 
 def test_the_goal_is_reached_without_collision(result):
-    """The defaults (the fast sampler: DDIM-5 in Stage 1) reach the goal, out of the table,
-    feet on the floor."""
+    """The defaults (and the faster code behind them: LBS as one GEMM, the culled metrics)
+    reach the goal, out of the table, feet on the floor."""
     m = result[0].motions[0]
     assert m["metrics"]["dist_to_goal_m"][0] <= 0.10
     assert m["metrics"]["max_penetration_m"] <= 0.04
