@@ -103,6 +103,7 @@ def _memory_child(jobs: int) -> dict:
     import torch
 
     from bench.real_episodes import MESHES, feasible_episodes
+    from bench.service import JOB as SERVICE_JOB
     from jobs.runtime import SceneLRU, get_pipeline, make_scene_cache
     from jobs.settings import get_job_settings
     from models.request import JobRequest, PipelineError
@@ -131,13 +132,8 @@ def _memory_child(jobs: int) -> dict:
         if eps:
             ep = eps[(k // len(ids)) % len(eps)]
             req = JobRequest.model_validate(ep.request("bench", k) | {"scene_id": None})
-        else:  # the simple room: a reach from its middle
-            req = JobRequest(
-                task="reach",
-                start={"position": [0.0, 0.0], "facing_deg": 0},
-                goals=[{"joint": "right_wrist", "position": [0.5, 1.2, 0.6]}],
-                seed=k,
-            )
+        else:  # the simple room: the service benchmark's reach
+            req = JobRequest.model_validate(SERVICE_JOB | {"seed": k})
         try:
             pipe.generate(scene, req)
             done += 1
