@@ -6,7 +6,8 @@
   `goalmotion worker` does before it takes its first job (`jobs.runtime.get_pipeline`), start
   to ready; median of `runs`.
 - Worker memory: one fresh process runs `jobs` reach jobs round-robin over three real scenes
-  through the worker's own objects (`get_pipeline`, `SceneLRU` over the scene cache), and
+  through the worker's own objects (`get_pipeline`, `SceneLRU` over the scene cache,
+  `release_memory` after each job), and
   reports its resident set (VmRSS) after the pipeline loads and after jobs 1, 10, 25, 50, 100
   (growth = the last minus the one after job 10), and its peak (VmHWM).
 
@@ -104,7 +105,7 @@ def _memory_child(jobs: int) -> dict:
 
     from bench.real_episodes import MESHES, feasible_episodes
     from bench.service import JOB as SERVICE_JOB
-    from jobs.runtime import SceneLRU, get_pipeline, make_scene_cache
+    from jobs.runtime import SceneLRU, get_pipeline, make_scene_cache, release_memory
     from jobs.settings import get_job_settings
     from models.request import JobRequest, PipelineError
 
@@ -139,6 +140,8 @@ def _memory_child(jobs: int) -> dict:
             done += 1
         except PipelineError:  # a refused episode (validation) still exercises the process
             failed += 1
+        finally:
+            release_memory()  # as the worker's job function does
         if k + 1 in CHECKPOINTS:
             rss[f"after_{k + 1}"] = _rss_kb()
     last = max(c for c in CHECKPOINTS if c <= jobs)

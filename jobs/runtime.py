@@ -9,12 +9,14 @@ that `pipeline_loader` can point at.
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import logging
 import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from models.scene.cache import SceneCache
@@ -91,6 +93,24 @@ def get_pipeline(settings: JobSettings) -> MotionPipeline:
 
 def pipeline_loaded(settings: JobSettings) -> bool:
     return (settings.pipeline_loader, settings.torch_threads) in _pipelines
+
+
+def release_memory() -> None:
+    """Give the freed heap back to the OS after a job (glibc's malloc_trim; elsewhere nothing).
+    A job's metrics allocate ~0.3 GB of short-lived arrays that glibc otherwise keeps: a worker
+    after 25 reach jobs on 3 scenes held 704 MB without this, 493 MB with it
+    (`goalmotion bench process`)."""
+    trim = _libc_malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@lru_cache(maxsize=1)
+def _libc_malloc_trim() -> Callable[[int], int] | None:
+    try:
+        return ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):  # not glibc
+        return None
 
 
 def make_scene_cache(settings: JobSettings) -> SceneCache:

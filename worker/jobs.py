@@ -24,7 +24,7 @@ from rq.timeouts import JobTimeoutException
 
 from jobs.problems import problem_body
 from jobs.records import JobRecord
-from jobs.runtime import SceneLRU, get_pipeline, make_scene_cache
+from jobs.runtime import SceneLRU, get_pipeline, make_scene_cache, release_memory
 from jobs.scenes import load_staged_mesh, mesh_blob_key, scene_summary
 from jobs.settings import JobSettings, get_job_settings
 from jobs.state import TERMINAL, Keys, encode_fields, now
@@ -113,6 +113,8 @@ def run_job(job_id: str) -> str:
         log.error("job %s failed:\n%s", job_id, traceback.format_exc())
         rec_w.fail(500, "internal_error", f"the sampler failed: {type(e).__name__}: {e}")
         return "failed"
+    finally:
+        release_memory()
 
 
 def on_job_failure(job, connection, exc_type, exc_value, tb) -> None:
