@@ -33,9 +33,9 @@ def card_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print the card as JSON.")] = False,
 ) -> None:
     """Print the data card and write the contact-sheet PNG."""
-    s = get_settings()
     from models.data.build import build
 
+    s = get_settings()
     data = build(s.mocap_dir, s.cache_dir)
     _report(data, as_json)
 

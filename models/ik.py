@@ -21,7 +21,7 @@ from __future__ import annotations
 import torch
 
 from models.kinematics import fk_subset
-from models.rotations import axis_angle_to_matrix
+from models.rotations import axis_angle_to_matrix, skew
 from models.skeleton import JOINT_NAMES, PARENTS
 
 SPINE = ("spine1", "spine2", "spine3", "neck")
@@ -36,12 +36,6 @@ def chain(joint: int) -> list[int]:
         out.append(j)
         j = PARENTS[j]
     return out[::-1]
-
-
-def _skew(v: torch.Tensor) -> torch.Tensor:
-    x, y, z = v.unbind(-1)
-    o = torch.zeros_like(x)
-    return torch.stack([o, -z, y, z, o, -x, -y, x, o], dim=-1).unflatten(-1, (3, 3))
 
 
 def solve_ik(
@@ -87,7 +81,7 @@ def solve_ik(
             e = e * (n.clamp(max=max_error_m) / n.clamp_min(1e-9))
         # J: (..., 3T, 3V)
         diff = pos[..., None, v_at, :] - p_t[..., :, None, :]  # (..., T, V, 3)
-        blocks = _skew(diff) * (moves[:, :, None, None] * act[..., None, None, None])
+        blocks = skew(diff) * (moves[:, :, None, None] * act[..., None, None, None])
         jac = blocks.transpose(-3, -2).reshape(*blocks.shape[:-4], 3 * n_t, 3 * n_v)
         jc = jac / cost
         a = jc @ jac.transpose(-1, -2) + damping * eye

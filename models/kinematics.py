@@ -20,18 +20,7 @@ def fk(
     local_rot: (..., J, 3, 3); root_translation: (..., 3); offsets: (J, 3) or broadcastable to
     (..., J, 3). Returns global positions (..., J, 3) and global rotations (..., J, 3, 3).
     """
-    n = local_rot.shape[-3]
-    offsets = offsets.to(local_rot.dtype).expand(*local_rot.shape[:-3], n, 3)
-    glob_r: list[torch.Tensor] = []
-    glob_p: list[torch.Tensor] = []
-    for j, p in enumerate(PARENTS[:n]):
-        if p < 0:
-            glob_r.append(local_rot[..., j, :, :])
-            glob_p.append(root_translation)
-        else:
-            glob_r.append(glob_r[p] @ local_rot[..., j, :, :])
-            glob_p.append(glob_p[p] + (glob_r[p] @ offsets[..., j, :, None])[..., 0])
-    return torch.stack(glob_p, dim=-2), torch.stack(glob_r, dim=-3)
+    return fk_subset(local_rot, root_translation, offsets, list(range(local_rot.shape[-3])))
 
 
 def fk_subset(

@@ -56,13 +56,13 @@ def axis_angle_to_matrix(rotvec: torch.Tensor) -> torch.Tensor:
     the skew matrix of the unit axis (Rodrigues), I + [v]x below SMALL_ANGLE (the clamp keeps
     the gradient finite there)."""
     t = rotvec.norm(dim=-1, keepdim=True)[..., None]  # (..., 1, 1)
-    k = _skew(rotvec / rotvec.norm(dim=-1, keepdim=True).clamp_min(SMALL_ANGLE))
+    k = skew(rotvec / rotvec.norm(dim=-1, keepdim=True).clamp_min(SMALL_ANGLE))
     eye = torch.eye(3, dtype=rotvec.dtype, device=rotvec.device).expand_as(k)
     rodrigues = eye + torch.sin(t) * k + (1 - torch.cos(t)) * (k @ k)
-    return torch.where(t < SMALL_ANGLE, eye + _skew(rotvec), rodrigues)
+    return torch.where(t < SMALL_ANGLE, eye + skew(rotvec), rodrigues)
 
 
-def _skew(v: torch.Tensor) -> torch.Tensor:
+def skew(v: torch.Tensor) -> torch.Tensor:
     """(..., 3) -> (..., 3, 3) with skew(v) @ u = v x u."""
     x, y, z = v.unbind(-1)
     o = torch.zeros_like(x)

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import torch
 
 from models.adam import Adam
-from models.body.model import BodyModel, SurfaceSamples
+from models.body.model import BodyModel, SurfaceSamples, apply_lbs, joint_transforms
 from models.environment import Environment, Frame
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
@@ -79,10 +79,20 @@ class BodyCollision:
     config: CollisionConfig = CollisionConfig()
 
     def __post_init__(self) -> None:
+        self._bases: dict[bool, tuple[torch.Tensor, torch.Tensor]] = {}
         self.subsets = {
             final: self._first(n)
             for final, n in ((False, self.config.points), (True, self.config.final_points))
         }
+
+    def _basis(self, final: bool, offsets: torch.Tensor) -> torch.Tensor:
+        """The samples' LBS basis for this body (`BodyModel.surface_basis`), made once per
+        offsets: a job's ~50 pushes and checks all pose the same samples on the same body."""
+        cached = self._bases.get(final)
+        if cached is None or not torch.equal(cached[0], offsets):
+            cached = (offsets, self.body.surface_basis(self.subsets[final], offsets))
+            self._bases[final] = cached
+        return cached[1]
 
     def _first(self, n: int) -> SurfaceSamples:
         n = min(n, len(self.samples.face_index))
@@ -94,7 +104,7 @@ class BodyCollision:
         """Scene SDF at the samples (S, N, P), the frames' joint positions (S, N, 22, 3) and
         the samples' heights above the floor (S, N, P) (`final`: the denser samples)."""
         pos, grot = fk(rot, root, offsets)
-        pts = self.body.surface_points_from_globals(self.subsets[final], grot, pos, offsets)
+        pts = apply_lbs(joint_transforms(grot, pos, offsets), self._basis(final, offsets))
         w = self.frame.to_world_torch(pts)
         return self.env.sdf(w), pos, w[..., 1] - self.env.floor_y
 
