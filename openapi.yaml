@@ -22,53 +22,22 @@ paths:
 
         optional `up_axis` (`y` | `z`) and `scale`. The scene id is the content address of the
 
-        canonical geometry (the same files, sent as parts or in a zip, give the same id).'
+        canonical geometry (the same files, sent as parts or in a zip, give the same id): a key
+
+        that uploads geometry another key has uploaded gets the same scene (201, then 200).'
       operationId: create_scene
-      requestBody:
-        content:
-          multipart/form-data:
-            schema:
-              properties:
-                file:
-                  items:
-                    type: string
-                    format: binary
-                  type: array
-                  minItems: 1
-                  description: 'The mesh: .obj .ply .stl .glb .gltf, or a .zip; repeat the field for the
-                    files a mesh references (a .gltf''s .bin buffers and its textures: `-F file=@x.gltf
-                    -F file=@x.bin`). Referenced files are found by their path relative to the mesh, else
-                    by base name; textures may be left out (materials are not used), buffers may not.
-                    Every mesh file (or zip) of one upload is part of the one scene, like the meshes in
-                    a zip.'
-                up_axis:
-                  type: string
-                  enum:
-                  - y
-                  - z
-                  description: Up axis of the file; Z-up is rotated to +Y up.
-                  default: y
-                scale:
-                  type: number
-                  exclusiveMinimum: 0.0
-                  description: Multiplies coordinates to get meters (0.01 for cm).
-                  default: 1.0
-              type: object
-              required:
-              - file
-        required: true
       responses:
         '201':
           description: Created; a worker builds it (`processing`, then `ready`).
-          headers:
-            Location:
-              description: The scene's URL.
-              schema:
-                type: string
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/SceneResource'
+          headers:
+            Location:
+              schema:
+                type: string
+              description: The scene's URL.
         '200':
           description: 'The same geometry was uploaded before: the existing scene.'
           content:
@@ -99,6 +68,97 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '429':
+          description: A per-key limit (jobs in flight, uploads per hour) is reached; see Retry-After.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401': &id001
+          description: 'No API key (`Authorization: Bearer <key>`); this service has keys configured.'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403': &id002
+          description: The API key is not valid here, or the resource may not be changed with it (a shared
+            sample scene).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              type: object
+              required:
+              - file
+              properties:
+                file:
+                  type: array
+                  minItems: 1
+                  items:
+                    type: string
+                    format: binary
+                  description: 'The mesh: .obj .ply .stl .glb .gltf, or a .zip; repeat the field for the
+                    files a mesh references (a .gltf''s .bin buffers and its textures: `-F file=@x.gltf
+                    -F file=@x.bin`). Referenced files are found by their path relative to the mesh, else
+                    by base name; textures may be left out (materials are not used), buffers may not.
+                    Every mesh file (or zip) of one upload is part of the one scene, like the meshes in
+                    a zip.'
+                up_axis:
+                  type: string
+                  enum:
+                  - y
+                  - z
+                  default: y
+                  description: Up axis of the file; Z-up is rotated to +Y up.
+                scale:
+                  type: number
+                  default: 1.0
+                  exclusiveMinimum: 0
+                  description: Multiplies coordinates to get meters (0.01 for cm).
+      security:
+      - apiKey: []
+      - {}
+    get:
+      tags:
+      - scenes
+      summary: The scenes this key uploaded
+      description: Newest first. Sample scenes are listed at `GET /v1/sample-scenes`.
+      operationId: list_scenes
+      parameters:
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 200
+          minimum: 1
+          description: At most this many.
+          default: 50
+          title: Limit
+        description: At most this many.
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SceneList'
+        '422':
+          description: 'The request is not valid: the detail names the field and the reason.'
+          content: &id003
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/scenes/{scene_id}:
     get:
       tags:
@@ -120,22 +180,31 @@ paths:
               schema:
                 $ref: '#/components/schemas/SceneResource'
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '422':
           description: 'The request is not valid: the detail names the field and the reason.'
-          content: &id001
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/Problem'
+          content: *id003
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
     delete:
       tags:
       - scenes
       summary: Delete a scene
-      description: Removes the record and the cache entry; jobs already running keep their loaded copy.
+      description: 'Removes this key''s scene. Another key that uploaded the same geometry keeps it; when
+        no
+
+        key has it any more the record, the built entry and the stored mesh go. Queued jobs on it
+
+        then fail (`scene_deleted`); running ones keep their loaded copy. Sample scenes are shared
+
+        and cannot be deleted (403).'
       operationId: delete_scene
       parameters:
       - name: scene_id
@@ -147,15 +216,26 @@ paths:
       responses:
         '204':
           description: Successful Response
+        '403':
+          description: The API key is not valid here, or the resource may not be changed with it (a shared
+            sample scene).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '422':
           description: 'The request is not valid: the detail names the field and the reason.'
-          content: *id001
+          content: *id003
+        '401': *id001
+      security:
+      - apiKey: []
+      - {}
   /v1/sample-scenes:
     get:
       tags:
@@ -176,6 +256,11 @@ paths:
                   $ref: '#/components/schemas/SampleScene'
                 type: array
                 title: Response List Sample Scenes
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/sample-scenes/{name}:
     post:
       tags:
@@ -183,7 +268,9 @@ paths:
       summary: Make a sample scene a scene resource
       description: 'Ingest a sample scene as if its file had been uploaded: 201 with a `processing` scene
 
-        (a worker builds it), or 200 with the existing resource.'
+        (a worker builds it), or 200 with the existing resource. Sample scenes are shared: every
+
+        key can read and use them, none can delete them.'
       operationId: use_sample_scene
       parameters:
       - name: name
@@ -206,7 +293,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/SceneResource'
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
@@ -217,6 +304,23 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '429':
+          description: A per-key limit (jobs in flight, uploads per hour) is reached; see Retry-After.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401': *id001
+        '403': *id002
+        '413': &id004
+          description: Upload larger than the limit, or a scene with too many triangles.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+      security:
+      - apiKey: []
+      - {}
   /v1/scenes/{scene_id}/mesh.glb:
     get:
       tags:
@@ -224,7 +328,7 @@ paths:
       summary: The scene's canonical mesh as binary glTF
       description: 'Geometry after ingest (meters, +Y up; decimated to at most 60,000 triangles), for
 
-        display and picking. Available while the scene is still `processing`.'
+        display and picking. Available while the scene is still `processing` (or rebuilding).'
       operationId: get_scene_mesh
       parameters:
       - name: scene_id
@@ -239,14 +343,19 @@ paths:
           content:
             model/gltf-binary: {}
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
         '422':
           description: 'The request is not valid: the detail names the field and the reason.'
-          content: *id001
+          content: *id003
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/jobs:
     post:
       tags:
@@ -310,8 +419,20 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '413':
+          description: Upload larger than the limit, or a scene with too many triangles.
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '422':
           description: 'The request is not valid: the detail names the field and the reason.'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '429':
+          description: A per-key limit (jobs in flight, uploads per hour) is reached; see Retry-After.
           content:
             application/problem+json:
               schema:
@@ -322,6 +443,44 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
+    get:
+      tags:
+      - jobs
+      summary: The jobs this key submitted
+      description: Newest first, while their records last (`result_ttl_s` after they finished).
+      operationId: list_jobs
+      parameters:
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 200
+          minimum: 1
+          description: At most this many.
+          default: 50
+          title: Limit
+        description: At most this many.
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobList'
+        '422':
+          description: 'The request is not valid: the detail names the field and the reason.'
+          content: *id003
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/jobs/{job_id}:
     get:
       tags:
@@ -343,7 +502,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/JobResource'
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
@@ -356,7 +515,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '422':
           description: 'The request is not valid: the detail names the field and the reason.'
-          content: *id001
+          content: *id003
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/jobs/{job_id}/cancel:
     post:
       tags:
@@ -381,7 +545,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/JobResource'
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
@@ -401,7 +565,13 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '422':
           description: 'The request is not valid: the detail names the field and the reason.'
-          content: *id001
+          content: *id003
+        '401': *id001
+        '403': *id002
+        '413': *id004
+      security:
+      - apiKey: []
+      - {}
   /v1/jobs/{job_id}/events:
     get:
       tags:
@@ -452,7 +622,7 @@ paths:
                     type: integer
                     minimum: 0
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
@@ -469,6 +639,11 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/tasks:
     get:
       tags:
@@ -485,6 +660,11 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/TaskCatalog'
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/jobs/{job_id}/motion.json:
     get:
       tags:
@@ -517,7 +697,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/Motion'
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
@@ -541,6 +721,11 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/jobs/{job_id}/motion.bvh:
     get:
       tags:
@@ -571,7 +756,7 @@ paths:
           content:
             text/plain: {}
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
@@ -595,6 +780,11 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/jobs/{job_id}/motion.glb:
     get:
       tags:
@@ -643,7 +833,7 @@ paths:
           content:
             model/gltf-binary: {}
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
@@ -667,6 +857,11 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /v1/jobs/{job_id}/motion.npz:
     get:
       tags:
@@ -703,7 +898,7 @@ paths:
                 type: string
                 format: binary
         '404':
-          description: No such resource.
+          description: No such resource (or it belongs to another key).
           content:
             application/problem+json:
               schema:
@@ -727,6 +922,11 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
   /healthz:
     get:
       tags:
@@ -772,6 +972,11 @@ paths:
             text/plain:
               schema:
                 type: string
+        '401': *id001
+        '403': *id002
+      security:
+      - apiKey: []
+      - {}
 components:
   schemas:
     BodySpec:
@@ -1072,6 +1277,18 @@ components:
       - events
       - cancel
       title: JobLinks
+    JobList:
+      properties:
+        jobs:
+          items:
+            $ref: '#/components/schemas/JobResource'
+          type: array
+          title: Jobs
+          description: Newest first.
+      type: object
+      required:
+      - jobs
+      title: JobList
     JobRequest:
       properties:
         scene_id:
@@ -1780,6 +1997,18 @@ components:
       required:
       - self
       title: SceneLinks
+    SceneList:
+      properties:
+        scenes:
+          items:
+            $ref: '#/components/schemas/SceneResource'
+          type: array
+          title: Scenes
+          description: Newest first.
+      type: object
+      required:
+      - scenes
+      title: SceneList
     SceneResource:
       properties:
         id:
@@ -1838,6 +2067,11 @@ components:
           - $ref: '#/components/schemas/Problem'
           - type: 'null'
           description: Why the build failed (when failed).
+        shared:
+          type: boolean
+          title: Shared
+          description: 'A sample scene: every API key can read it and use it, none can delete it.'
+          default: false
         links:
           $ref: '#/components/schemas/SceneLinks'
       type: object
@@ -2049,6 +2283,12 @@ components:
       - summary
       - available
       title: TaskInfo
+  securitySchemes:
+    apiKey:
+      type: http
+      scheme: bearer
+      description: 'An API key (`Authorization: Bearer <key>`); needed when the server has keys configured,
+        ignored when it runs open.'
 tags:
 - name: scenes
   description: 'Scene meshes: upload, build status, delete.'

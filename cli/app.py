@@ -5,6 +5,7 @@ import typer
 from cli.bench import app as bench_app
 from cli.data import app as data_app
 from cli.generate import generate
+from cli.keys import app as keys_app
 from cli.scene import app as scene_app
 from cli.serve import serve, worker
 from cli.train import app as train_app
@@ -13,6 +14,7 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, help="Goal-driven 
 app.add_typer(data_app, name="data", help="Build and describe the motion dataset.")
 app.add_typer(scene_app, name="scene", help="Ingest scenes: SDF grids, walkable maps, paths, BPS.")
 app.add_typer(train_app, name="train", help="Train the Stage 1 / Stage 2 models.")
+app.add_typer(keys_app, name="keys", help="API keys: make one, store its digest.")
 app.add_typer(bench_app, name="bench", help="Benchmarks (stage1, pipeline, service).")
 app.command("generate")(generate)
 app.command("serve")(serve)

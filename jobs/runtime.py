@@ -20,8 +20,9 @@ from functools import lru_cache
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from models.scene.cache import SceneCache
+from models.scene.errors import CacheCorrupt
 from models.scene.scene import Scene
-from models.scene.store import LocalBlobStore
+from models.scene.store import BlobStore, LocalBlobStore
 
 if TYPE_CHECKING:
     from jobs.settings import JobSettings
@@ -119,23 +120,64 @@ def make_scene_cache(settings: JobSettings) -> SceneCache:
     return SceneCache(store, config)
 
 
-class SceneLRU:
-    """Loaded `Scene` objects by id; a scene keeps its walkable maps and planner between jobs."""
+MESH_STORE_BUDGET = 1 << 62  # meshes are the scenes' source of truth: only DELETE removes them
 
-    def __init__(self, cache: SceneCache, size: int) -> None:
-        self.cache, self.size = cache, max(1, size)
+
+def make_mesh_store(settings: JobSettings) -> LocalBlobStore:
+    """The canonical meshes of uploaded scenes (`<scene root>/meshes`), kept apart from the
+    built entries so that the cache's eviction never takes them."""
+    return LocalBlobStore(settings.scene_root() / "meshes", MESH_STORE_BUDGET)
+
+
+def make_scene_lru(settings: JobSettings) -> SceneLRU:
+    return SceneLRU(make_scene_cache(settings), settings.scene_lru, make_mesh_store(settings))
+
+
+class SceneLRU:
+    """Loaded `Scene` objects by id; a scene keeps its walkable maps and planner between jobs.
+
+    `meshes` is the store of canonical meshes the scenes were built from: a scene whose cache
+    entry was evicted (the cache's size budget) or damaged is rebuilt from it (`rebuild`)."""
+
+    def __init__(self, cache: SceneCache, size: int, meshes: BlobStore | None = None) -> None:
+        self.cache, self.size, self.meshes = cache, max(1, size), meshes
         self._items: OrderedDict[str, Scene] = OrderedDict()
         self._lock = threading.Lock()
 
     def get(self, scene_id: str) -> Scene | None:
+        """The scene if it is loaded or in the cache; None if absent (a damaged cache entry is
+        deleted and counts as absent)."""
         with self._lock:
             scene = self._items.get(scene_id)
             if scene is not None:
                 self._items.move_to_end(scene_id)
                 return scene
-        scene = self.cache.load(scene_id)
+        try:
+            scene = self.cache.load(scene_id)
+        except CacheCorrupt as e:
+            log.warning("scene cache entry %s is damaged (%s); deleted", scene_id[:12], e)
+            self.cache.store.delete(scene_id)
+            return None
         if scene is None:
             return None
+        return self._keep(scene_id, scene)
+
+    def has_mesh(self, scene_id: str) -> bool:
+        from jobs.scenes import mesh_blob_key
+
+        return self.meshes is not None and self.meshes.fetch(mesh_blob_key(scene_id)) is not None
+
+    def rebuild(self, scene_id: str) -> Scene | None:
+        """Build the scene again from its stored mesh (seconds); None if that is gone too."""
+        from jobs.scenes import load_staged_mesh
+
+        mesh = load_staged_mesh(self.meshes, scene_id) if self.meshes is not None else None
+        if mesh is None:
+            return None
+        scene, _ = self.cache.get_or_build_mesh(mesh)
+        return self._keep(scene_id, scene)
+
+    def _keep(self, scene_id: str, scene: Scene) -> Scene:
         with self._lock:
             self._items[scene_id] = scene
             while len(self._items) > self.size:

@@ -11,7 +11,12 @@ RQ carries the work (queue, started registry, retries); what clients read lives 
 | `p:job:<id>:result:<i>` | string | motion JSON of sample i (best first), zlib-compressed |
 | `p:gone:<id>` | string | tombstone of an expired job (410 instead of 404) |
 | `p:idem:<sha256>` | hash | Idempotency-Key -> job id and request hash |
-| `p:scene:<id>` | hash | scene record: status processing / ready / failed, summary, error |
+| `p:scene:<id>` | hash | scene record: status processing / ready / failed, summary, error, shared |
+| `p:scene:<id>:owners` | set | owners (API key names) of an uploaded scene |
+| `p:owner:<name>:jobs` | sorted set | an owner's job ids by creation time (listing) |
+| `p:owner:<name>:scenes` | set | the scenes an owner uploaded (listing) |
+| `p:owner:<name>:active` | sorted set | an owner's jobs that may still be in flight (limit) |
+| `p:owner:<name>:uploads:<hour>` | string | an owner's scene uploads in that UTC hour (limit) |
 | `p:stats:jobs` | hash | counts of jobs finished by state |
 | `p:hist:<name>` | hash | histogram buckets (`le:<bound>`), `sum`, `count` (Prometheus) |
 
@@ -79,11 +84,27 @@ class Keys:
     def gone(self, job_id: str) -> str:
         return f"{self.prefix}:gone:{job_id}"
 
-    def idempotency(self, key: str) -> str:
-        return f"{self.prefix}:idem:{hashlib.sha256(key.encode()).hexdigest()}"
+    def idempotency(self, key: str, owner: str = "") -> str:
+        digest = hashlib.sha256(f"{owner}\n{key}".encode()).hexdigest()
+        return f"{self.prefix}:idem:{digest}"
 
     def scene(self, scene_id: str) -> str:
         return f"{self.prefix}:scene:{scene_id}"
+
+    def scene_owners(self, scene_id: str) -> str:
+        return f"{self.prefix}:scene:{scene_id}:owners"
+
+    def owner_jobs(self, owner: str) -> str:
+        return f"{self.prefix}:owner:{owner}:jobs"
+
+    def owner_scenes(self, owner: str) -> str:
+        return f"{self.prefix}:owner:{owner}:scenes"
+
+    def owner_active(self, owner: str) -> str:
+        return f"{self.prefix}:owner:{owner}:active"
+
+    def owner_uploads(self, owner: str, hour: int) -> str:
+        return f"{self.prefix}:owner:{owner}:uploads:{hour}"
 
     def stats(self) -> str:
         return f"{self.prefix}:stats:jobs"

@@ -13,18 +13,23 @@ import threading
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from jobs.runtime import get_pipeline
 from service import problems
+from service.auth import KeyTable
 from service.backend import Backend, backend_for
 from service.context import ServiceContext
+from service.limits import BodyLimit
 from service.problems import Problem
 from service.routes import health, jobs, results, samples, scenes, tasks
 from service.settings import ServiceSettings, get_service_settings
 
 log = logging.getLogger(__name__)
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+OPEN_PATHS = ("/healthz", "/readyz")  # probes need no key
 
 DESCRIPTION = """\
 Goal-driven, scene-aware human motion synthesis. Upload a scene mesh (`POST /v1/scenes`),
@@ -44,11 +49,25 @@ TAGS = [
 def create_app(settings: ServiceSettings | None = None, backend: Backend | None = None) -> FastAPI:
     settings = settings or get_service_settings()
     backend = backend or backend_for(settings)
+    keys = KeyTable.from_settings(settings)  # a bad key file stops the start, not a request
+    if keys.enabled:
+        log.info(
+            "API keys: %d configured; every route but /healthz and /readyz needs one",
+            len(keys.by_digest),
+        )
+    else:
+        log.warning(
+            "no API keys configured (GOALMOTION_API_KEYS / GOALMOTION_API_KEYS_FILE): whoever "
+            "reaches %s:%s can read, run and delete everything%s",
+            settings.host,
+            settings.port,
+            "" if settings.host in LOOPBACK else " - and it is not a loopback address",
+        )
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         backend.start(settings)
-        ctx = ServiceContext(settings, backend, backend.make_async())
+        ctx = ServiceContext(settings, backend, backend.make_async(), auth=keys)
         app.state.svc = ctx
         if settings.preload_pipeline and backend.mode == "redis":
             threading.Thread(target=_preload, args=(settings,), daemon=True).start()
@@ -66,6 +85,20 @@ def create_app(settings: ServiceSettings | None = None, backend: Backend | None 
         lifespan=lifespan,
     )
     problems.install(app)
+    app.add_middleware(
+        BodyLimit,
+        limit=settings.max_request_bytes,
+        exempt=(("POST", "/v1/scenes"),),  # streamed to disk under max_upload_bytes
+    )
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "DELETE"],
+            allow_headers=["Authorization", "Content-Type", "Idempotency-Key", "Last-Event-ID"],
+            expose_headers=["Location", "Retry-After", "Idempotent-Replayed"],
+            max_age=600,
+        )
     app.include_router(scenes.router)
     app.include_router(samples.router)  # sample scenes + scene mesh.glb (web client)
     app.include_router(jobs.router)
@@ -122,5 +155,25 @@ def _openapi(app: FastAPI) -> dict:
                     op["responses"][code] = dict(problem)
     for name in ("HTTPValidationError", "ValidationError"):
         comps.pop(name, None)
+    # API keys: every operation but the probes takes one (when the server has keys configured)
+    schema["components"]["securitySchemes"] = {
+        "apiKey": {
+            "type": "http",
+            "scheme": "bearer",
+            "description": "An API key (`Authorization: Bearer <key>`); needed when the server "
+            "has keys configured, ignored when it runs open.",
+        }
+    }
+    auth = problems.responses(401, 403)
+    too_large = problems.responses(413)
+    for path, ops in schema.get("paths", {}).items():
+        for method, op in ops.items():
+            if path in OPEN_PATHS:
+                continue
+            op["security"] = [{"apiKey": []}, {}]
+            for code, resp in auth.items():
+                op["responses"].setdefault(str(code), resp)
+            if method == "post":  # the body limit (uploads: their own, already documented)
+                op["responses"].setdefault("413", too_large[413])
     app.openapi_schema = schema
     return schema

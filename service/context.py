@@ -1,5 +1,5 @@
-"""What the routes share: settings, Redis clients, RQ queues, the scene cache, the pipeline;
-`Ctx`, the dependency every route takes it by."""
+"""What the routes share: settings, the API keys, Redis clients, RQ queues, the scene cache and
+its stored meshes, the pipeline; `Ctx`, the dependency every route takes it by."""
 
 from __future__ import annotations
 
@@ -12,10 +12,11 @@ import redis.asyncio as aredis
 from fastapi import Depends, Request
 from rq import Queue, Worker
 
-from jobs.runtime import MotionPipeline, SceneLRU, get_pipeline, make_scene_cache
+from jobs.runtime import MotionPipeline, SceneLRU, get_pipeline, make_scene_lru
 from jobs.settings import queue_names
 from jobs.state import Keys
 from models.scene.store import BlobStore
+from service.auth import KeyTable
 from service.backend import Backend, Mode
 from service.problems import ProblemError
 from service.settings import ServiceSettings
@@ -26,6 +27,7 @@ class ServiceContext:
     settings: ServiceSettings
     backend: Backend
     aredis: aredis.Redis  # redis.asyncio.Redis or fakeredis.FakeAsyncRedis
+    auth: KeyTable = field(default_factory=KeyTable)  # no keys: the open mode
     keys: Keys = field(init=False)
     jobs_queue: Queue = field(init=False)
     scenes_queue: Queue = field(init=False)
@@ -38,7 +40,7 @@ class ServiceContext:
         scenes_q, jobs_q = queue_names(s)
         self.jobs_queue = Queue(jobs_q, connection=self.backend.sync)
         self.scenes_queue = Queue(scenes_q, connection=self.backend.sync)
-        self.scenes = SceneLRU(make_scene_cache(s), s.scene_lru)
+        self.scenes = make_scene_lru(s)
 
     @property
     def mode(self) -> Mode:
@@ -46,7 +48,14 @@ class ServiceContext:
 
     @property
     def store(self) -> BlobStore:
+        """The built scenes (the scene cache's blob store)."""
         return self.scenes.cache.store
+
+    @property
+    def meshes(self) -> BlobStore:
+        """The canonical meshes scenes are built (and rebuilt) from."""
+        assert self.scenes.meshes is not None
+        return self.scenes.meshes
 
     async def pipeline(self) -> MotionPipeline:
         """The loaded pipeline (job validation needs its models); 503 if it cannot load."""

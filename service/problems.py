@@ -119,6 +119,9 @@ _STATUS_CODES = {
     413: "payload_too_large",
     415: "unsupported_media_type",
     400: "bad_request",
+    401: "unauthorized",
+    403: "forbidden",
+    429: "too_many_requests",
 }
 
 
@@ -201,7 +204,10 @@ def install(app) -> None:
 
 _DESCRIPTIONS = {
     400: "Bad request (malformed multipart body or header).",
-    404: "No such resource.",
+    401: "No API key (`Authorization: Bearer <key>`); this service has keys configured.",
+    403: "The API key is not valid here, or the resource may not be changed with it (a shared "
+    "sample scene).",
+    404: "No such resource (or it belongs to another key).",
     405: "Method not allowed.",
     409: "Conflict with the resource's state (e.g. results of a job that has not succeeded, "
     "a scene that is still processing).",
@@ -209,6 +215,7 @@ _DESCRIPTIONS = {
     413: "Upload larger than the limit, or a scene with too many triangles.",
     415: "Unsupported media type or scene file format.",
     422: "The request is not valid: the detail names the field and the reason.",
+    429: "A per-key limit (jobs in flight, uploads per hour) is reached; see Retry-After.",
     503: "Not ready / overloaded (no Redis, no worker, or the queue is full); see Retry-After.",
 }
 

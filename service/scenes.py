@@ -20,6 +20,7 @@ from models.scene.errors import SceneError
 from models.scene.ingest import SceneMesh, ingest
 from models.scene.store import BlobStore
 from service.context import ServiceContext
+from service.ownership import claim_scene, may_read_scene
 from service.problems import ProblemError
 from service.schemas import SceneResource, iso
 
@@ -37,12 +38,15 @@ def scene_resource(scene_id: str, rec: dict) -> dict:
     for k in ("source", "triangles", "bounds", "floor", "grid", "error"):
         if rec.get(k) is not None:
             out[k] = rec[k]
+    out["shared"] = rec.get("shared") == "1"
     return SceneResource.model_validate(out).model_dump(mode="json", exclude_none=True)
 
 
 async def load_scene_record(ctx: ServiceContext, scene_id: str) -> dict | None:
-    """The scene's record; a scene that is in the cache without one (built by `goalmotion
-    scene ingest`) gets a `ready` record made from its metadata."""
+    """The scene's record, whoever owns it; a scene that is in the cache without one (built by
+    `goalmotion scene ingest`, or its record lost with Redis's data) gets a `ready` record
+    from its metadata, with no owners: the open mode sees it, a key once it uploads it. A
+    malformed id is None before it touches Redis or the disk."""
     if not SCENE_ID.match(scene_id):
         return None
     rec = decode_record(await ctx.aredis.hgetall(ctx.keys.scene(scene_id)))
@@ -53,6 +57,14 @@ async def load_scene_record(ctx: ServiceContext, scene_id: str) -> dict | None:
         return None
     rec = {"status": "ready", "created_at": now(), **scene_summary(scene)}
     await ctx.aredis.hset(ctx.keys.scene(scene_id), mapping=encode_fields(rec))
+    return rec
+
+
+async def visible_scene(ctx: ServiceContext, scene_id: str, owner: str) -> dict | None:
+    """The scene's record if `owner` may read it (theirs, or shared), else None."""
+    rec = await load_scene_record(ctx, scene_id)
+    if rec is None or not await may_read_scene(ctx, scene_id, rec, owner):
+        return None
     return rec
 
 
@@ -70,7 +82,8 @@ async def ingest_mesh(
 
 
 def stage_mesh(store: BlobStore, mesh: SceneMesh) -> None:
-    """Write a canonical mesh to the blob store for the worker's `build_scene`."""
+    """Write a canonical mesh to the mesh store: what the worker's `build_scene` builds from,
+    and rebuilds from when the built entry was evicted or damaged."""
     key = mesh_blob_key(mesh.key)
     staged = store.staging_path(key)
     try:
@@ -82,19 +95,32 @@ def stage_mesh(store: BlobStore, mesh: SceneMesh) -> None:
 
 
 async def register_scene(
-    ctx: ServiceContext, mesh: SceneMesh, source: dict[str, Any] | None = None
+    ctx: ServiceContext,
+    mesh: SceneMesh,
+    owner: str,
+    source: dict[str, Any] | None = None,
+    shared: bool = False,
 ) -> JSONResponse:
-    """The scene resource of an ingested mesh: 200 with the scene that has its content
-    address, or 201 with a new `processing` one whose build is queued. `source` replaces the
-    mesh's own source description in the record."""
+    """The scene resource of an ingested mesh for `owner`: 200 with the scene that has its
+    content address if `owner` had it already, else 201 (a new claim on an existing scene, or
+    a new `processing` scene whose build is queued). `source` replaces the mesh's own source
+    description; `shared` marks a sample scene (every key reads it, none deletes it)."""
     scene_id = mesh.key
     key = ctx.keys.scene(scene_id)
     headers = {"Location": f"/v1/scenes/{scene_id}"}
     existing = await load_scene_record(ctx, scene_id)
     if existing and existing.get("status") in ("processing", "ready"):
-        return JSONResponse(scene_resource(scene_id, existing), status_code=200, headers=headers)
+        if shared and existing.get("shared") != "1":
+            await ctx.aredis.hset(key, "shared", "1")
+            existing["shared"] = "1"
+        new = False if shared else await claim_scene(ctx, scene_id, owner)
+        return JSONResponse(
+            scene_resource(scene_id, existing), status_code=201 if new else 200, headers=headers
+        )
     if not await ctx.aredis.hsetnx(key, "status", "processing") and not existing:
         rec = await load_scene_record(ctx, scene_id)  # a concurrent request won
+        if not shared:
+            await claim_scene(ctx, scene_id, owner)
         return JSONResponse(scene_resource(scene_id, rec or {}), status_code=200, headers=headers)
     rec = {
         "status": "processing",
@@ -102,19 +128,24 @@ async def register_scene(
         "source": source or mesh.source,
         "triangles": len(mesh.faces),
         "bounds": mesh.bounds.round(5).tolist(),
+        "shared": "1" if shared else None,
     }
     await ctx.aredis.hdel(key, "error")
     await ctx.aredis.hset(key, mapping=encode_fields(rec))
-    await anyio.to_thread.run_sync(stage_mesh, ctx.store, mesh)
-    s = ctx.settings
-    await anyio.to_thread.run_sync(
-        lambda: ctx.scenes_queue.enqueue_call(
-            BUILD_SCENE,
-            args=(scene_id,),
-            job_id=f"scene-{scene_id}",
-            timeout=s.job_timeout_s,
-            result_ttl=60,
-            failure_ttl=24 * 3600,
-        )
-    )
+    if not shared:
+        await claim_scene(ctx, scene_id, owner)
+    await anyio.to_thread.run_sync(stage_mesh, ctx.meshes, mesh)
+    await anyio.to_thread.run_sync(enqueue_build, ctx, scene_id)
     return JSONResponse(scene_resource(scene_id, rec), status_code=201, headers=headers)
+
+
+def enqueue_build(ctx: ServiceContext, scene_id: str) -> None:
+    """Queue a worker's build of the scene from its stored mesh (sync: RQ)."""
+    ctx.scenes_queue.enqueue_call(
+        BUILD_SCENE,
+        args=(scene_id,),
+        job_id=f"scene-{scene_id}",
+        timeout=ctx.settings.job_timeout_s,
+        result_ttl=60,
+        failure_ttl=24 * 3600,
+    )

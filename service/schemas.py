@@ -84,7 +84,15 @@ class SceneResource(BaseModel):
     floor: SceneFloor | None = Field(None, description="Detected floor (when ready).")
     grid: SceneGrid | None = Field(None, description="SDF grid (when ready).")
     error: Problem | None = Field(None, description="Why the build failed (when failed).")
+    shared: bool = Field(
+        False,
+        description="A sample scene: every API key can read it and use it, none can delete it.",
+    )
     links: SceneLinks
+
+
+class SceneList(BaseModel):
+    scenes: list[SceneResource] = Field(description="Newest first.")
 
 
 # ------------------------------------------------------------------------------------ jobs
@@ -221,3 +229,7 @@ class Readiness(BaseModel):
     redis: bool = Field(description="Redis answered PING.")
     workers: int = Field(description="Workers with a recent heartbeat.")
     mode: Literal["embedded", "redis"] = Field(description="Embedded (in-process) or Redis.")
+
+
+class JobList(BaseModel):
+    jobs: list[JobResource] = Field(description="Newest first.")

@@ -10,7 +10,7 @@ in the README; `goalmotion serve --help` names the command-line options.
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, SecretStr
 
 from jobs.settings import JobSettings
 from models.scene.config import SceneConfig
@@ -28,7 +28,46 @@ class ServiceSettings(JobSettings):
         1000, description="POST /v1/jobs answers 503 while this many jobs wait in the queue."
     )
 
+    max_jobs_in_flight: int = Field(
+        8,
+        description="Jobs one API key may have queued or running; POST /v1/jobs answers 429 "
+        "(with Retry-After) past it.",
+    )
+    max_frame_samples: int = Field(
+        1440,
+        description="Largest frames x samples of one job (e.g. 360 frames x 4 samples); 422 "
+        "past it.",
+    )
+
+    # ---- access ----
+    api_keys: SecretStr | None = Field(
+        None,
+        description="API keys as `name=key` pairs separated by commas. Hashed at start-up "
+        "(only the SHA-256 digests are kept). With keys here or in `api_keys_file` every "
+        "route but /healthz and /readyz needs `Authorization: Bearer <key>`; with none the "
+        "service is open to whoever reaches its port, and says so at start-up.",
+    )
+    api_keys_file: Path | None = Field(
+        None,
+        description="A file of `name sha256-hex-digest` lines, one per key (`goalmotion keys "
+        "new NAME --file F` makes a key and appends its line); read at start-up.",
+    )
+    cors_origins: list[str] = Field(
+        [],
+        description="Origins other than the service's own that browsers may call the API "
+        "from (JSON list, e.g. '[\"https://app.example\"]'). Default: none - the web client "
+        "served at / needs no CORS.",
+    )
+    max_request_bytes: int = Field(
+        1 << 20, description="Largest request body other than a scene upload (bytes); 413 past it."
+    )
+
     # ---- uploads ----
+    max_uploads_per_hour: int = Field(
+        60,
+        description="Scene uploads (and sample-scene registrations) one API key may make per "
+        "UTC hour; 429 (with Retry-After) past it.",
+    )
     max_upload_bytes: int = Field(
         _SCENE_DEFAULTS.max_file_bytes, description="Largest scene upload (bytes); 413 past it."
     )

@@ -24,8 +24,8 @@ from rq.timeouts import JobTimeoutException
 
 from jobs.problems import problem_body
 from jobs.records import JobRecord
-from jobs.runtime import SceneLRU, get_pipeline, make_scene_cache, release_memory
-from jobs.scenes import load_staged_mesh, mesh_blob_key, scene_summary
+from jobs.runtime import SceneLRU, get_pipeline, make_scene_lru, release_memory
+from jobs.scenes import load_staged_mesh, scene_summary
 from jobs.settings import JobSettings, get_job_settings
 from jobs.state import TERMINAL, Keys, encode_fields, now
 from models.request import JobCanceled, JobRequest, PipelineError
@@ -49,8 +49,7 @@ _ctx: WorkerContext | None = None
 def configure(settings: JobSettings) -> WorkerContext:
     """Set this process's context (the worker command and the embedded mode call it)."""
     global _ctx
-    cache = make_scene_cache(settings)
-    _ctx = WorkerContext(settings, Keys(settings.key_prefix), SceneLRU(cache, settings.scene_lru))
+    _ctx = WorkerContext(settings, Keys(settings.key_prefix), make_scene_lru(settings))
     return _ctx
 
 
@@ -80,13 +79,24 @@ def run_job(job_id: str) -> str:
     stage = {"name": "stage1"}
     try:
         req = JobRequest.model_validate(rec["request"])
-        scene = ctx.scenes.get(rec["scene_id"])
+        scene_id = rec["scene_id"]
+        if scene_deleted(r, ctx.keys, scene_id, rec.get("owner", "")):
+            rec_w.fail(
+                422,
+                "scene_deleted",
+                f"scene {scene_id} was deleted after this job was submitted",
+                "scene_id",
+            )
+            return "failed"
+        scene = ctx.scenes.get(scene_id)
+        if scene is None:  # evicted from the cache (or damaged): build it from its mesh again
+            scene = ctx.scenes.rebuild(scene_id)
         if scene is None:
             rec_w.fail(
                 422,
                 "scene_not_found",
-                f"scene {rec['scene_id']} is no longer in the scene cache; upload it "
-                "again and resubmit",
+                f"scene {scene_id}: neither its built entry nor its stored mesh is in the "
+                "scene cache any more; upload it again and resubmit",
                 "scene_id",
             )
             return "failed"
@@ -140,6 +150,19 @@ def on_job_failure(job, connection, exc_type, exc_value, tb) -> None:
         )
 
 
+def scene_deleted(r: Redis, keys: Keys, scene_id: str, owner: str) -> bool:
+    """The scene's record is gone, or the job's owner deleted their copy of it (a shared
+    sample scene, or a record without owners (the open mode, `goalmotion scene ingest`), is
+    not anyone's to delete)."""
+    status, shared = r.hmget(keys.scene(scene_id), ["status", "shared"])
+    if status is None:
+        return True
+    if shared == b"1" or not owner:
+        return False
+    owners = keys.scene_owners(scene_id)
+    return bool(r.exists(owners)) and not r.sismember(owners, owner)
+
+
 # ------------------------------------------------------------------------------ scenes
 def build_scene(scene_id: str) -> str:
     """Build a staged scene into the cache (SDF grid, floor, walkable map, BPS basis)."""
@@ -148,20 +171,21 @@ def build_scene(scene_id: str) -> str:
     ctx = context()
     r = _connection()
     key = ctx.keys.scene(scene_id)
-    store = ctx.scenes.cache.store
     try:
-        mesh = load_staged_mesh(store, scene_id)
+        mesh = load_staged_mesh(ctx.scenes.meshes, scene_id) if ctx.scenes.meshes else None
         if mesh is None:
             scene = ctx.scenes.cache.load(scene_id)
             if scene is None:
                 raise SceneError("the uploaded mesh was lost before it was built; upload again")
         else:
             scene, _ = ctx.scenes.cache.get_or_build_mesh(mesh)
+        if not r.exists(key):  # deleted while it was built
+            ctx.scenes.cache.store.delete(scene_id)
+            return "deleted"
         r.hset(
             key,
             mapping=encode_fields({"status": "ready", "ready_at": now(), **scene_summary(scene)}),
         )
-        store.delete(mesh_blob_key(scene_id))
         return "ready"
     except SceneError as e:
         err = problem_body(e.status, e.code, e.detail, title="Scene failed")
@@ -173,5 +197,6 @@ def build_scene(scene_id: str) -> str:
             f"building the scene failed: {type(e).__name__}: {e}",
             title="Scene failed",
         )
-    r.hset(key, mapping=encode_fields({"status": "failed", "error": err}))
+    if r.exists(key):
+        r.hset(key, mapping=encode_fields({"status": "failed", "error": err}))
     return "failed"

@@ -1,12 +1,14 @@
-"""/healthz (the process answers), /readyz (Redis reachable and a worker alive), /metrics."""
+"""/healthz (the process answers), /readyz (Redis reachable and a worker alive): open to
+probes; /metrics: needs a key like every other route when keys are configured."""
 
 from __future__ import annotations
 
 import anyio
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
 from service import problems
+from service.auth import caller
 from service.context import Ctx
 from service.metrics import render_metrics
 from service.problems import ProblemError
@@ -48,6 +50,7 @@ async def readyz(ctx: Ctx):
 @router.get(
     "/metrics",
     operation_id="metrics",
+    dependencies=[Depends(caller)],
     summary="Prometheus metrics",
     response_class=Response,
     responses={

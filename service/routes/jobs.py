@@ -16,7 +16,7 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import anyio
-from fastapi import APIRouter, Depends, Header
+from fastapi import APIRouter, Depends, Header, Query
 from fastapi.responses import JSONResponse
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from rq import Retry
@@ -34,15 +34,18 @@ from jobs.state import (
 )
 from models.request import JobRequest, PipelineError
 from service import problems
+from service.auth import Caller, caller
 from service.context import Ctx, ServiceContext
+from service.limits import admit_job, forget_job
+from service.ownership import may_read_job
 from service.problems import ProblemError
-from service.scenes import load_scene_record
-from service.schemas import JobResource
+from service.scenes import enqueue_build, visible_scene
+from service.schemas import JobList, JobResource
 
 if TYPE_CHECKING:
     from models.scene.scene import Scene
 
-router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(caller)])
 JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 STREAM_ID = re.compile(r"^\d+-\d+$")
 # the RQ functions (by name: the API does not import worker/)
@@ -112,13 +115,17 @@ def job_resource(rec: dict) -> dict:
     return {k: v for k, v in out.items() if v is not None}
 
 
-async def load_job(ctx: ServiceContext, job_id: str) -> dict:
-    """The job record, or a 404 / 410 problem."""
+async def load_job(ctx: ServiceContext, job_id: str, owner: str) -> dict:
+    """The job record if `owner` submitted it, or a 404 / 410 problem (another key's job is as
+    absent as one that never existed). A malformed id is a 404 before it touches Redis."""
     if JOB_ID.match(job_id):
         rec = decode_record(await ctx.aredis.hgetall(ctx.keys.job(job_id)))
         if rec:
-            return rec
-        if await ctx.aredis.exists(ctx.keys.gone(job_id)):
+            if may_read_job(ctx, rec, owner):
+                return rec
+            raise ProblemError(404, "job_not_found", f"no job {job_id}")
+        gone = await ctx.aredis.get(ctx.keys.gone(job_id))
+        if gone is not None and may_read_job(ctx, {"owner": text(gone)}, owner):
             raise ProblemError(
                 410,
                 "job_expired",
@@ -128,11 +135,12 @@ async def load_job(ctx: ServiceContext, job_id: str) -> dict:
     raise ProblemError(404, "job_not_found", f"no job {job_id}")
 
 
-async def existing_job(job_id: str, ctx: Ctx) -> dict[str, Any]:
-    return await load_job(ctx, job_id)
+async def existing_job(job_id: str, ctx: Ctx, owner: Caller) -> dict[str, Any]:
+    return await load_job(ctx, job_id, owner)
 
 
-ExistingJob = Annotated[dict[str, Any], Depends(existing_job)]  # its record; 404 / 410 if none
+# the record of the caller's job; 404 / 410 if none
+ExistingJob = Annotated[dict[str, Any], Depends(existing_job)]
 
 IdempotencyKey = Annotated[
     str | None,
@@ -146,7 +154,7 @@ IdempotencyKey = Annotated[
 ]
 
 
-async def _validated_scene(ctx: ServiceContext, req: JobRequest) -> Scene:
+async def _validated_scene(ctx: ServiceContext, req: JobRequest, owner: str) -> Scene:
     if not req.scene_id:
         raise ProblemError(
             422,
@@ -154,7 +162,7 @@ async def _validated_scene(ctx: ServiceContext, req: JobRequest) -> Scene:
             "scene_id is required: upload a scene with POST /v1/scenes and pass its id",
             field="scene_id",
         )
-    rec = await load_scene_record(ctx, req.scene_id)
+    rec = await visible_scene(ctx, req.scene_id, owner)
     if rec is None:
         raise ProblemError(
             422,
@@ -178,13 +186,32 @@ async def _validated_scene(ctx: ServiceContext, req: JobRequest) -> Scene:
         )
     scene = await anyio.to_thread.run_sync(ctx.scenes.get, req.scene_id)
     if scene is None:
+        await _rebuild(ctx, req.scene_id)
+    assert scene is not None
+    return scene
+
+
+async def _rebuild(ctx: ServiceContext, scene_id: str) -> None:
+    """A ready scene whose built entry was evicted (or damaged): queue a build from its stored
+    mesh and answer 409 (retry shortly), or 422 if the mesh is gone too."""
+    if not await anyio.to_thread.run_sync(ctx.scenes.has_mesh, scene_id):
         raise ProblemError(
             422,
             "scene_not_found",
-            f"scene {req.scene_id} is no longer in the scene cache; upload it again",
+            f"scene {scene_id} is no longer in the scene cache and its mesh is gone; upload "
+            "it again",
             field="scene_id",
         )
-    return scene
+    await ctx.aredis.hset(ctx.keys.scene(scene_id), "status", "processing")
+    await anyio.to_thread.run_sync(enqueue_build, ctx, scene_id)
+    raise ProblemError(
+        409,
+        "scene_processing",
+        f"scene {scene_id} is being rebuilt (its cache entry was evicted); submit when GET "
+        "/v1/scenes/{id} says ready",
+        field="scene_id",
+        headers={"Retry-After": "5"},
+    )
 
 
 def _replay(rec: dict) -> JSONResponse:
@@ -210,20 +237,30 @@ def _replay(rec: dict) -> JSONResponse:
                 "Location": {"schema": {"type": "string"}, "description": "The job's URL."}
             },
         },
-        **problems.responses(409, 410, 422, 503),
+        **problems.responses(409, 410, 413, 422, 429, 503),
     },
 )
-async def create_job(body: JobRequest, ctx: Ctx, idempotency_key: IdempotencyKey = None):
+async def create_job(
+    body: JobRequest, ctx: Ctx, owner: Caller, idempotency_key: IdempotencyKey = None
+):
     s, r = ctx.settings, ctx.aredis
     payload = body.model_dump(mode="json")
     digest = request_hash(payload)
-    ikey = ctx.keys.idempotency(idempotency_key) if idempotency_key else None
+    ikey = ctx.keys.idempotency(idempotency_key, owner) if idempotency_key else None
     if ikey:
         seen = await r.get(ikey)
         if seen is not None:
-            return await _idempotent(ctx, text(seen), digest)
+            return await _idempotent(ctx, text(seen), digest, owner)
 
-    scene = await _validated_scene(ctx, body)
+    if body.frames * body.samples > s.max_frame_samples:
+        raise ProblemError(
+            422,
+            "job_too_large",
+            f"frames x samples is {body.frames} x {body.samples} = "
+            f"{body.frames * body.samples}; this server takes at most {s.max_frame_samples}",
+            field="samples",
+        )
+    scene = await _validated_scene(ctx, body, owner)
     pipe = await ctx.pipeline()
     try:
         await anyio.to_thread.run_sync(pipe.validate, scene, body)
@@ -238,12 +275,16 @@ async def create_job(body: JobRequest, ctx: Ctx, idempotency_key: IdempotencyKey
             headers={"Retry-After": "10"},
         )
     job_id = uuid.uuid4().hex
+    await admit_job(ctx, owner, job_id)  # 429 past the key's jobs in flight
     if ikey and not await r.set(ikey, f"{job_id}:{digest}", nx=True, ex=s.idempotency_ttl_s):
-        return await _idempotent(ctx, text(await r.get(ikey) or b""), digest)
+        await forget_job(ctx, owner, job_id)
+        return await _idempotent(ctx, text(await r.get(ikey) or b""), digest, owner)
 
     t = now()
+    keep = s.result_ttl_s + s.job_timeout_s * (s.job_retries + 1)
     rec = {
         "id": job_id,
+        "owner": owner,
         "status": "queued",
         "created_at": t,
         "scene_id": body.scene_id,
@@ -257,9 +298,11 @@ async def create_job(body: JobRequest, ctx: Ctx, idempotency_key: IdempotencyKey
     async with r.pipeline(transaction=True) as p:
         p.hset(key, mapping=encode_fields(rec))
         p.xadd(events, event_fields("queued", {"status": "queued"}))
-        p.expire(key, s.result_ttl_s + s.job_timeout_s * (s.job_retries + 1))
-        p.expire(events, s.result_ttl_s + s.job_timeout_s * (s.job_retries + 1))
-        p.set(ctx.keys.gone(job_id), "1", ex=s.result_ttl_s * 2 + s.tombstone_ttl_s)
+        p.expire(key, keep)
+        p.expire(events, keep)
+        p.set(ctx.keys.gone(job_id), owner, ex=s.result_ttl_s * 2 + s.tombstone_ttl_s)
+        p.zadd(ctx.keys.owner_jobs(owner), {job_id: t})
+        p.expire(ctx.keys.owner_jobs(owner), keep)
         await p.execute()
     await anyio.to_thread.run_sync(
         lambda: ctx.jobs_queue.enqueue_call(
@@ -278,7 +321,7 @@ async def create_job(body: JobRequest, ctx: Ctx, idempotency_key: IdempotencyKey
     )
 
 
-async def _idempotent(ctx: ServiceContext, seen: str, digest: str) -> JSONResponse:
+async def _idempotent(ctx: ServiceContext, seen: str, digest: str, owner: str) -> JSONResponse:
     job_id, _, first_digest = seen.partition(":")
     if first_digest != digest:
         raise ProblemError(
@@ -288,7 +331,38 @@ async def _idempotent(ctx: ServiceContext, seen: str, digest: str) -> JSONRespon
             "different request body; use a new key for a new job",
             field="Idempotency-Key",
         )
-    return _replay(await load_job(ctx, job_id))
+    return _replay(await load_job(ctx, job_id, owner))
+
+
+@router.get(
+    "",
+    operation_id="list_jobs",
+    response_model=JobList,
+    response_model_exclude_none=True,
+    summary="The jobs this key submitted",
+)
+async def list_jobs(
+    ctx: Ctx,
+    owner: Caller,
+    limit: Annotated[int, Query(ge=1, le=200, description="At most this many.")] = 50,
+):
+    """Newest first, while their records last (`result_ttl_s` after they finished)."""
+    r, index = ctx.aredis, ctx.keys.owner_jobs(owner)
+    ids = [text(i) for i in cast("list[bytes]", await r.zrevrange(index, 0, limit - 1))]
+    async with r.pipeline(transaction=False) as p:
+        for job_id in ids:
+            p.hgetall(ctx.keys.job(job_id))
+        raws = await p.execute() if ids else []
+    out, expired = [], []
+    for job_id, raw in zip(ids, raws, strict=True):
+        rec = decode_record(raw)
+        if rec and may_read_job(ctx, rec, owner):
+            out.append(job_resource(rec))
+        else:
+            expired.append(job_id)
+    if expired:
+        await r.zrem(index, *expired)
+    return JSONResponse({"jobs": out})
 
 
 @router.get(
@@ -311,13 +385,13 @@ async def get_job(rec: ExistingJob):
     summary="Cancel a job",
     responses=problems.responses(404, 409, 410),
 )
-async def cancel_job(job_id: str, ctx: Ctx, _: ExistingJob):
+async def cancel_job(job_id: str, ctx: Ctx, owner: Caller, _: ExistingJob):
     """A queued job is canceled at once; a running one stops within one sampler step
     (`cancel_requested` is true until then). Canceling a canceled job is a no-op."""
     before = await anyio.to_thread.run_sync(
         request_cancel, ctx.backend.sync, ctx.keys, ctx.settings, job_id
     )
-    rec = await load_job(ctx, job_id)
+    rec = await load_job(ctx, job_id, owner)
     if before in ("succeeded", "failed"):
         raise ProblemError(409, "job_finished", f"job {job_id} already {before}; nothing to cancel")
     return JSONResponse(job_resource(rec))

@@ -14,17 +14,18 @@ import json
 from typing import Annotated, cast
 
 import anyio
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 
 from jobs.state import decode_motion_bytes
 from models.request import Motion
 from service import problems
+from service.auth import caller
 from service.context import Ctx, ServiceContext
 from service.problems import ProblemError
 from service.routes.jobs import ExistingJob
 
-router = APIRouter(prefix="/v1/jobs", tags=["results"])
+router = APIRouter(prefix="/v1/jobs", tags=["results"], dependencies=[Depends(caller)])
 
 SampleIndex = Annotated[int, Query(ge=0, le=7, description="Sample index, 0 = best.")]
 
@@ -132,7 +133,10 @@ async def motion_glb(
     to_glb = _writer("models.gltf", "motion_to_glb", "glTF")
     scene = None
     if include_scene:
-        scene = await anyio.to_thread.run_sync(ctx.scenes.get, rec.get("scene_id", ""))
+        scene_id = rec.get("scene_id", "")
+        scene = await anyio.to_thread.run_sync(
+            lambda: ctx.scenes.get(scene_id) or ctx.scenes.rebuild(scene_id)
+        )
         if scene is None:
             raise ProblemError(
                 404,

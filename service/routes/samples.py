@@ -13,18 +13,20 @@ import os
 from dataclasses import dataclass
 
 import anyio
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
 from jobs.scenes import load_staged_mesh
 from service import problems
+from service.auth import Caller, caller
 from service.context import Ctx
+from service.limits import count_upload
 from service.problems import ProblemError
-from service.scenes import SCENE_ID, ingest_mesh, load_scene_record, register_scene
+from service.scenes import ingest_mesh, register_scene, visible_scene
 from service.schemas import SceneResource
 
-router = APIRouter(tags=["scenes"])
+router = APIRouter(tags=["scenes"], dependencies=[Depends(caller)])
 GLB_MEDIA_TYPE = "model/gltf-binary"
 
 
@@ -176,12 +178,13 @@ async def list_sample_scenes(ctx: Ctx):
     summary="Make a sample scene a scene resource",
     responses={
         200: {"description": "Already a scene: the existing resource.", "model": SceneResource},
-        **problems.responses(404, 422),
+        **problems.responses(404, 422, 429),
     },
 )
-async def use_sample_scene(name: str, ctx: Ctx):
+async def use_sample_scene(name: str, ctx: Ctx, owner: Caller):
     """Ingest a sample scene as if its file had been uploaded: 201 with a `processing` scene
-    (a worker builds it), or 200 with the existing resource."""
+    (a worker builds it), or 200 with the existing resource. Sample scenes are shared: every
+    key can read and use them, none can delete them."""
     sample = BY_NAME.get(name)
     path = _path(sample) if sample else None
     if sample is None or path is None or not path.exists():
@@ -191,8 +194,11 @@ async def use_sample_scene(name: str, ctx: Ctx):
             f"no sample scene {name!r}; GET /v1/sample-scenes lists them",
             field="scene",
         )
+    await count_upload(ctx, owner)
     mesh = await ingest_mesh(ctx, path, sample.up_axis, 1.0, field="scene")
-    return await register_scene(ctx, mesh, source={**mesh.source, "sample": name})
+    return await register_scene(
+        ctx, mesh, owner, source={**mesh.source, "sample": name}, shared=True
+    )
 
 
 @router.get(
@@ -205,10 +211,10 @@ async def use_sample_scene(name: str, ctx: Ctx):
         **problems.responses(404),
     },
 )
-async def get_scene_mesh(scene_id: str, ctx: Ctx):
+async def get_scene_mesh(scene_id: str, ctx: Ctx, owner: Caller):
     """Geometry after ingest (meters, +Y up; decimated to at most 60,000 triangles), for
-    display and picking. Available while the scene is still `processing`."""
-    rec = await load_scene_record(ctx, scene_id) if SCENE_ID.match(scene_id) else None
+    display and picking. Available while the scene is still `processing` (or rebuilding)."""
+    rec = await visible_scene(ctx, scene_id, owner)
     if rec is None:
         raise ProblemError(
             404, "scene_not_found", f"no scene {scene_id}; upload it with POST /v1/scenes"
@@ -217,15 +223,15 @@ async def get_scene_mesh(scene_id: str, ctx: Ctx):
     def build() -> bytes | None:
         from models.gltf import scene_to_glb
 
-        # A ready scene is in the cache; a processing one is still staged (a build may finish
-        # in between, so try both, in the likelier order first).
-        loaders = [lambda: ctx.scenes.get(scene_id), lambda: load_staged_mesh(ctx.store, scene_id)]
-        if rec.get("status") != "ready":
-            loaders.reverse()
-        for load in loaders:
+        # the stored mesh is there from upload to DELETE; the built entry is the fallback for
+        # scenes built by `goalmotion scene ingest` (no stored mesh)
+        for load in (
+            lambda: load_staged_mesh(ctx.meshes, scene_id),
+            lambda: ctx.scenes.get(scene_id),
+        ):
             try:
                 mesh = load()
-            except FileNotFoundError:  # its files went away meanwhile (deleted, evicted)
+            except FileNotFoundError:  # its files went away meanwhile (a concurrent DELETE)
                 continue
             if mesh is not None:
                 return scene_to_glb(mesh)
@@ -236,10 +242,11 @@ async def get_scene_mesh(scene_id: str, ctx: Ctx):
         raise ProblemError(
             404,
             "scene_not_found",
-            f"the mesh of scene {scene_id} is gone (its build failed); upload it again",
+            f"the mesh of scene {scene_id} is gone (deleted meanwhile, or its build failed); "
+            "upload it again",
         )
     return Response(
         data,
         media_type=GLB_MEDIA_TYPE,
-        headers={"Cache-Control": "public, max-age=86400, immutable"},
+        headers={"Cache-Control": "private, max-age=86400, immutable"},
     )

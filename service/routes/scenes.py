@@ -11,15 +11,26 @@ from __future__ import annotations
 
 import math
 from pathlib import PurePosixPath
+from typing import Annotated
 
 import anyio
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 
+from jobs.scenes import mesh_blob_key
+from jobs.state import text
 from service import problems
-from service.context import Ctx
+from service.auth import Caller, caller
+from service.context import Ctx, ServiceContext
+from service.limits import count_upload
+from service.ownership import is_shared, release_scene
 from service.problems import ProblemError
-from service.scenes import ingest_mesh, load_scene_record, register_scene, scene_resource
-from service.schemas import SceneResource
+from service.scenes import (
+    ingest_mesh,
+    register_scene,
+    scene_resource,
+    visible_scene,
+)
+from service.schemas import SceneList, SceneResource
 from service.upload import receive_upload
 
 FILE_FIELD = (
@@ -30,7 +41,7 @@ FILE_FIELD = (
     "zip) of one upload is part of the one scene, like the meshes in a zip."
 )
 
-router = APIRouter(prefix="/v1/scenes", tags=["scenes"])
+router = APIRouter(prefix="/v1/scenes", tags=["scenes"], dependencies=[Depends(caller)])
 
 UPLOAD_BODY = {
     "required": True,
@@ -108,14 +119,16 @@ def _parse_fields(fields: dict[str, str]) -> tuple[str, float]:
                 "Location": {"schema": {"type": "string"}, "description": "The scene's URL."}
             },
         },
-        **problems.responses(400, 413, 415, 422),
+        **problems.responses(400, 413, 415, 422, 429),
     },
 )
-async def create_scene(request: Request, ctx: Ctx):
+async def create_scene(request: Request, ctx: Ctx, owner: Caller):
     """Multipart upload: the mesh in `file` (repeated for a glTF's .bin and textures),
     optional `up_axis` (`y` | `z`) and `scale`. The scene id is the content address of the
-    canonical geometry (the same files, sent as parts or in a zip, give the same id)."""
+    canonical geometry (the same files, sent as parts or in a zip, give the same id): a key
+    that uploads geometry another key has uploaded gets the same scene (201, then 200)."""
     s = ctx.settings
+    await count_upload(ctx, owner)
     spool = s.upload_dir or (s.scene_root() / "tmp")
     config = ctx.scenes.cache.config
     up = await receive_upload(
@@ -130,7 +143,43 @@ async def create_scene(request: Request, ctx: Ctx):
         raise
     finally:
         up.cleanup()
-    return await register_scene(ctx, mesh)
+    return await register_scene(ctx, mesh, owner)
+
+
+@router.get(
+    "",
+    operation_id="list_scenes",
+    response_model=SceneList,
+    response_model_exclude_none=True,
+    summary="The scenes this key uploaded",
+)
+async def list_scenes(
+    ctx: Ctx,
+    owner: Caller,
+    limit: Annotated[int, Query(ge=1, le=200, description="At most this many.")] = 50,
+):
+    """Newest first. Sample scenes are listed at `GET /v1/sample-scenes`."""
+    ids = sorted(text(i) for i in await ctx.aredis.smembers(ctx.keys.owner_scenes(owner)))
+    out = []
+    for scene_id in ids:
+        rec = await visible_scene(ctx, scene_id, owner)
+        if rec is None:  # deleted meanwhile
+            await ctx.aredis.srem(ctx.keys.owner_scenes(owner), scene_id)
+            continue
+        out.append(scene_resource(scene_id, rec))
+    out.sort(key=lambda r: r.get("created_at") or "", reverse=True)
+    return {"scenes": out[:limit]}
+
+
+async def owned_scene(ctx: ServiceContext, scene_id: str, owner: str) -> dict:
+    """The scene's record if `owner` may read it, else 404 (another key's scene is as absent
+    as one that never existed)."""
+    rec = await visible_scene(ctx, scene_id, owner)
+    if rec is None:
+        raise ProblemError(
+            404, "scene_not_found", f"no scene {scene_id}; upload it with POST /v1/scenes"
+        )
+    return rec
 
 
 @router.get(
@@ -141,13 +190,8 @@ async def create_scene(request: Request, ctx: Ctx):
     summary="A scene and its build status",
     responses=problems.responses(404),
 )
-async def get_scene(scene_id: str, ctx: Ctx):
-    rec = await load_scene_record(ctx, scene_id)
-    if rec is None:
-        raise ProblemError(
-            404, "scene_not_found", f"no scene {scene_id}; upload it with POST /v1/scenes"
-        )
-    return scene_resource(scene_id, rec)
+async def get_scene(scene_id: str, ctx: Ctx, owner: Caller):
+    return scene_resource(scene_id, await owned_scene(ctx, scene_id, owner))
 
 
 @router.delete(
@@ -155,15 +199,27 @@ async def get_scene(scene_id: str, ctx: Ctx):
     status_code=204,
     operation_id="delete_scene",
     summary="Delete a scene",
-    responses=problems.responses(404),
+    responses=problems.responses(403, 404),
     response_class=Response,
 )
-async def delete_scene(scene_id: str, ctx: Ctx):
-    """Removes the record and the cache entry; jobs already running keep their loaded copy."""
-    rec = await load_scene_record(ctx, scene_id)
-    if rec is None:
-        raise ProblemError(404, "scene_not_found", f"no scene {scene_id}")
-    await ctx.aredis.delete(ctx.keys.scene(scene_id))
+async def delete_scene(scene_id: str, ctx: Ctx, owner: Caller):
+    """Removes this key's scene. Another key that uploaded the same geometry keeps it; when no
+    key has it any more the record, the built entry and the stored mesh go. Queued jobs on it
+    then fail (`scene_deleted`); running ones keep their loaded copy. Sample scenes are shared
+    and cannot be deleted (403)."""
+    rec = await owned_scene(ctx, scene_id, owner)
+    if is_shared(rec):
+        raise ProblemError(
+            403, "scene_read_only", f"scene {scene_id} is a shared sample scene; it stays"
+        )
+    if await release_scene(ctx, scene_id, owner) > 0:
+        return Response(status_code=204)
+    await ctx.aredis.delete(ctx.keys.scene(scene_id), ctx.keys.scene_owners(scene_id))
     ctx.scenes.forget(scene_id)
-    await anyio.to_thread.run_sync(ctx.store.delete, scene_id)
+
+    def remove() -> None:
+        ctx.store.delete(scene_id)
+        ctx.meshes.delete(mesh_blob_key(scene_id))
+
+    await anyio.to_thread.run_sync(remove)
     return Response(status_code=204)

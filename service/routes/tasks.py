@@ -4,14 +4,15 @@ bars from what the service does instead of their own copies."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 
 from jobs.records import STAGE_SPAN
 from models.settings import get_settings
 from models.tasks import TASKS, available_tasks
+from service.auth import caller
 from service.schemas import TaskCatalog, TaskInfo
 
-router = APIRouter(tags=["jobs"])
+router = APIRouter(tags=["jobs"], dependencies=[Depends(caller)])
 
 
 def catalog() -> TaskCatalog:

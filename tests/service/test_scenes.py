@@ -117,7 +117,7 @@ def test_a_failed_build_shows_on_the_scene_and_refuses_jobs(make_client, tmp_pat
     assert r.status_code == 201 and r.json()["status"] == "processing", r.text
     scene_id = r.json()["id"]
     assert r.json()["triangles"] == 12
-    client.app.state.svc.store.delete(mesh_blob_key(scene_id))  # lost before any worker ran
+    client.app.state.svc.meshes.delete(mesh_blob_key(scene_id))  # lost before any worker ran
     worker = make_client(
         workers=1, key_prefix=client.settings.key_prefix, queue_name=client.settings.queue_name
     )

@@ -12,8 +12,31 @@ export class ApiError extends Error {
   }
 }
 
+// The API key (servers with keys configured need one): kept in this browser's localStorage,
+// sent as `Authorization: Bearer <key>` on every request, SSE and download included.
+const KEY_STORAGE = "goalmotion.apiKey";
+let apiKey = "";
+try {
+  apiKey = globalThis.localStorage?.getItem(KEY_STORAGE) || "";
+} catch {
+  apiKey = "";
+}
+
+export function setApiKey(key) {
+  apiKey = (key || "").trim();
+  try {
+    if (apiKey) globalThis.localStorage?.setItem(KEY_STORAGE, apiKey);
+    else globalThis.localStorage?.removeItem(KEY_STORAGE);
+  } catch {
+    /* private mode: the key lasts for this page */
+  }
+}
+
+export const getApiKey = () => apiKey;
+export const authHeaders = () => (apiKey ? { Authorization: `Bearer ${apiKey}` } : {});
+
 async function request(method, url, { json, form, signal } = {}) {
-  const init = { method, headers: { Accept: "application/json" }, signal };
+  const init = { method, headers: { Accept: "application/json", ...authHeaders() }, signal };
   if (json !== undefined) {
     init.headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(json);
@@ -62,7 +85,75 @@ export const api = {
     `/v1/jobs/${encodeURIComponent(id)}/motion.${ext}` + (sample ? `?sample=${sample}` : ""),
   motionJson: async (id, sample = 0) => (await request("GET", api.motionUrl(id, "json", sample))).body,
   eventsUrl: (id) => `/v1/jobs/${encodeURIComponent(id)}/events`,
+  // A file of the API (a motion download) fetched with the key, as a Blob.
+  blob: async (url) => {
+    const resp = await fetch(url, { headers: authHeaders() });
+    if (!resp.ok) {
+      let problem = {};
+      try {
+        problem = await resp.json();
+      } catch {
+        problem = { detail: resp.statusText };
+      }
+      throw new ApiError(resp.status, problem);
+    }
+    return resp.blob();
+  },
 };
+
+// Server-Sent Events over fetch (EventSource cannot send an Authorization header): calls
+// onEvent(type, data, id) per event until the stream ends or `signal` aborts.
+export async function streamEvents(url, onEvent, { signal } = {}) {
+  const resp = await fetch(url, { headers: { Accept: "text/event-stream", ...authHeaders() }, signal });
+  if (!resp.ok || !resp.body) {
+    let problem = {};
+    try {
+      problem = await resp.json();
+    } catch {
+      problem = { detail: resp.statusText };
+    }
+    throw new ApiError(resp.status, problem);
+  }
+  const parser = sseParser(onEvent);
+  const reader = resp.body.pipeThrough(new TextDecoderStream()).getReader();
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (done) break;
+    parser.push(value);
+  }
+}
+
+// The text/event-stream format (WHATWG HTML, "Parsing an event stream"), fed in chunks.
+export function sseParser(onEvent) {
+  let buf = "";
+  let ev = { type: "", data: [], id: undefined };
+  const line = (raw) => {
+    const l = raw.endsWith("\r") ? raw.slice(0, -1) : raw;
+    if (l === "") {
+      if (ev.data.length) onEvent(ev.type || "message", ev.data.join("\n"), ev.id);
+      ev = { type: "", data: [], id: ev.id };
+      return;
+    }
+    if (l.startsWith(":")) return;
+    const c = l.indexOf(":");
+    const field = c < 0 ? l : l.slice(0, c);
+    let value = c < 0 ? "" : l.slice(c + 1);
+    if (value.startsWith(" ")) value = value.slice(1);
+    if (field === "event") ev.type = value;
+    else if (field === "data") ev.data.push(value);
+    else if (field === "id") ev.id = value;
+  };
+  return {
+    push(chunk) {
+      buf += chunk;
+      let i;
+      while ((i = buf.indexOf("\n")) >= 0) {
+        line(buf.slice(0, i));
+        buf = buf.slice(i + 1);
+      }
+    },
+  };
+}
 
 // The service's task table and progress stages (GET /v1/tasks) in the shapes the page uses:
 // `tasks` as served, `goals` (task -> the joints its goals may name), `joints` (every key joint,

@@ -1,7 +1,18 @@
 // goalmotion web client: pick / upload a scene, place start and goals, submit a job, follow
 // its progress (SSE), then play the motion (motion.glb) in the scene.
 import "./style.css";
-import { api, ApiError, errorTargets, goalSlots, needsStart, progressFraction, taskCatalog } from "./api.js";
+import {
+  api,
+  ApiError,
+  errorTargets,
+  getApiKey,
+  goalSlots,
+  needsStart,
+  progressFraction,
+  setApiKey,
+  streamEvents,
+  taskCatalog,
+} from "./api.js";
 import { Viewer, jointColor } from "./viewer.js";
 
 const FPS = 30;
@@ -49,10 +60,12 @@ function clearErrors(prefix = "") {
 }
 
 function showError(err, fallback = "general") {
+  if (err instanceof ApiError && (err.status === 401 || err.status === 403)) fallback = "key";
+  if (fallback === "key") $("#key-box").open = true;
   const detail = err instanceof ApiError || err?.detail ? err.detail || err.message : String(err?.message ?? err);
   const targets = err instanceof ApiError ? errorTargets(err) : [fallback];
   for (let key of targets) {
-    if (key === "general" && fallback !== "general") key = fallback;
+    if ((key === "general" && fallback !== "general") || fallback === "key") key = fallback;
     let el = document.querySelector(`[data-error="${key}"]`);
     if (!el && key.startsWith("goals.")) el = document.querySelector('[data-error="goals"]');
     el = el || document.querySelector('[data-error="general"]');
@@ -499,23 +512,22 @@ function handleEvent(type, data) {
 }
 
 function follow(id) {
-  const es = new EventSource(api.eventsUrl(id));
-  state.events = es;
-  const onMessage = (ev) => {
+  const ctrl = new AbortController();
+  state.events = { close: () => ctrl.abort() };
+  const onEvent = (type, raw) => {
     let data = null;
     try {
-      data = JSON.parse(ev.data);
+      data = JSON.parse(raw);
     } catch {
       return;
     }
-    handleEvent(ev.type, data);
+    handleEvent(type, data);
   };
-  for (const t of ["message", "queued", "started", "requeued", "progress", "preview", "succeeded", "failed", "canceled"]) {
-    es.addEventListener(t, onMessage);
-  }
-  es.onerror = () => {
-    if (es.readyState === EventSource.CLOSED) poll(id);
-  };
+  // the stream ends after the terminal event; if it is cut early, the poller below finishes
+  streamEvents(api.eventsUrl(id), onEvent, { signal: ctrl.signal }).then(
+    () => poll(id),
+    () => poll(id),
+  );
   // Belt and braces: also poll the job now and then (an SSE stream can be cut by proxies).
   state.poller = setInterval(() => poll(id), 2000);
 }
@@ -704,6 +716,32 @@ window.__goalmotion = {
     viewer.frame({ getCenter: (v) => v.set(...c), getSize: (v) => v.set(radius, radius, radius) });
   },
 };
+
+// ------------------------------------------------------------------ API key
+$("#api-key").value = getApiKey();
+$("#key-save").addEventListener("click", () => {
+  setApiKey($("#api-key").value);
+  clearErrors("key");
+  loadTasks().finally(loadSampleList);
+});
+// downloads carry the key: fetched as a Blob, then saved under the link's file name
+for (const sel of ["#dl-glb", "#dl-bvh", "#dl-json"]) {
+  $(sel).addEventListener("click", async (ev) => {
+    if (!getApiKey()) return; // an open server: the plain link works
+    ev.preventDefault();
+    const link = ev.currentTarget;
+    try {
+      const url = URL.createObjectURL(await api.blob(link.href));
+      const a = document.createElement("a");
+      a.href = url;
+      a.download = link.getAttribute("download") || link.href.split("/").pop().split("?")[0];
+      a.click();
+      setTimeout(() => URL.revokeObjectURL(url), 10000);
+    } catch (err) {
+      showError(err);
+    }
+  });
+}
 
 renderPlacement();
 // the task table first, so the form is complete by the time a scene can be picked

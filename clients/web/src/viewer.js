@@ -3,6 +3,9 @@
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { authHeaders } from "./api.js";
+
+const loader = () => new GLTFLoader().setRequestHeader(authHeaders());
 
 // Same palette as models/gltf.py JOINT_COLORS.
 export const JOINT_COLORS = {
@@ -137,7 +140,7 @@ export class Viewer {
 
   /** Show a scene mesh (a GLB from the service) with its floor at `floorY`. */
   async setScene(url, floorY = null) {
-    const gltf = await new GLTFLoader().loadAsync(url);
+    const gltf = await loader().loadAsync(url);
     this.sceneGroup.clear();
     const root = gltf.scene;
     root.traverse((o) => {
@@ -345,7 +348,7 @@ export class Viewer {
 
   // ---- the character
   async setMotion(url) {
-    const gltf = await new GLTFLoader().loadAsync(url);
+    const gltf = await loader().loadAsync(url);
     this.clearMotion();
     const root = gltf.scene;
     this.bones = {};

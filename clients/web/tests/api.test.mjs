@@ -1,7 +1,7 @@
 // Unit tests of the web client's API helpers (node --test; no browser needed).
 import assert from "node:assert/strict";
 import { test } from "node:test";
-import { ApiError, errorTargets, progressFraction, taskCatalog } from "../src/api.js";
+import { ApiError, errorTargets, progressFraction, sseParser, taskCatalog } from "../src/api.js";
 
 const err = (problem) => new ApiError(422, problem);
 
@@ -57,4 +57,18 @@ test("a progress fraction is the event's own, else the step placed in its stage'
   assert.equal(progressFraction({ stage: "stage1", step: 0, total: 10 }, spans), 0);
   assert.equal(progressFraction({ stage: "validate", step: 1, total: 2 }, spans), null);
   assert.equal(progressFraction({ status: "queued" }, spans), null);
+});
+
+test("the event-stream parser gives events split anywhere across chunks", () => {
+  const got = [];
+  const p = sseParser((type, data, id) => got.push([type, data, id]));
+  const text =
+    ': heartbeat\n\nevent: progress\nid: 1-0\ndata: {"step": 1}\n\n' +
+    'event: succeeded\r\nid: 2-0\r\ndata: {"a":\r\ndata: 2}\r\n\r\ndata: plain\n\n';
+  for (let i = 0; i < text.length; i += 7) p.push(text.slice(i, i + 7));
+  assert.deepEqual(got, [
+    ["progress", '{"step": 1}', "1-0"],
+    ["succeeded", '{"a":\n2}', "2-0"],
+    ["message", "plain", "2-0"],
+  ]);
 });
