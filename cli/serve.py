@@ -78,7 +78,7 @@ def worker(
 
     from jobs.runtime import get_pipeline
     from worker import jobs
-    from worker.worker import GoalmotionWorker
+    from worker.worker import work_until_stopped
 
     settings = _settings(JobSettings, torch_threads=torch_threads)  # the worker's settings
     if not settings.redis_url:
@@ -97,11 +97,15 @@ def worker(
     jobs.configure(settings)
     if settings.preload_pipeline:
         get_pipeline(settings)
-    conn = redis.Redis.from_url(settings.redis_url)
-    w = GoalmotionWorker.for_settings(
-        settings, conn, name=name or f"{os.uname().nodename}.{os.getpid()}"
+    url = settings.redis_url
+    work_until_stopped(
+        settings,
+        lambda: redis.Redis.from_url(url),
+        name or f"{os.uname().nodename}.{os.getpid()}",
+        burst=burst,
+        max_jobs=max_jobs,
+        logging_level=log_level.upper(),
     )
-    w.work(burst=burst, max_jobs=max_jobs, logging_level=log_level.upper())
 
 
 def main() -> None:

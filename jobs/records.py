@@ -28,6 +28,7 @@ from jobs.state import (
     event_fields,
     now,
     observe,
+    text,
 )
 
 T = TypeVar("T")
@@ -62,6 +63,7 @@ class JobRecord:
         self.key, self.events = keys.job(job_id), keys.events(job_id)
         self._last_cancel_check = 0.0
         self._cancel = False
+        self.attempt: int | None = None  # set by begin(): the attempt this writer runs
 
     def read(self) -> dict[str, Any]:
         return decode_record(self.r.hgetall(self.key))
@@ -116,9 +118,28 @@ class JobRecord:
                 },
             )
             rec.update(status="running", started_at=t, attempts=attempts)
+            self.attempt = attempts
             return "run", rec
 
         return _transaction(self.r, start, self.key)
+
+    def _finish(self, write: Callable[[Pipeline], None]) -> bool:
+        """Run `write` (a terminal transition, under WATCH) only while this attempt still owns
+        the job: not terminal yet, and not taken over by a later attempt (a worker whose lease
+        ran out while it was stalled, finishing after its job was run again). So a job is
+        recorded finished once, whatever dies or stalls when. True if it was written."""
+
+        def fn(p: Pipeline) -> bool:
+            status, attempts = p.hmget(self.key, ["status", "attempts"])
+            if status is None or text(status) in TERMINAL:
+                return False
+            if self.attempt is not None and int(attempts or 0) != self.attempt:
+                return False
+            p.multi()
+            write(p)
+            return True
+
+        return _transaction(self.r, fn, self.key)
 
     def progress(self, stage: str, step: int, total: int, preview: dict | None) -> None:
         frac = fraction(stage, step, total)
@@ -144,7 +165,7 @@ class JobRecord:
         self._xadd(p, status, {"status": status, **(data or {})})
         p.expire(self.key, ttl)
         p.expire(self.events, ttl)
-        p.set(self.keys.gone(self.id), "1", ex=ttl + self.settings.tombstone_ttl_s)
+        p.expire(self.keys.gone(self.id), ttl + self.settings.tombstone_ttl_s)  # set on submit
         p.hincrby(self.keys.stats(), status, 1)
 
     def succeed(self, rec: dict, motions: list[dict], seconds: dict[str, float]) -> None:
@@ -156,7 +177,8 @@ class JobRecord:
             {"index": i, "seed": m.get("seed"), "metrics": m.get("metrics", {})}
             for i, m in enumerate(motions)
         ]
-        with self.r.pipeline() as p:
+
+        def write(p: Pipeline) -> None:
             for i, m in enumerate(motions):
                 p.set(self.keys.result(self.id, i), encode_motion(m), ex=ttl)
             fields = {
@@ -172,18 +194,21 @@ class JobRecord:
             for stage in ("stage1", "stage2", "metrics"):
                 if stage in seconds:
                     observe(p, self.keys, f"sampler_seconds:{stage}", float(seconds[stage]))
-            p.execute()
+
+        self._finish(write)
 
     def fail(self, status: int, code: str, detail: str, field: str | None = None) -> None:
         error = problem_body(status, code, detail, title="Job failed", field=field)
-        with self.r.pipeline() as p:
-            self._terminal(p, "failed", {"finished_at": now(), "error": error}, {"error": error})
-            p.execute()
+        self._finish(
+            lambda p: self._terminal(
+                p, "failed", {"finished_at": now(), "error": error}, {"error": error}
+            )
+        )
 
     def canceled(self, stage: str | None) -> None:
-        with self.r.pipeline() as p:
-            self._terminal(p, "canceled", {"finished_at": now()}, {"stage": stage})
-            p.execute()
+        self._finish(
+            lambda p: self._terminal(p, "canceled", {"finished_at": now()}, {"stage": stage})
+        )
 
     def requeued(self, reason: str, retries_left: int) -> None:
         with self.r.pipeline() as p:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from redis import Redis
+from redis.exceptions import RedisError
 from rq import get_current_job
 from rq.timeouts import JobTimeoutException
 
@@ -119,6 +120,8 @@ def run_job(job_id: str) -> str:
         limit = getattr(rq_job, "timeout", None) or ctx.settings.job_timeout_s
         rec_w.fail(500, "timeout", f"the job ran past the job timeout of {limit} s")
         return "failed"
+    except RedisError:  # the job store went away: not the job's fault; RQ's Retry runs it again
+        raise
     except Exception as e:  # a sampler bug: recorded, not retried (it would fail again)
         log.error("job %s failed:\n%s", job_id, traceback.format_exc())
         rec_w.fail(500, "internal_error", f"the sampler failed: {type(e).__name__}: {e}")

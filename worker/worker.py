@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import Self
 
 from redis import Redis
+from redis.exceptions import RedisError
 from rq import Queue, SimpleWorker
 from rq.job import Job
 from rq.timeouts import TimerDeathPenalty
@@ -67,6 +69,48 @@ class GoalmotionWorker(SimpleWorker):
                 self.maintain_heartbeats(job)
             except Exception:  # a missed beat is retried next time; the lease has slack
                 log.warning("heartbeat for job %s failed", job.id, exc_info=True)
+
+
+def work_until_stopped(
+    settings: JobSettings,
+    connect: Callable[[], Redis],
+    name: str,
+    *,
+    burst: bool = False,
+    max_jobs: int | None = None,
+    logging_level: str = "INFO",
+) -> None:
+    """Run a worker; when RQ's loop quits on an error (Redis went away mid-job or between
+    jobs: RQ only retries the dequeue itself) rather than on a stop request, wait for Redis
+    and start a new worker (`<name>.<n>`). The job it was running is in RQ's started registry
+    with a lease that runs out, so maintenance requeues it (`requeued`, then run again)."""
+    generation = 0
+    while True:
+        conn = connect()
+        w = GoalmotionWorker.for_settings(
+            settings, conn, name=name if generation == 0 else f"{name}.{generation}"
+        )
+        try:
+            done = w.work(burst=burst, max_jobs=max_jobs, logging_level=logging_level)
+        except RedisError:  # RQ's teardown (register_death) raises while Redis is away
+            done = False
+        if w._stop_requested or burst or (max_jobs is not None and done):
+            return
+        log.warning("worker %s stopped on an error; restarting it once Redis answers", w.name)
+        wait_for_redis(conn)
+        generation += 1
+
+
+def wait_for_redis(conn: Redis, max_wait_s: float = 5.0) -> None:
+    """Block until Redis answers PING (backing off up to `max_wait_s` between tries)."""
+    delay = 0.2
+    while True:
+        try:
+            conn.ping()
+            return
+        except RedisError:
+            time.sleep(delay)
+            delay = min(delay * 2, max_wait_s)
 
 
 class ThreadWorker(GoalmotionWorker):

@@ -250,7 +250,9 @@ async def create_job(
     if ikey:
         seen = await r.get(ikey)
         if seen is not None:
-            return await _idempotent(ctx, text(seen), digest, owner)
+            if await _landed(ctx, text(seen)):
+                return await _idempotent(ctx, text(seen), digest, owner)
+            await r.delete(ikey)  # its submission failed (Redis went away): a fresh start
 
     if body.frames * body.samples > s.max_frame_samples:
         raise ProblemError(
@@ -294,18 +296,26 @@ async def create_job(
         "stage": "queued",
         "samples": body.samples,
     }
-    key, events = ctx.keys.job(job_id), ctx.keys.events(job_id)
-    async with r.pipeline(transaction=True) as p:
-        p.hset(key, mapping=encode_fields(rec))
-        p.xadd(events, event_fields("queued", {"status": "queued"}))
-        p.expire(key, keep)
-        p.expire(events, keep)
-        p.set(ctx.keys.gone(job_id), owner, ex=s.result_ttl_s * 2 + s.tombstone_ttl_s)
-        p.zadd(ctx.keys.owner_jobs(owner), {job_id: t})
-        p.expire(ctx.keys.owner_jobs(owner), keep)
-        await p.execute()
-    await anyio.to_thread.run_sync(
-        lambda: ctx.jobs_queue.enqueue_call(
+    await anyio.to_thread.run_sync(_submit, ctx, rec, owner, keep)
+    return JSONResponse(
+        job_resource(rec), status_code=202, headers={"Location": f"/v1/jobs/{job_id}"}
+    )
+
+
+def _submit(ctx: ServiceContext, rec: dict[str, Any], owner: str, keep: int) -> None:
+    """The record, its `queued` event, the owner's index and the RQ job in one MULTI/EXEC: a
+    submission that fails (Redis gone) leaves nothing behind, one that succeeds is queued."""
+    s, job_id, k = ctx.settings, rec["id"], ctx.keys
+    with ctx.backend.sync.pipeline(transaction=True) as p:
+        p.multi()  # explicit, so that RQ's enqueue adds to this transaction
+        p.hset(k.job(job_id), mapping=encode_fields(rec))
+        p.xadd(k.events(job_id), event_fields("queued", {"status": "queued"}))
+        p.expire(k.job(job_id), keep)
+        p.expire(k.events(job_id), keep)
+        p.set(k.gone(job_id), owner, ex=s.result_ttl_s * 2 + s.tombstone_ttl_s)
+        p.zadd(k.owner_jobs(owner), {job_id: rec["created_at"]})
+        p.expire(k.owner_jobs(owner), keep)
+        ctx.jobs_queue.enqueue_call(
             RUN_JOB,
             args=(job_id,),
             job_id=job_id,
@@ -314,11 +324,16 @@ async def create_job(
             failure_ttl=s.result_ttl_s,
             retry=Retry(max=s.job_retries) if s.job_retries > 0 else None,
             on_failure=Callback(ON_JOB_FAILURE),
+            pipeline=p,
         )
-    )
-    return JSONResponse(
-        job_resource(rec), status_code=202, headers={"Location": f"/v1/jobs/{job_id}"}
-    )
+        p.execute()
+
+
+async def _landed(ctx: ServiceContext, seen: str) -> bool:
+    """Whether the job an Idempotency-Key maps to was queued (its tombstone is written with
+    it); a submission that failed after claiming the key left none."""
+    job_id = seen.partition(":")[0]
+    return bool(JOB_ID.match(job_id)) and bool(await ctx.aredis.exists(ctx.keys.gone(job_id)))
 
 
 async def _idempotent(ctx: ServiceContext, seen: str, digest: str, owner: str) -> JSONResponse:

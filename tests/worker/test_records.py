@@ -30,6 +30,7 @@ def _queued(r, keys: Keys, job_id: str, **fields) -> None:
             {"id": job_id, "status": "queued", "created_at": now(), "attempts": 0, **fields}
         ),
     )
+    r.set(keys.gone(job_id), "someone")  # the tombstone, as a submission writes it
 
 
 def _events(r, keys: Keys, job_id: str) -> list[tuple[str, dict]]:
@@ -98,8 +99,31 @@ def test_a_failed_job_records_a_problem(store):
     }
     assert rec_w.read()["error"] == error
     assert _events(r, keys, "d")[-1] == ("failed", {"status": "failed", "error": error})
-    assert r.ttl(keys.job("d")) > 0 and r.get(keys.gone("d")) == b"1"
+    assert r.ttl(keys.job("d")) > 0 and r.get(keys.gone("d")) == b"someone"
+    assert 0 < r.ttl(keys.gone("d")) <= settings.result_ttl_s + settings.tombstone_ttl_s
     assert r.hget(keys.stats(), "failed") == b"1"
+
+
+def test_a_job_is_recorded_finished_once(store):
+    """A stalled worker whose job was run again by another must not record it a second time;
+    nor may anything finish a job that is already terminal."""
+    r, keys, settings = store
+    _queued(r, keys, "e")
+    stalled = JobRecord(r, keys, "e", settings)
+    stalled.begin("w1")
+    JobRecord(r, keys, "e", settings).requeued("the worker stopped responding", 1)
+    rerun = JobRecord(r, keys, "e", settings)
+    assert rerun.begin("w2")[0] == "run" and rerun.attempt == 2
+    stalled.succeed({"created_at": now()}, [{"seed": 0, "metrics": {}}], {"total": 1.0})
+    assert rerun.read()["status"] == "running"  # the stale attempt wrote nothing
+    assert r.get(keys.result("e", 0)) is None
+    rerun.succeed({"created_at": now()}, [{"seed": 0, "metrics": {}}], {"total": 1.0})
+    rerun.fail(500, "internal_error", "late")  # already terminal: ignored
+    JobRecord(r, keys, "e", settings).canceled("stage1")
+    assert rerun.read()["status"] == "succeeded"
+    names = [e for e, _ in _events(r, keys, "e")]
+    assert names.count("succeeded") == 1 and "failed" not in names and "canceled" not in names
+    assert r.hget(keys.stats(), "succeeded") == b"1"
 
 
 def test_a_scene_build_without_its_mesh_fails_with_a_problem(store):
