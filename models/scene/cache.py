@@ -40,7 +40,10 @@ class SceneCache:
         path = self.store.fetch(key)
         if path is None:
             return None
-        arrays, meta = read_container(path, verify=self.verify)
+        try:
+            arrays, meta = read_container(path, verify=self.verify)
+        except FileNotFoundError:  # deleted between the lookup and the read (DELETE, eviction)
+            return None
         if meta.get("key") != key:
             raise CacheCorrupt(f"entry {key[:12]} holds scene {str(meta.get('key'))[:12]}")
         return Scene(arrays, meta, self.config)
