@@ -33,19 +33,61 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/SceneResource'
+          links:
+            GetScene:
+              operationId: get_scene
+              parameters:
+                scene_id: $response.body#/id
+              description: The scene and its build status.
+            SceneMesh:
+              operationId: get_scene_mesh
+              parameters:
+                scene_id: $response.body#/id
+              description: The scene's canonical mesh as binary glTF.
+            DeleteScene:
+              operationId: delete_scene
+              parameters:
+                scene_id: $response.body#/id
+              description: Delete it (this key's copy).
+            CreateJob:
+              operationId: create_job
+              requestBody:
+                scene_id: $response.body#/id
+              description: Submit a motion job in this scene (once it is ready).
           headers:
             Location:
               schema:
                 type: string
               description: The scene's URL.
         '200':
-          description: 'The same geometry was uploaded before: the existing scene.'
+          description: 'This key uploaded the same geometry before: its scene.'
+          links:
+            GetScene:
+              operationId: get_scene
+              parameters:
+                scene_id: $response.body#/id
+              description: The scene and its build status.
+            SceneMesh:
+              operationId: get_scene_mesh
+              parameters:
+                scene_id: $response.body#/id
+              description: The scene's canonical mesh as binary glTF.
+            DeleteScene:
+              operationId: delete_scene
+              parameters:
+                scene_id: $response.body#/id
+              description: Delete it (this key's copy).
+            CreateJob:
+              operationId: create_job
+              requestBody:
+                scene_id: $response.body#/id
+              description: Submit a motion job in this scene (once it is ready).
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/SceneResource'
         '400':
-          description: Bad request (malformed multipart body or header).
+          description: 'Bad request: a body that cannot be parsed (not UTF-8 JSON, a broken multipart).'
           content:
             application/problem+json:
               schema:
@@ -278,16 +320,76 @@ paths:
         required: true
         schema:
           type: string
+          description: A sample's name (GET /v1/sample-scenes lists those on this server).
+          enum:
+          - polyhaven_wooden_table_02
+          - polyhaven_sofa_03
+          - habitat_chair
+          - polyhaven_painted_wooden_stool
+          - polyhaven_wooden_bookshelf_worn
+          - polyhaven_painted_wooden_cabinet
+          - polyhaven_painted_wooden_cabinet_02
+          - habitat_fridge
+          - adept_kitchen
+          - drake_furnished_living_room_composite
+          - drake_living_room_shell
+          - habitat_simple_room
+          - recast_nav_test
+          - recast_dungeon
+          - climbing_wall
           title: Name
+        description: A sample's name (GET /v1/sample-scenes lists those on this server).
       responses:
         '201':
-          description: Successful Response
+          description: Registered; a worker builds it.
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/SceneResource'
+          links:
+            GetScene:
+              operationId: get_scene
+              parameters:
+                scene_id: $response.body#/id
+              description: The scene and its build status.
+            SceneMesh:
+              operationId: get_scene_mesh
+              parameters:
+                scene_id: $response.body#/id
+              description: The scene's canonical mesh as binary glTF.
+            DeleteScene:
+              operationId: delete_scene
+              parameters:
+                scene_id: $response.body#/id
+              description: Delete it (this key's copy).
+            CreateJob:
+              operationId: create_job
+              requestBody:
+                scene_id: $response.body#/id
+              description: Submit a motion job in this scene (once it is ready).
         '200':
           description: 'Already a scene: the existing resource.'
+          links:
+            GetScene:
+              operationId: get_scene
+              parameters:
+                scene_id: $response.body#/id
+              description: The scene and its build status.
+            SceneMesh:
+              operationId: get_scene_mesh
+              parameters:
+                scene_id: $response.body#/id
+              description: The scene's canonical mesh as binary glTF.
+            DeleteScene:
+              operationId: delete_scene
+              parameters:
+                scene_id: $response.body#/id
+              description: Delete it (this key's copy).
+            CreateJob:
+              operationId: create_job
+              requestBody:
+                scene_id: $response.body#/id
+              description: Submit a motion job in this scene (once it is ready).
           content:
             application/json:
               schema:
@@ -312,7 +414,13 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '401': *id001
         '403': *id002
-        '413': &id004
+        '400': &id004
+          description: 'Bad request: a body that cannot be parsed (not UTF-8 JSON, a broken multipart).'
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413': &id005
           description: Upload larger than the limit, or a scene with too many triangles.
           content:
             application/problem+json:
@@ -401,6 +509,31 @@ paths:
               parameters:
                 job_id: $response.body#/id
               description: Follow the job as Server-Sent Events.
+            CancelJob:
+              operationId: cancel_job
+              parameters:
+                job_id: $response.body#/id
+              description: Cancel it.
+            MotionJson:
+              operationId: get_motion_json
+              parameters:
+                job_id: $response.body#/id
+              description: The motion as json (once it has succeeded).
+            MotionBvh:
+              operationId: get_motion_bvh
+              parameters:
+                job_id: $response.body#/id
+              description: The motion as bvh (once it has succeeded).
+            MotionGlb:
+              operationId: get_motion_glb
+              parameters:
+                job_id: $response.body#/id
+              description: The motion as glb (once it has succeeded).
+            MotionNpz:
+              operationId: get_motion_npz
+              parameters:
+                job_id: $response.body#/id
+              description: The motion as npz (once it has succeeded).
           headers:
             Location:
               schema:
@@ -445,6 +578,7 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '401': *id001
         '403': *id002
+        '400': *id004
       security:
       - apiKey: []
       - {}
@@ -568,7 +702,8 @@ paths:
           content: *id003
         '401': *id001
         '403': *id002
-        '413': *id004
+        '400': *id004
+        '413': *id005
       security:
       - apiKey: []
       - {}

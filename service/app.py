@@ -165,7 +165,7 @@ def _openapi(app: FastAPI) -> dict:
         }
     }
     auth = problems.responses(401, 403)
-    too_large = problems.responses(413)
+    body_errors = problems.responses(400, 413)
     for path, ops in schema.get("paths", {}).items():
         for method, op in ops.items():
             if path in OPEN_PATHS:
@@ -173,7 +173,8 @@ def _openapi(app: FastAPI) -> dict:
             op["security"] = [{"apiKey": []}, {}]
             for code, resp in auth.items():
                 op["responses"].setdefault(str(code), resp)
-            if method == "post":  # the body limit (uploads: their own, already documented)
-                op["responses"].setdefault("413", too_large[413])
+            if method == "post":  # a body that cannot be parsed; the body limit
+                for code, resp in body_errors.items():
+                    op["responses"].setdefault(str(code), resp)
     app.openapi_schema = schema
     return schema

@@ -8,6 +8,7 @@ on and a stable `code` that clients switch on. FastAPI's request-validation erro
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Mapping
 from http import HTTPStatus
 from typing import Any
@@ -164,12 +165,44 @@ async def _validation_error(request: Request, exc: RequestValidationError) -> JS
 async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
     status = exc.status_code
     detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(status).phrase
+    headers = dict(exc.headers or {})
+    if status == 404 and request.url.path.startswith("/v1/"):
+        # an API path asked with a method it does not take reaches the web client's mount at
+        # /, which answers 404: the API's answer is 405
+        allowed = _allowed_methods(request)
+        if allowed and request.method not in allowed:
+            status = 405
     if status == 404 and detail == "Not Found":
         detail = f"nothing at {request.url.path}; the API lives under /v1 (see /docs)"
+    elif status == 400 and detail == "There was an error parsing the body":
+        detail = "the request body could not be parsed: send JSON, UTF-8 encoded"
     elif status == 405:
-        detail = f"{request.method} is not allowed on {request.url.path}"
+        allowed = _allowed_methods(request)
+        if allowed:  # the API's own methods (the web client's mount says GET, HEAD)
+            headers["Allow"] = ", ".join(allowed)
+        detail = f"{request.method} is not allowed on {request.url.path}" + (
+            f"; it takes {', '.join(allowed)}" if allowed else ""
+        )
     code = _STATUS_CODES.get(status, "http_error")
-    return problem_response(status, code, detail, request.url.path, headers=exc.headers)
+    return problem_response(status, code, detail, request.url.path, headers=headers)
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """The methods the API takes on this path, from its OpenAPI paths (HEAD with GET, as
+    Starlette serves it); empty if the path is not one of the API's."""
+    app = request.app
+    table = getattr(app.state, "allow_table", None)
+    if table is None:
+        table = []
+        for template, ops in app.openapi().get("paths", {}).items():
+            rx = re.compile("^" + re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template)) + "$")
+            methods = {m.upper() for m in ops}
+            table.append((rx, sorted(methods | ({"HEAD"} if "GET" in methods else set()))))
+        app.state.allow_table = table
+    for rx, methods in table:
+        if rx.match(request.url.path):
+            return methods
+    return []
 
 
 async def _redis_down(request: Request, exc: Exception) -> JSONResponse:
@@ -193,7 +226,38 @@ async def _unhandled(request: Request, exc: Exception) -> JSONResponse:
     )
 
 
+class ClientGone:
+    """ASGI middleware: a client that went away mid-stream is not an error. FastAPI's SSE
+    keep-alive task can raise anyio's BrokenResourceError / ClosedResourceError (in an
+    exception group) when the client disconnects (fastapi discussion #15725); once the
+    response has started there is nobody to answer, so it is dropped, not logged as a 500."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        started = False
+
+        async def tracking_send(message):
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except BaseExceptionGroup as group:
+            import anyio
+
+            gone = (anyio.BrokenResourceError, anyio.ClosedResourceError)
+            _, rest = group.split(gone)
+            if not started or rest is not None:
+                raise
+            log.debug("client left %s mid-stream", scope.get("path"))
+
+
 def install(app) -> None:
+    app.add_middleware(ClientGone)
     app.add_exception_handler(ProblemError, _problem_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
@@ -203,7 +267,7 @@ def install(app) -> None:
 
 
 _DESCRIPTIONS = {
-    400: "Bad request (malformed multipart body or header).",
+    400: "Bad request: a body that cannot be parsed (not UTF-8 JSON, a broken multipart).",
     401: "No API key (`Authorization: Bearer <key>`); this service has keys configured.",
     403: "The API key is not valid here, or the resource may not be changed with it (a shared "
     "sample scene).",

@@ -28,6 +28,31 @@ SCENE_ID = re.compile(r"^[0-9a-f]{64}$")
 BUILD_SCENE = "worker.jobs.build_scene"  # the RQ function (by name: no import of worker/)
 
 
+# OpenAPI links of a scene-creating response (clients and stateful fuzzers follow them)
+SCENE_LINKS = {
+    "GetScene": {
+        "operationId": "get_scene",
+        "parameters": {"scene_id": "$response.body#/id"},
+        "description": "The scene and its build status.",
+    },
+    "SceneMesh": {
+        "operationId": "get_scene_mesh",
+        "parameters": {"scene_id": "$response.body#/id"},
+        "description": "The scene's canonical mesh as binary glTF.",
+    },
+    "DeleteScene": {
+        "operationId": "delete_scene",
+        "parameters": {"scene_id": "$response.body#/id"},
+        "description": "Delete it (this key's copy).",
+    },
+    "CreateJob": {
+        "operationId": "create_job",
+        "requestBody": {"scene_id": "$response.body#/id"},
+        "description": "Submit a motion job in this scene (once it is ready).",
+    },
+}
+
+
 def scene_resource(scene_id: str, rec: dict) -> dict:
     out = {
         "id": scene_id,

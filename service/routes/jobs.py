@@ -62,6 +62,19 @@ JOB_LINK = {
         "parameters": {"job_id": "$response.body#/id"},
         "description": "Follow the job as Server-Sent Events.",
     },
+    "CancelJob": {
+        "operationId": "cancel_job",
+        "parameters": {"job_id": "$response.body#/id"},
+        "description": "Cancel it.",
+    },
+    **{
+        f"Motion{ext.capitalize()}": {
+            "operationId": f"get_motion_{ext}",
+            "parameters": {"job_id": "$response.body#/id"},
+            "description": f"The motion as {ext} (once it has succeeded).",
+        }
+        for ext in ("json", "bvh", "glb", "npz")
+    },
 }
 
 

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Annotated
 
 import anyio
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Path
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
@@ -23,7 +24,7 @@ from service.auth import Caller, caller
 from service.context import Ctx
 from service.limits import count_upload
 from service.problems import ProblemError
-from service.scenes import ingest_mesh, register_scene, visible_scene
+from service.scenes import SCENE_LINKS, ingest_mesh, register_scene, visible_scene
 from service.schemas import SceneResource
 
 router = APIRouter(tags=["scenes"], dependencies=[Depends(caller)])
@@ -177,11 +178,26 @@ async def list_sample_scenes(ctx: Ctx):
     response_model_exclude_none=True,
     summary="Make a sample scene a scene resource",
     responses={
-        200: {"description": "Already a scene: the existing resource.", "model": SceneResource},
+        200: {
+            "description": "Already a scene: the existing resource.",
+            "model": SceneResource,
+            "links": SCENE_LINKS,
+        },
+        201: {"description": "Registered; a worker builds it.", "links": SCENE_LINKS},
         **problems.responses(404, 422, 429),
     },
 )
-async def use_sample_scene(name: str, ctx: Ctx, owner: Caller):
+async def use_sample_scene(
+    name: Annotated[
+        str,
+        Path(
+            description="A sample's name (GET /v1/sample-scenes lists those on this server).",
+            json_schema_extra={"enum": [s.folder for s in SAMPLES]},
+        ),
+    ],
+    ctx: Ctx,
+    owner: Caller,
+):
     """Ingest a sample scene as if its file had been uploaded: 201 with a `processing` scene
     (a worker builds it), or 200 with the existing resource. Sample scenes are shared: every
     key can read and use them, none can delete them."""

@@ -25,6 +25,7 @@ from service.limits import count_upload
 from service.ownership import is_shared, release_scene
 from service.problems import ProblemError
 from service.scenes import (
+    SCENE_LINKS,
     ingest_mesh,
     register_scene,
     scene_resource,
@@ -110,11 +111,13 @@ def _parse_fields(fields: dict[str, str]) -> tuple[str, float]:
     openapi_extra={"requestBody": UPLOAD_BODY},
     responses={
         200: {
-            "description": "The same geometry was uploaded before: the existing scene.",
+            "description": "This key uploaded the same geometry before: its scene.",
             "model": SceneResource,
+            "links": SCENE_LINKS,
         },
         201: {
             "description": "Created; a worker builds it (`processing`, then `ready`).",
+            "links": SCENE_LINKS,
             "headers": {
                 "Location": {"schema": {"type": "string"}, "description": "The scene's URL."}
             },

@@ -113,15 +113,29 @@ def _motion(req: JobRequest, start: np.ndarray, sample: int) -> dict:
         "rotations_6d": rot6d.tolist(),
         "root_translation": root.round(6).tolist(),
         "offsets": offsets.tolist(),
-        "goals": [g.model_dump() for g in req.goals],
+        "body": req.body.model_dump(mode="json"),
+        "goals": [
+            {**g.model_dump(mode="json"), "frame": n - 1 if g.frame is None else g.frame}
+            for g in req.goals
+        ],
         "key_joints": {goal.joint: pos[:, 21].round(4).tolist()},
         "metrics": {
             "dist_to_goal_m": [0.01 * (sample + 1)],
             "max_penetration_m": 0.0,
             "collision_frame_ratio": 0.0,
+            "grid_max_penetration_m": 0.0,
+            "below_floor_m": 0.0,
+            "unsupported_frame_ratio": 0.0,
+            "max_hover_m": 0.0,
+            "start_sole_m": 0.0,
+            "grounded": True,
             "foot_skating_ratio": 0.0,
+            "seconds": {},
+            "warnings": [],
         },
         "seed": req.seed + sample,
+        "sample": sample,
+        "task": req.task,
         "model_versions": dict(StubPipeline.versions),
     }
 
