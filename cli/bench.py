@@ -263,6 +263,29 @@ def service(
     _print(res, as_json)
 
 
+@app.command("load")
+def load(
+    clients: Annotated[int, typer.Option(help="Concurrent clients (one SSE per job).")] = 200,
+    jobs: Annotated[int, typer.Option(help="Jobs submitted at once.")] = 50,
+    workers: Annotated[int, typer.Option(help="Worker processes.")] = 2,
+    poll_interval_s: Annotated[float, typer.Option(help="Seconds between a poller's GETs.")] = 0.5,
+    pipeline_loader: Annotated[str | None, typer.Option(help="Pipeline import path.")] = None,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Load: many clients polling and streaming SSE while jobs run on 2 workers (loopback)."""
+    from bench.load import run_load_bench
+
+    res = run_load_bench(
+        clients=clients,
+        jobs=jobs,
+        workers=workers,
+        poll_interval_s=poll_interval_s,
+        pipeline_loader=pipeline_loader,
+        log=_log,
+    )
+    _print(res, as_json)
+
+
 @app.command("real")
 def real(
     only: Annotated[
