@@ -16,6 +16,9 @@ x-service: &service
     GOALMOTION_CACHE_DIR: /cache
     GOALMOTION_SCENE_CACHE_DIR: /cache/scenes
     GOALMOTION_TORCH_THREADS: "1"
+    # API keys (`name=key,...`; or GOALMOTION_API_KEYS_FILE with a mounted digest file):
+    # without them the API is open to whoever reaches its port, and says so at start-up
+    GOALMOTION_API_KEYS: ${GOALMOTION_API_KEYS:-}
     OMP_NUM_THREADS: "1"
     OPENBLAS_NUM_THREADS: "1"
   volumes:

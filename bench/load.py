@@ -53,8 +53,8 @@ async def _load(url: str, ids: list[str], clients: int, interval: float, done) -
                 t = time.perf_counter()
                 try:
                     status = await _get(reader, writer, req)
-                except (OSError, asyncio.IncompleteReadError):
-                    error("poll connection")
+                except (OSError, asyncio.IncompleteReadError) as e:
+                    error(f"poll {type(e).__name__}")
                     reader, writer = await asyncio.open_connection(host, int(port))
                     continue
                 dt = time.perf_counter() - t
@@ -92,8 +92,8 @@ async def _load(url: str, ids: list[str], clients: int, interval: float, done) -
                             if event in ("succeeded", "failed", "canceled"):
                                 return
                             event = None
-            except httpx.HTTPError:
-                error("sse connection")
+            except httpx.HTTPError as e:
+                error(f"sse {type(e).__name__}")
                 await asyncio.sleep(0.5)
 
     limits = httpx.Limits(max_connections=len(ids) + 10, max_keepalive_connections=len(ids) + 10)

@@ -89,6 +89,8 @@ def worker(
         )
         raise typer.Exit(2)
     logging.basicConfig(level=log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    if settings.worker_nice:
+        os.nice(settings.worker_nice)  # sampling is batch work; the API answers people
     import torch
 
     torch.set_num_threads(settings.torch_threads)

@@ -61,6 +61,14 @@ class JobSettings(BaseSettings):
 
     # ---- workers ----
     torch_threads: int = Field(1, description="torch.set_num_threads in each worker.")
+    worker_nice: int = Field(
+        10,
+        ge=0,
+        le=19,
+        description="Niceness a `goalmotion worker` process adds to itself, so that an API on "
+        "the same host keeps answering status polls and streams while the workers use every "
+        "core (0: none).",
+    )
     pipeline_loader: str = Field(
         "models.pipeline:Pipeline.load",
         description="Import path of the function that loads "

@@ -24,6 +24,7 @@ Errors from the API (RFC 9457 problem+json) raise `ApiError` with the problem's 
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -248,7 +249,9 @@ def upload_parts(path: str | Path | Sequence[str | Path]) -> list[tuple[str, Pat
 
 
 class GoalMotionClient:
-    """Client of one goalmotion service. Use as a context manager (or call `close`)."""
+    """Client of one goalmotion service. Use as a context manager (or call `close`).
+    `api_key` (default: the GOALMOTION_API_KEY environment variable) is sent as
+    `Authorization: Bearer <key>` to a service that has keys configured."""
 
     def __init__(
         self,
@@ -256,7 +259,11 @@ class GoalMotionClient:
         timeout: float = 30.0,
         transport: httpx.BaseTransport | None = None,
         headers: dict[str, str] | None = None,
+        api_key: str | None = None,
     ) -> None:
+        key = api_key if api_key is not None else os.environ.get("GOALMOTION_API_KEY")
+        if key:
+            headers = {"Authorization": f"Bearer {key}", **(headers or {})}
         self.http = httpx.Client(
             base_url=base_url.rstrip("/"), timeout=timeout, transport=transport, headers=headers
         )

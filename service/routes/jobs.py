@@ -1,19 +1,22 @@
-"""/v1/jobs: submit (validated against the task table and the scene before queueing), status,
-cancel, Server-Sent Events.
+"""/v1/jobs: submit (validated against the task table and the scene before queueing), list,
+status, cancel, Server-Sent Events. Every route answers only for the caller's own jobs.
 
 A job's record is one Redis hash written by the worker as it goes, so a status poll is one
-HGETALL. Submission order: parse (422) -> Idempotency-Key replay -> scene lookup (422 / 409)
--> `Pipeline.validate` (422 with the field and reason) -> queue-depth check (503) -> record +
-`queued` event + RQ enqueue -> 202 with `Location`.
+HGETALL. Submission order: the key (401 / 403) -> parse (422) -> the caller's Idempotency-Key
+replay -> frames x samples (422) -> scene lookup, the caller's or shared (422 / 409; an evicted
+scene's rebuild is queued) -> `Pipeline.validate` (422 with the field and reason) -> queue
+depth (503) -> the key's jobs in flight (429) -> record + `queued` event + owner index + RQ job
+in one MULTI/EXEC -> 202 with `Location`.
 """
 
 from __future__ import annotations
 
 import re
+import time
 import uuid
 from collections.abc import AsyncIterable
 from datetime import UTC, datetime
-from typing import TYPE_CHECKING, Annotated, Any, cast
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn, cast
 
 import anyio
 from fastapi import APIRouter, Depends, Header, Query
@@ -48,6 +51,7 @@ if TYPE_CHECKING:
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(caller)])
 JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 STREAM_ID = re.compile(r"^\d+-\d+$")
+XREAD_BLOCK_MAX_S = 2.0
 # the RQ functions (by name: the API does not import worker/)
 RUN_JOB, ON_JOB_FAILURE = "worker.jobs.run_job", "worker.jobs.on_job_failure"
 
@@ -200,11 +204,10 @@ async def _validated_scene(ctx: ServiceContext, req: JobRequest, owner: str) -> 
     scene = await anyio.to_thread.run_sync(ctx.scenes.get, req.scene_id)
     if scene is None:
         await _rebuild(ctx, req.scene_id)
-    assert scene is not None
     return scene
 
 
-async def _rebuild(ctx: ServiceContext, scene_id: str) -> None:
+async def _rebuild(ctx: ServiceContext, scene_id: str) -> NoReturn:
     """A ready scene whose built entry was evicted (or damaged): queue a build from its stored
     mesh and answer 409 (retry shortly), or 422 if the mesh is gone too."""
     if not await anyio.to_thread.run_sync(ctx.scenes.has_mesh, scene_id):
@@ -461,7 +464,11 @@ async def job_events(
     which the stream ends. Each event's id is its Redis stream id: reconnect with
     `Last-Event-ID` to resume. Idle streams carry a comment line every `sse_heartbeat_s`."""
     key = ctx.keys.events(job_id)
-    block_ms = max(1, int(ctx.settings.sse_heartbeat_s * 1000))
+    heartbeat_s = ctx.settings.sse_heartbeat_s
+    # a blocking read shorter than the Redis client's socket timeout (redis-py: 5 s), or an
+    # idle stream (a job waiting in a long queue) dies of a read timeout
+    block_ms = max(1, int(min(heartbeat_s, XREAD_BLOCK_MAX_S) * 1000))
+    beat = time.monotonic()
     while True:
         # RESP2 without decode_responses: [[stream, [(id, {field: value}), ...]]], all bytes
         got = cast(
@@ -472,8 +479,11 @@ async def job_events(
             status = await ctx.aredis.hget(ctx.keys.job(job_id), "status")
             if status is None or text(status) in TERMINAL:
                 return
-            yield ServerSentEvent(comment="heartbeat")
+            if time.monotonic() - beat >= heartbeat_s:
+                beat = time.monotonic()
+                yield ServerSentEvent(comment="heartbeat")
             continue
+        beat = time.monotonic()
         for _name, entries in got:
             for sid, fields in entries:
                 cursor = sid.decode()

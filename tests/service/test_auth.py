@@ -217,6 +217,26 @@ def test_limits(keyed, room_file):
     _problem(r, 413, "payload_too_large")  # no Content-Length: counted as it streams
 
 
+def test_python_client_sends_its_key(keyed, monkeypatch):
+    from models.settings import PROJECT_ROOT
+
+    monkeypatch.syspath_prepend(str(PROJECT_ROOT / "clients" / "python"))
+    from goalmotion_client import ApiError, GoalMotionClient
+
+    client = keyed(workers=0)
+    transport = client._transport  # the TestClient's ASGI transport
+    with GoalMotionClient("http://testserver", transport=transport, api_key=ALICE) as gm:
+        assert gm.tasks()
+    monkeypatch.setenv("GOALMOTION_API_KEY", BOB)
+    with GoalMotionClient("http://testserver", transport=transport) as gm:
+        assert gm.tasks()
+    monkeypatch.delenv("GOALMOTION_API_KEY")
+    with GoalMotionClient("http://testserver", transport=transport) as gm:
+        with pytest.raises(ApiError) as e:
+            gm.tasks()
+        assert e.value.status == 401
+
+
 def test_open_mode_without_keys(make_client, room_file, caplog):
     caplog.set_level(logging.WARNING)
     client = make_client()

@@ -130,6 +130,29 @@ def test_sse_sends_heartbeats_while_idle(make_client, room_file):
     assert client.app.state.svc.jobs_queue.count == 0
 
 
+def test_a_stream_idle_past_the_redis_socket_timeout_lives_on(make_client, room_file):
+    """A job waiting longer than redis-py's 5 s socket timeout with no event (a long queue):
+    its stream stays open (blocking reads are shorter than that timeout) and delivers the
+    terminal event when it comes. Before, the stream died of a read timeout after 5 s."""
+    import threading
+    import time
+
+    client = make_client(workers=0, sse_heartbeat_s=20.0)
+    path, up = room_file
+    scene_id = upload(client, path, up).json()["id"]
+    builder = make_client(
+        workers=1, key_prefix=client.settings.key_prefix, queue_name=client.settings.queue_name
+    )
+    assert wait_ready(builder, scene_id)["status"] == "ready"
+    builder.__exit__(None, None, None)
+    job = client.post("/v1/jobs", json=job_body(scene_id)).json()
+    threading.Timer(6.5, lambda: client.post(job["links"]["cancel"])).start()
+    t0 = time.monotonic()
+    with client.stream("GET", job["links"]["events"]) as st:
+        names = [e["event"] for e in read_sse(st) if "event" in e]
+    assert names == ["queued", "canceled"] and time.monotonic() - t0 > 6
+
+
 def test_cancel_stops_a_running_job_within_a_step(room, monkeypatch):
     client, scene_id = room
     monkeypatch.setenv("GOALMOTION_STUB_STEP_S", "0.05")
