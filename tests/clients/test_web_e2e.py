@@ -1,9 +1,11 @@
 """The web client in a real browser (Debian chromium driven by playwright-core) against a
-running service: upload a mesh (a refused one first), pick the cabinet sample scene, place the
-start (drag to aim) and the goal by clicking, drag the goal, see an API error next to its field,
-submit, follow progress and the Stage-1 preview, and check in the three.js scene graph that the
-animation plays and the character's wrist ends near the goal (on top of the cabinet). Saves
-artifacts/web/web_client.png (the README picture, docs/img/web_client.png, is one of these)."""
+running service with an API key configured: the page asks for the key (a 401 opens its key
+box), the key is typed in, then: upload a mesh (a refused one first), pick the cabinet sample
+scene, place the start (drag to aim) and the goal by clicking, drag the goal, see an API error
+next to its field, submit, follow progress and the Stage-1 preview, check in the three.js
+scene graph that the animation plays and the character's wrist ends near the goal (on top of
+the cabinet), download the BVH (fetched with the key). Saves artifacts/web/web_client.png
+(the README picture, docs/img/web_client.png, is one of these)."""
 
 from __future__ import annotations
 
@@ -14,19 +16,38 @@ import subprocess
 
 import pytest
 
-from tests.clients.conftest import ROOT
+from service.auth import new_key
+from tests.clients.conftest import ROOT, TABLE, pipeline_loader
 from tests.gltf_tools import WEB_DIR, require_node_tools
 
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
+KEY = new_key()
 
 
-def test_browser_end_to_end(service_url):
+@pytest.fixture(scope="module")
+def keyed_service_url(goalmotion, tmp_path_factory, settings):
+    if not (settings.scenes_dir / TABLE).exists():
+        pytest.skip(f"sample scenes not found in {settings.scenes_dir}")
+    if not (ROOT / "clients" / "web" / "dist" / "index.html").exists():
+        subprocess.run([str(ROOT / "scripts" / "build_web.sh")], check=True, timeout=600)
+    env = {
+        "GOALMOTION_PIPELINE_LOADER": pipeline_loader(),
+        "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path_factory.mktemp("scene-cache-web")),
+        "GOALMOTION_TORCH_THREADS": "1",
+        "GOALMOTION_API_KEYS": f"web={KEY}",
+    }
+    log = tmp_path_factory.mktemp("serve-web") / "serve.log"
+    with goalmotion.serve(env=env, log=log) as url:
+        yield url
+
+
+def test_browser_end_to_end(keyed_service_url):
     if not (shutil.which("chromium") or os.path.exists(CHROMIUM)):
         pytest.skip("Debian chromium is not installed (apt-get install chromium)")
     require_node_tools()
     out = ROOT / "artifacts" / "web"
     proc = subprocess.run(
-        ["node", "tests/e2e.mjs", "--url", service_url, "--out", str(out)],
+        ["node", "tests/e2e.mjs", "--url", keyed_service_url, "--out", str(out), "--key", KEY],
         cwd=WEB_DIR,
         capture_output=True,
         text=True,

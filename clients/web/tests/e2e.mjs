@@ -3,6 +3,7 @@
 //   node tests/e2e.mjs --url http://127.0.0.1:8000 --out ../../artifacts/web [--scene NAME]
 // Prints one JSON object (the measurements) on stdout; exits 1 when a check fails.
 import { mkdir, writeFile } from "node:fs/promises";
+import fs from "node:fs";
 import path from "node:path";
 import { chromium } from "playwright-core";
 
@@ -14,6 +15,8 @@ const out = path.resolve(args.out || "artifacts/web");
 const sceneName = args.scene || "polyhaven_painted_wooden_cabinet";
 const timeoutMs = Number(args.timeout || 120000);
 const executablePath = process.env.CHROMIUM || "/usr/bin/chromium";
+// the test's own API reads (not the page's) carry the key of a keyed server
+const authed = args.key ? { Authorization: `Bearer ${args.key}` } : {};
 
 const failures = [];
 const check = (ok, what) => {
@@ -45,6 +48,14 @@ try {
   const gm = (expr, arg) => page.evaluate(expr, arg);
 
   await page.goto(url, { waitUntil: "load" });
+  if (args.key) {
+    // a server with API keys: the page says it needs one (401) and opens the key box; the key
+    // typed there is sent on every request from then on (SSE, glTF loads, downloads included)
+    await page.waitForFunction(() => document.querySelector('[data-error="key"]')?.textContent.length > 0, null, { timeout: 20000 });
+    check(await page.evaluate(() => document.querySelector("#key-box").open), "the API key box did not open on a 401");
+    await page.fill("#api-key", args.key);
+    await page.click("#key-save");
+  }
   await page.waitForSelector(`#scene-select option[value="${sceneName}"]`, { state: "attached", timeout: 20000 });
 
   mark("loaded");
@@ -157,7 +168,7 @@ try {
       h.setTime(d);
       return { w0, w1: h.jointWorldPosition("right_wrist"), duration: d };
     });
-    const motion = await gm(async (id) => (await fetch(`/v1/jobs/${id}/motion.json`)).json(), st.jobId);
+    const motion = await gm(async ([id, headers]) => (await fetch(`/v1/jobs/${id}/motion.json`, { headers })).json(), [st.jobId, authed]);
     const jsonEnd = motion.positions[motion.positions.length - 1][21];
     result.wristEnd = end.w1;
     result.wristStart = end.w0;
@@ -175,6 +186,13 @@ try {
     check((await page.textContent("#metrics")).includes("to goal"), "no metrics shown");
     const hrefs = await page.$$eval(".downloads a", (as) => as.map((x) => x.getAttribute("href")));
     check(hrefs.every((h) => h && h.includes(st.jobId)), `download links ${hrefs}`);
+    if (args.key) {
+      // a download carries the key (fetched, then saved): the BVH arrives as a file
+      const [download] = await Promise.all([page.waitForEvent("download", { timeout: 20000 }), page.click("#dl-bvh")]);
+      const saved = path.join(out, "motion.bvh");
+      await download.saveAs(saved);
+      check(fs.readFileSync(saved, "utf8").startsWith("HIERARCHY"), "the keyed BVH download is not a BVH file");
+    }
     // 8. the screenshot: a moment near the end of the reach
     await gm((t) => window.__goalmotion.setTime(t), end.duration * 0.97);
     await page.waitForTimeout(300);
@@ -184,7 +202,7 @@ try {
 
   // The other tasks (when the service has their models): a contact job with a goal's frame set
   // on its slider, then a climb on the climbing-wall sample with all eight holds clicked.
-  const tasks = await gm(async () => (await (await fetch("/v1/tasks")).json()).tasks);
+  const tasks = await gm(async (headers) => (await (await fetch("/v1/tasks", { headers })).json()).tasks, authed);
   const available = new Set(tasks.filter((t) => t.available !== false).map((t) => t.name));
   const submitAndWait = async (prevJob) => {
     await page.click("#submit");
@@ -193,7 +211,7 @@ try {
       return s.jobId !== prev && (s.status === "failed" || (s.status === "succeeded" && s.firstFrameMs !== null));
     }, prevJob, { timeout: timeoutMs, polling: 100 });
     const s = await gm(() => window.__goalmotion.state());
-    const motion = s.status === "succeeded" ? await gm(async (id) => (await fetch(`/v1/jobs/${id}/motion.json`)).json(), s.jobId) : null;
+    const motion = s.status === "succeeded" ? await gm(async ([id, headers]) => (await fetch(`/v1/jobs/${id}/motion.json`, { headers })).json(), [s.jobId, authed]) : null;
     return { s, motion, error: await page.textContent('[data-error="general"]') };
   };
   const clickWorld = async (p) => {
