@@ -98,4 +98,6 @@ def test_schemathesis_finds_no_failure(goalmotion, room_file, tmp_path):
             assert re.search(rf"✅\s+{phase}", out), (phase, out[-3000:])
         assert httpx.get(f"{url}/healthz").status_code == 200
         print(f"\nschemathesis: {cases} cases, every phase and check passed")
-    assert "unhandled error" not in log.read_text()
+    text = log.read_text()  # INFO: no 500s, no keys, no paths of the server's files
+    assert "unhandled error" not in text
+    assert key not in text and other not in text and str(tmp_path) not in text
