@@ -237,6 +237,25 @@ def test_python_client_sends_its_key(keyed, monkeypatch):
         assert e.value.status == 401
 
 
+def test_cors_only_for_configured_origins(keyed):
+    pre = {"Origin": "https://app.example", "Access-Control-Request-Method": "POST"}
+    allowed = keyed(workers=0, cors_origins=["https://app.example"])
+    r = allowed.options(
+        "/v1/jobs", headers=pre | {"Access-Control-Request-Headers": "authorization"}
+    )
+    assert (
+        r.status_code == 200 and r.headers["access-control-allow-origin"] == "https://app.example"
+    )
+    assert "authorization" in r.headers["access-control-allow-headers"].lower()
+    got = allowed.get("/v1/tasks", headers=A | {"Origin": "https://app.example"})
+    assert got.headers["access-control-allow-origin"] == "https://app.example"
+    other = allowed.get("/v1/tasks", headers=A | {"Origin": "https://evil.example"})
+    assert "access-control-allow-origin" not in other.headers
+    default = keyed(workers=0)  # none configured: the served web client needs no CORS
+    r = default.get("/v1/tasks", headers=A | {"Origin": "https://app.example"})
+    assert r.status_code == 200 and "access-control-allow-origin" not in r.headers
+
+
 def test_open_mode_without_keys(make_client, room_file, caplog):
     caplog.set_level(logging.WARNING)
     client = make_client()
