@@ -146,10 +146,17 @@ def test_a_stream_idle_past_the_redis_socket_timeout_lives_on(make_client, room_
     assert wait_ready(builder, scene_id)["status"] == "ready"
     builder.__exit__(None, None, None)
     job = client.post("/v1/jobs", json=job_body(scene_id)).json()
-    threading.Timer(6.5, lambda: client.post(job["links"]["cancel"])).start()
+    from jobs.records import request_cancel
+
+    svc = client.app.state.svc  # (the cancel route's own call: the TestClient is busy streaming)
+    cancel = threading.Timer(
+        6.5, request_cancel, (svc.backend.sync, svc.keys, svc.settings, job["id"])
+    )
+    cancel.start()
     t0 = time.monotonic()
     with client.stream("GET", job["links"]["events"]) as st:
         names = [e["event"] for e in read_sse(st) if "event" in e]
+    cancel.join()
     assert names == ["queued", "canceled"] and time.monotonic() - t0 > 6
 
 
