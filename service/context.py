@@ -9,7 +9,7 @@ from typing import Annotated
 
 import anyio
 import redis.asyncio as aredis
-from fastapi import Depends, Request
+from fastapi import Depends, Query, Request
 from rq import Queue, Worker
 
 from jobs.runtime import MotionPipeline, SceneLRU, get_pipeline, make_scene_lru
@@ -90,3 +90,6 @@ def get_ctx(request: Request) -> ServiceContext:
 
 
 Ctx = Annotated[ServiceContext, Depends(get_ctx)]
+
+# the `limit` of the listing routes (GET /v1/jobs, GET /v1/scenes)
+ListLimit = Annotated[int, Query(ge=1, le=200, description="At most this many.")]

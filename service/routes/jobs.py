@@ -19,7 +19,7 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Annotated, Any, NoReturn, cast
 
 import anyio
-from fastapi import APIRouter, Depends, Header, Query
+from fastapi import APIRouter, Depends, Header
 from fastapi.responses import JSONResponse
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from rq import Retry
@@ -38,7 +38,7 @@ from jobs.state import (
 from models.request import JobRequest, PipelineError
 from service import problems
 from service.auth import Caller, caller
-from service.context import Ctx, ServiceContext
+from service.context import Ctx, ListLimit, ServiceContext
 from service.limits import admit_job, forget_job
 from service.ownership import may_read_job
 from service.problems import ProblemError
@@ -375,7 +375,7 @@ async def _idempotent(ctx: ServiceContext, seen: str, digest: str, owner: str) -
 async def list_jobs(
     ctx: Ctx,
     owner: Caller,
-    limit: Annotated[int, Query(ge=1, le=200, description="At most this many.")] = 50,
+    limit: ListLimit = 50,
 ):
     """Newest first, while their records last (`result_ttl_s` after they finished)."""
     r, index = ctx.aredis, ctx.keys.owner_jobs(owner)

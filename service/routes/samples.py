@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import anyio
 from fastapi import APIRouter, Depends, Path
@@ -26,6 +26,10 @@ from service.limits import count_upload
 from service.problems import ProblemError
 from service.scenes import SCENE_LINKS, ingest_mesh, register_scene, visible_scene
 from service.schemas import SceneResource
+
+if TYPE_CHECKING:
+    from models.scene.ingest import SceneMesh
+    from models.scene.scene import Scene
 
 router = APIRouter(tags=["scenes"], dependencies=[Depends(caller)])
 GLB_MEDIA_TYPE = "model/gltf-binary"
@@ -240,18 +244,12 @@ async def get_scene_mesh(scene_id: str, ctx: Ctx, owner: Caller):
         from models.gltf import scene_to_glb
 
         # the stored mesh is there from upload to DELETE; the built entry is the fallback for
-        # scenes built by `goalmotion scene ingest` (no stored mesh)
-        for load in (
-            lambda: load_staged_mesh(ctx.meshes, scene_id),
-            lambda: ctx.scenes.get(scene_id),
-        ):
-            try:
-                mesh = load()
-            except FileNotFoundError:  # its files went away meanwhile (a concurrent DELETE)
-                continue
-            if mesh is not None:
-                return scene_to_glb(mesh)
-        return None
+        # scenes built by `goalmotion scene ingest` (no stored mesh). Both loaders answer None
+        # for files that a concurrent DELETE removes under them.
+        mesh: SceneMesh | Scene | None = load_staged_mesh(ctx.meshes, scene_id)
+        if mesh is None:
+            mesh = ctx.scenes.get(scene_id)
+        return scene_to_glb(mesh) if mesh is not None else None
 
     data = await anyio.to_thread.run_sync(build)
     if data is None:

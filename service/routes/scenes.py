@@ -11,16 +11,15 @@ from __future__ import annotations
 
 import math
 from pathlib import PurePosixPath
-from typing import Annotated
 
 import anyio
-from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi import APIRouter, Depends, Request, Response
 
 from jobs.scenes import mesh_blob_key
 from jobs.state import text
 from service import problems
 from service.auth import Caller, caller
-from service.context import Ctx, ServiceContext
+from service.context import Ctx, ListLimit, ServiceContext
 from service.limits import count_upload
 from service.ownership import is_shared, release_scene
 from service.problems import ProblemError
@@ -159,7 +158,7 @@ async def create_scene(request: Request, ctx: Ctx, owner: Caller):
 async def list_scenes(
     ctx: Ctx,
     owner: Caller,
-    limit: Annotated[int, Query(ge=1, le=200, description="At most this many.")] = 50,
+    limit: ListLimit = 50,
 ):
     """Newest first. Sample scenes are listed at `GET /v1/sample-scenes`."""
     ids = sorted(text(i) for i in await ctx.aredis.smembers(ctx.keys.owner_scenes(owner)))

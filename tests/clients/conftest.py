@@ -9,6 +9,7 @@ is installed.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -34,20 +35,29 @@ def pipeline_loader() -> str:
     return REAL if stage2_path().exists() and stage1_path("reach").exists() else STUB
 
 
-@pytest.fixture(scope="session")
-def service_url(goalmotion, tmp_path_factory, settings):
+@contextlib.contextmanager
+def client_service(goalmotion, tmp_path_factory, settings, name: str, **env: str):
+    """`goalmotion serve` for the client tests (the web build made if missing, a scene cache
+    of its own, `env` added); yields its URL."""
     if not (settings.scenes_dir / TABLE).exists():
         pytest.skip(f"sample scenes not found in {settings.scenes_dir}")
     if not (ROOT / "clients" / "web" / "dist" / "index.html").exists():
         subprocess.run([str(ROOT / "scripts" / "build_web.sh")], check=True, timeout=600)
-    env = {
+    full = {
         "GOALMOTION_PIPELINE_LOADER": pipeline_loader(),
-        "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path_factory.mktemp("scene-cache")),
+        "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path_factory.mktemp(f"scene-cache-{name}")),
         "GOALMOTION_TORCH_THREADS": "1",
+        **env,
     }
-    log = tmp_path_factory.mktemp("serve") / "serve.log"
-    with goalmotion.serve(env=env, log=log) as url:
-        print(f"\n[clients] service at {url}, pipeline {env['GOALMOTION_PIPELINE_LOADER']}")
+    log = tmp_path_factory.mktemp(f"serve-{name}") / "serve.log"
+    with goalmotion.serve(env=full, log=log) as url:
+        print(f"\n[clients] service at {url}, pipeline {full['GOALMOTION_PIPELINE_LOADER']}")
+        yield url
+
+
+@pytest.fixture(scope="session")
+def service_url(goalmotion, tmp_path_factory, settings):
+    with client_service(goalmotion, tmp_path_factory, settings, "open") as url:
         yield url
 
 

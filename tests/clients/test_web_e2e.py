@@ -17,7 +17,7 @@ import subprocess
 import pytest
 
 from service.auth import new_key
-from tests.clients.conftest import ROOT, TABLE, pipeline_loader
+from tests.clients.conftest import ROOT, client_service
 from tests.gltf_tools import WEB_DIR, require_node_tools
 
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
@@ -26,18 +26,8 @@ KEY = new_key()
 
 @pytest.fixture(scope="module")
 def keyed_service_url(goalmotion, tmp_path_factory, settings):
-    if not (settings.scenes_dir / TABLE).exists():
-        pytest.skip(f"sample scenes not found in {settings.scenes_dir}")
-    if not (ROOT / "clients" / "web" / "dist" / "index.html").exists():
-        subprocess.run([str(ROOT / "scripts" / "build_web.sh")], check=True, timeout=600)
-    env = {
-        "GOALMOTION_PIPELINE_LOADER": pipeline_loader(),
-        "GOALMOTION_SCENE_CACHE_DIR": str(tmp_path_factory.mktemp("scene-cache-web")),
-        "GOALMOTION_TORCH_THREADS": "1",
-        "GOALMOTION_API_KEYS": f"web={KEY}",
-    }
-    log = tmp_path_factory.mktemp("serve-web") / "serve.log"
-    with goalmotion.serve(env=env, log=log) as url:
+    env = {"GOALMOTION_API_KEYS": f"web={KEY}"}
+    with client_service(goalmotion, tmp_path_factory, settings, "web", **env) as url:
         yield url
 
 

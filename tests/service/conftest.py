@@ -204,6 +204,23 @@ def _room(client, room_file) -> str:
     return scene["id"]
 
 
+def idle_room(make_client, room_file, **overrides):
+    """(client with no worker, scene id): the room built by another client's worker, which is
+    then stopped, so that jobs submitted afterwards stay queued."""
+    client = make_client(workers=0, **overrides)
+    builder = make_client(
+        workers=1,
+        key_prefix=client.settings.key_prefix,
+        queue_name=client.settings.queue_name,
+        **overrides,
+    )
+    path, up = room_file
+    scene_id = upload(client, path, up).json()["id"]
+    assert wait_ready(client, scene_id)["status"] == "ready"
+    builder.app.state.svc.backend.threads.stop(timeout=5)
+    return client, scene_id
+
+
 @pytest.fixture
 def room(make_client, room_file):
     """(client, scene_id) with the room uploaded and built."""

@@ -12,6 +12,7 @@ from service.schemas import JobResource
 from tests.service.conftest import (
     GOAL,
     INSIDE_OBSTACLE,
+    idle_room,
     iter_sse,
     job_body,
     read_sse,
@@ -100,15 +101,7 @@ def test_job_runs_and_streams_its_events(room, monkeypatch):
 
 
 def test_sse_sends_heartbeats_while_idle(make_client, room_file):
-    client = make_client(workers=0, sse_heartbeat_s=0.2)
-    path, up = room_file
-    scene_id = upload(client, path, up).json()["id"]
-    # no worker: build the scene through another client's worker first
-    builder = make_client(
-        workers=1, key_prefix=client.settings.key_prefix, queue_name=client.settings.queue_name
-    )
-    assert wait_ready(builder, scene_id)["status"] == "ready"
-    builder.__exit__(None, None, None)
+    client, scene_id = idle_room(make_client, room_file, sse_heartbeat_s=0.2)
     job = client.post("/v1/jobs", json=job_body(scene_id)).json()
     seen = []
     with client.stream("GET", job["links"]["events"]) as st:
@@ -137,14 +130,7 @@ def test_a_stream_idle_past_the_redis_socket_timeout_lives_on(make_client, room_
     import threading
     import time
 
-    client = make_client(workers=0, sse_heartbeat_s=20.0)
-    path, up = room_file
-    scene_id = upload(client, path, up).json()["id"]
-    builder = make_client(
-        workers=1, key_prefix=client.settings.key_prefix, queue_name=client.settings.queue_name
-    )
-    assert wait_ready(builder, scene_id)["status"] == "ready"
-    builder.__exit__(None, None, None)
+    client, scene_id = idle_room(make_client, room_file, sse_heartbeat_s=20.0)
     job = client.post("/v1/jobs", json=job_body(scene_id)).json()
     from jobs.records import request_cancel
 

@@ -8,23 +8,12 @@ from __future__ import annotations
 import threading
 
 from models.scene.container import read_container
-from tests.service.conftest import job_body, upload, wait_job, wait_ready
+from tests.service.conftest import idle_room, job_body, upload, wait_job, wait_ready
 
 
 def _setup(make_client, room_file, tmp_path):
-    """(api client without workers, scene id): the scene built by a worker that then stops."""
-    api = make_client(workers=0, scene_cache_dir=tmp_path / "cache")
-    builder = make_client(
-        workers=1,
-        key_prefix=api.settings.key_prefix,
-        queue_name=api.settings.queue_name,
-        scene_cache_dir=tmp_path / "cache",
-    )
-    path, up = room_file
-    scene = upload(api, path, up).json()["id"]
-    assert wait_ready(api, scene)["status"] == "ready"
-    builder.app.state.svc.backend.threads.stop(timeout=5)
-    return api, scene
+    """(api client without workers, scene id), with a scene cache of the test's own."""
+    return idle_room(make_client, room_file, scene_cache_dir=tmp_path / "cache")
 
 
 def _worker(make_client, api):

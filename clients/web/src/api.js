@@ -88,32 +88,27 @@ export const api = {
   // A file of the API (a motion download) fetched with the key, as a Blob.
   blob: async (url) => {
     const resp = await fetch(url, { headers: authHeaders() });
-    if (!resp.ok) {
-      let problem = {};
-      try {
-        problem = await resp.json();
-      } catch {
-        problem = { detail: resp.statusText };
-      }
-      throw new ApiError(resp.status, problem);
-    }
+    if (!resp.ok) throw await apiError(resp);
     return resp.blob();
   },
 };
+
+// The ApiError of a refused answer read by fetch: its problem+json, or its status text.
+async function apiError(resp) {
+  let problem;
+  try {
+    problem = await resp.json();
+  } catch {
+    problem = { detail: resp.statusText };
+  }
+  return new ApiError(resp.status, problem);
+}
 
 // Server-Sent Events over fetch (EventSource cannot send an Authorization header): calls
 // onEvent(type, data, id) per event until the stream ends or `signal` aborts.
 export async function streamEvents(url, onEvent, { signal } = {}) {
   const resp = await fetch(url, { headers: { Accept: "text/event-stream", ...authHeaders() }, signal });
-  if (!resp.ok || !resp.body) {
-    let problem = {};
-    try {
-      problem = await resp.json();
-    } catch {
-      problem = { detail: resp.statusText };
-    }
-    throw new ApiError(resp.status, problem);
-  }
+  if (!resp.ok || !resp.body) throw await apiError(resp);
   const parser = sseParser(onEvent);
   const reader = resp.body.pipeThrough(new TextDecoderStream()).getReader();
   for (;;) {
