@@ -132,10 +132,16 @@ def captured_start(pipe: Pipeline, rot6d_w, root_w, offsets: np.ndarray, goals) 
     frame = Frame((float(r0[0]), 0.0, float(r0[2])), yaw)
     m = m.clone()
     m[0] = yaw_matrix(torch.tensor(-yaw)) @ m[0]
-    root_c = torch.as_tensor(frame.to_canonical(r0), dtype=torch.float32)
-    clearance = pipe._sole_height(m, offsets)[1]
+    root_c = frame.to_canonical(r0)
+    clearance = pipe.validator.sole_height(m.double().numpy(), offsets)[1]
     return Prepared(
-        frame, offsets, matrix_to_6d(m), root_c, goals, np.array(frame.origin), clearance
+        frame,
+        offsets,
+        matrix_to_6d(m).double().numpy(),
+        root_c,
+        goals,
+        np.array(frame.origin),
+        clearance,
     )
 
 

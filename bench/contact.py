@@ -115,8 +115,8 @@ def run_contact_bench(
         prep = Prepared(
             Frame((0.0, 0.0, 0.0), 0.0),
             off.numpy(),
-            gt["rot6d"][0],
-            gt["root"][0],
+            gt["rot6d"][0].double().numpy(),
+            gt["root"][0].double().numpy(),
             goals,
             np.zeros(3),
         )

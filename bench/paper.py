@@ -202,7 +202,12 @@ def clutter_set(
         n = root.shape[0]
         goal = b["positions"][0, -1, WRIST].numpy().astype(np.float64)
         prep = Prepared(
-            WORLD, off.numpy(), rot6d[0], root[0], [("right_wrist", n - 1, goal)], np.zeros(3)
+            WORLD,
+            off.numpy(),
+            rot6d[0].double().numpy(),
+            root[0].double().numpy(),
+            [("right_wrist", n - 1, goal)],
+            np.zeros(3),
         )
         out.append(
             Episode(
@@ -284,7 +289,8 @@ def run_single(pipe: Pipeline, ep: Episode, seed: int) -> Sample:
 
 def run_baseline(ep: Episode, cycle: WalkCycle) -> Sample:
     t0 = time.perf_counter()
-    start = _to_world(ep.prep.frame, ep.prep.start_rot6d[None], ep.prep.start_root[None])
+    r0 = torch.as_tensor(ep.prep.start_rot6d, dtype=torch.float32)
+    start = _to_world(ep.prep.frame, r0[None], torch.as_tensor(ep.prep.start_root).float()[None])
     rot, root = reach_motion(
         ep.env,
         cycle,

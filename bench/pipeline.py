@@ -52,8 +52,8 @@ def _prepared(gt: dict) -> Prepared:
     return Prepared(
         Frame((0.0, 0.0, 0.0), 0.0),
         gt["offsets"].numpy(),
-        gt["rot6d"][0].float(),
-        gt["root"][0].float(),
+        gt["rot6d"][0].double().numpy(),
+        gt["root"][0].double().numpy(),
         [("right_wrist", n - 1, goal)],
         np.zeros(3),
     )
@@ -89,7 +89,9 @@ def single_stage(
     joints = TASK_KEY_JOINTS[task]
     off = torch.as_tensor(prep.offsets, dtype=torch.float32)
     shape = torch.from_numpy(shape_vector(prep.offsets)).float()
-    p0, g0 = fk(sixd_to_matrix(prep.start_rot6d)[None], prep.start_root[None], off)
+    rot0 = torch.as_tensor(prep.start_rot6d, dtype=torch.float32)
+    root0 = torch.as_tensor(prep.start_root, dtype=torch.float32)
+    p0, g0 = fk(sixd_to_matrix(rot0)[None], root0[None], off)
     start = key_joint_features(p0, g0, joints)[0]
     goals = [Goal(joints.index(j), f, prep.frame.to_canonical(p)) for j, f, p in prep.goals]
     s1 = pipe.stage1[task]
@@ -106,7 +108,7 @@ def single_stage(
         seed,
         objective=obj,
         task_joints=joints,
-        start=(prep.start_rot6d, prep.start_root),
+        start=(rot0, root0),
     )
     return res.rot6d[0], res.root[0]
 

@@ -5,7 +5,7 @@ only) and `goalmotion worker` processes (one torch thread each), all on this mac
 - submit-to-start: sequential default reach jobs on an idle worker. `queue overhead` is the
   record's created_at -> started_at (API enqueue + RQ dequeue + the worker's start
   transition, server clocks); `submit to start` adds the client's POST (request parsing, scene
-  lookup and `Pipeline.validate` before the job is queued).
+  lookup and the torch-free `models.validation` before the job is queued).
 - status polls: `pollers` concurrent clients each GET /v1/jobs/{id} every `poll_interval_s`
   (jittered) for `poll_seconds`; p50 / p99 latency and the rate achieved. A closed-loop run
   (each poller back to back) gives the API's saturation rate.
@@ -326,6 +326,11 @@ def _memory_mb(pid: int) -> dict[str, float]:
     return out
 
 
+def _maps_torch(pid: int) -> bool:
+    """Whether a process has torch's library mapped (it imported torch)."""
+    return "libtorch" in Path(f"/proc/{pid}/maps").read_text()
+
+
 def _cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -405,8 +410,11 @@ def run_service_bench(
         _wait_done(dep, [_submit(http, body)[0] for _ in range(2)], timeout=600)
         log(f"throughput: {2 * jobs} jobs, 2 workers")
         two = _throughput(dep, http, body, 2 * jobs)
+        for ext in ("glb", "bvh", "npz"):  # the API writes these exports itself
+            http.get(f"/v1/jobs/{done_job}/motion.{ext}").raise_for_status()
         http.close()
         memory["api_end"] = _memory_mb(dep.procs[0].pid)
+        memory["api_torch_loaded"] = _maps_torch(dep.procs[0].pid)
         for i, w in enumerate(dep.workers):
             memory[f"worker{i}_end"] = _memory_mb(w.pid)
     finally:
@@ -453,9 +461,9 @@ def run_service_bench(
         {"metric": "jobs/min 2 workers", "value": two["jobs_per_min"]},
         {"metric": "speedup", "value": speedup},
         {
-            "metric": "API RSS started / end (peak) MB",
+            "metric": "API RSS started / end (peak) MB, torch loaded",
             "value": f"{memory['api_started']['rss_mb']} / {memory['api_end']['rss_mb']} "
-            f"({memory['api_end']['peak_mb']})",
+            f"({memory['api_end']['peak_mb']}), {memory['api_torch_loaded']}",
         },
         {
             "metric": "worker RSS end (peak) MB",

@@ -1,6 +1,7 @@
 """Per-process singletons: the pipeline (checkpoints loaded once per process) and an LRU of
-loaded scenes. The worker's job functions generate with them, the API validates jobs with them;
-in the embedded mode both run in one process and share them.
+loaded scenes. The worker's job functions generate with them; the API validates jobs with the
+torch-free validator (`get_validator`) and the scene LRU; in the embedded mode both run in one
+process and share the scenes.
 
 `MotionPipeline` is what both need from a pipeline: `models.pipeline.Pipeline` implements it,
 and so do the test stubs (`tests/service/stub_pipeline.py`, `tests/clients/stub_pipeline.py`)
@@ -62,8 +63,21 @@ class MotionPipeline(Protocol):
         ...
 
 
+@runtime_checkable
+class JobValidator(Protocol):
+    """What the API checks a job with before queueing it: a `models.validation.Validator`
+    (no torch) or a pipeline."""
+
+    @property
+    def tasks(self) -> Sequence[str]: ...
+
+    def validate(self, scene: Scene, req: JobRequest) -> object:
+        """Raise `PipelineError` (field and reason) for a request it would refuse."""
+        ...
+
+
 _lock = threading.Lock()
-_pipelines: dict[tuple[str, int], MotionPipeline] = {}
+_pipelines: dict[tuple[str, int], Any] = {}
 
 
 def import_string(path: str) -> Any:
@@ -77,18 +91,25 @@ def import_string(path: str) -> Any:
 
 def get_pipeline(settings: JobSettings) -> MotionPipeline:
     """The process's pipeline, loaded on first use (thread-safe; later calls are a dict hit)."""
-    key = (settings.pipeline_loader, settings.torch_threads)
-    pipe = _pipelines.get(key)
-    if pipe is not None:
-        return pipe
+    return _loaded(settings.pipeline_loader, settings.torch_threads, "pipeline")
+
+
+def get_validator(settings: JobSettings) -> JobValidator:
+    """The process's job validator (`JobSettings.validator_path`), loaded on first use; the
+    pipeline itself where the two paths are one."""
+    return _loaded(settings.validator_path(), settings.torch_threads, "validator")
+
+
+def _loaded(path: str, threads: int, what: str) -> Any:
+    key = (path, threads)
+    obj = _pipelines.get(key)
+    if obj is not None:
+        return obj
     with _lock:
         if key not in _pipelines:
             t0 = time.perf_counter()
-            loader = import_string(settings.pipeline_loader)
-            _pipelines[key] = loader(threads=settings.torch_threads)
-            log.info(
-                "pipeline loaded in %.2f s (%s)", time.perf_counter() - t0, settings.pipeline_loader
-            )
+            _pipelines[key] = import_string(path)(threads=threads)
+            log.info("%s loaded in %.2f s (%s)", what, time.perf_counter() - t0, path)
         return _pipelines[key]
 
 

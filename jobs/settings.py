@@ -18,6 +18,9 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from models.scene.config import SceneConfig
 
+DEFAULT_PIPELINE = "models.pipeline:Pipeline.load"
+DEFAULT_VALIDATOR = "models.validation:Validator.load"  # no torch: what the API process loads
+
 
 class JobSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="GOALMOTION_", extra="ignore")
@@ -70,14 +73,21 @@ class JobSettings(BaseSettings):
         "core (0: none).",
     )
     pipeline_loader: str = Field(
-        "models.pipeline:Pipeline.load",
+        DEFAULT_PIPELINE,
         description="Import path of the function that loads "
         "the pipeline (called once per process with `threads=`); tests point it at a stub.",
     )
+    validator_loader: str | None = Field(
+        None,
+        description="Import path of the function that loads what the API validates jobs "
+        "with before queueing them (called once per process with `threads=`). None: the "
+        "torch-free `models.validation:Validator.load` for the default pipeline, the "
+        "pipeline itself for any other loader (a stub validates as it generates).",
+    )
     preload_pipeline: bool = Field(
         True,
-        description="Load the pipeline when a worker or the API starts rather than on "
-        "the first job (the API uses it to validate jobs before queueing them).",
+        description="Load the models when a process starts rather than on first use: a "
+        "worker's pipeline, the API's validator.",
     )
     heartbeat_s: int = Field(
         5, description="A busy worker renews its job's lease this often (seconds)."
@@ -108,6 +118,14 @@ class JobSettings(BaseSettings):
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig()
+
+    def validator_path(self) -> str:
+        """`validator_loader`, or its default (see its description)."""
+        if self.validator_loader:
+            return self.validator_loader
+        return (
+            DEFAULT_VALIDATOR if self.pipeline_loader == DEFAULT_PIPELINE else self.pipeline_loader
+        )
 
     def scene_root(self) -> Path:
         if self.scene_cache_dir is not None:

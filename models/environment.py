@@ -1,7 +1,8 @@
 """What the samplers need from a scene, behind one small interface, and the canonical frame.
 
 Both stages work in a *canonical frame*: the start's floor point at the origin, facing +Z,
-+Y up (as the training windows are). `Frame` maps canonical points to the world and back.
++Y up (as the training windows are). `Frame` (`models.frame`) maps canonical points to the
+world and back.
 An `Environment` answers, in world coordinates: the differentiable signed distance (m,
 negative inside obstacles), the unsigned distance to the nearest surface (for BPS features),
 the floor height, start validation and the end-effector suggestive path (A*). Two kinds:
@@ -14,43 +15,18 @@ the floor height, start validation and the end-effector suggestive path (A*). Tw
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 import torch
 
+from models.frame import Frame as Frame  # re-exported: the samplers import it from here
 from models.scene.config import SceneConfig
+from models.scene.errors import InvalidStart, Unreachable
 from models.scene.grid import GridSpec, OpenFloor, SdfGrid
 from models.scene.path import PathPlanner, SuggestivePath
 from models.scene.scene import Scene
 from models.scene.walkable import Floor, WalkableMap
-
-
-@dataclass(frozen=True)
-class Frame:
-    """Canonical -> world: p_w = R_y(yaw) p_c + origin."""
-
-    origin: tuple[float, float, float]
-    yaw: float  # radians, 0 = facing +Z, pi/2 = facing +X
-
-    def _r(self) -> np.ndarray:
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-    def to_world(self, p: np.ndarray) -> np.ndarray:
-        return np.asarray(p) @ self._r().T + np.asarray(self.origin)
-
-    def to_canonical(self, p: np.ndarray) -> np.ndarray:
-        return (np.asarray(p) - np.asarray(self.origin)) @ self._r()
-
-    def to_world_torch(self, p: torch.Tensor) -> torch.Tensor:
-        r = torch.as_tensor(self._r(), dtype=p.dtype)
-        return p @ r.T + torch.as_tensor(self.origin, dtype=p.dtype)
-
-    def rotation_torch(self, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-        return torch.as_tensor(self._r(), dtype=dtype)
 
 
 class Environment:
@@ -64,6 +40,9 @@ class Environment:
     def surface_distance(self, points: np.ndarray) -> np.ndarray:  # world, unsigned
         raise NotImplementedError
 
+    def sdf_numpy(self, points: np.ndarray) -> np.ndarray:  # world
+        raise NotImplementedError
+
     def validate_start(self, position) -> np.ndarray:
         raise NotImplementedError
 
@@ -74,12 +53,22 @@ class Environment:
 
 
 class SceneEnvironment(Environment):
+    """A scene as the pipeline queries it. One is made per job: it remembers the suggestive
+    paths it planned (validation plans the goal's path, Stage 1's path feature asks for the
+    same one again, its ends rounded through the canonical frame)."""
+
+    PATH_KEY_DECIMALS = 5  # 10 um: ends closer than this are the same request
+
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
         self.floor_y = float(scene.floor.y)
+        self._paths: dict[tuple, SuggestivePath | Exception] = {}
 
     def sdf(self, points: torch.Tensor) -> torch.Tensor:
         return self.scene.sdf(points)
+
+    def sdf_numpy(self, points: np.ndarray) -> np.ndarray:
+        return self.scene.sdf_numpy(points)
 
     def surface_distance(self, points: np.ndarray) -> np.ndarray:
         return self.scene.bps.distances(np.asarray(points))
@@ -88,7 +77,24 @@ class SceneEnvironment(Environment):
         return self.scene.validate_start(position)
 
     def end_effector_path(self, start, goal, n_frames, body_height_m=1.70) -> SuggestivePath:
-        return self.scene.end_effector_path(start, goal, n_frames, body_height_m)
+        d = self.PATH_KEY_DECIMALS
+        key = (
+            tuple(np.round(np.asarray(start, np.float64), d)),
+            tuple(np.round(np.asarray(goal, np.float64), d)),
+            n_frames,
+            round(body_height_m, d),
+        )
+        if key not in self._paths:
+            try:
+                self._paths[key] = self.scene.end_effector_path(
+                    start, goal, n_frames, body_height_m
+                )
+            except (Unreachable, InvalidStart) as e:
+                self._paths[key] = e
+        found = self._paths[key]
+        if isinstance(found, Exception):
+            raise found
+        return found
 
 
 def box_sdf_numpy(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:

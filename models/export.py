@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from models.bvh import bvh_text
-from models.rotations import sixd_to_matrix
+from models.posing import sixd_to_matrix
 
 
 def motion_to_bvh(motion: dict) -> str:
     """BVH (meters, ZYX Euler channels, XYZ root position) of a motion JSON dict."""
-    rot = sixd_to_matrix(torch.tensor(motion["rotations_6d"], dtype=torch.float64)).numpy()
+    rot = sixd_to_matrix(np.asarray(motion["rotations_6d"], dtype=np.float64))
     return bvh_text(
         list(motion["joint_names"]),
         list(motion["parents"]),

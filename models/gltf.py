@@ -7,7 +7,7 @@ Layout of the file (a small numpy writer, `models.gltf_writer`; no glTF library)
   root translation) and its rotation is the joint's local rotation, so glTF's node transforms are
   exactly our forward kinematics. The defaults are the pose of frame 0.
 - `body`: a root node with the skinned mesh. Its vertices are the rest (T-pose) mesh fitted to
-  the motion's skeleton (`BodyModel.rest_vertices_for`), pelvis at the origin; the inverse bind
+  the motion's skeleton (`BodyMesh.rest_vertices_np`), pelvis at the origin; the inverse bind
   matrix of joint j is a translation by minus its rest position (rest global rotations are the
   identity), so glTF's skinning (node global transform @ inverse bind matrix, blended by
   JOINTS_0 / WEIGHTS_0) is `BodyModel.skin`'s linear blend skinning.
@@ -26,7 +26,6 @@ frames), else the body's offsets for `motion["body"]["height_m"]` (default 1.70)
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from models.gltf_writer import (
     ARRAY_BUFFER,
@@ -37,7 +36,7 @@ from models.gltf_writer import (
     unit32,
     weights32,
 )
-from models.rotations import matrix_to_quat, sixd_to_matrix
+from models.posing import sixd_to_matrix
 from models.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, rest_positions
 
 MAX_SCENE_TRIANGLES = 60_000
@@ -126,10 +125,10 @@ def _scene_arrays(scene) -> tuple[np.ndarray, np.ndarray]:
 
 def _local_rotations(motion: dict) -> np.ndarray:
     """(F, 22, 3, 3) orthonormal local rotations from `rotations_6d`."""
-    d6 = torch.as_tensor(np.asarray(motion["rotations_6d"], dtype=np.float64))
+    d6 = np.asarray(motion["rotations_6d"], dtype=np.float64)
     if d6.ndim != 3 or d6.shape[1:] != (NUM_JOINTS, 6):
         raise ValueError(f"rotations_6d must be [frames][{NUM_JOINTS}][6], got {tuple(d6.shape)}")
-    return sixd_to_matrix(d6).numpy()
+    return sixd_to_matrix(d6)
 
 
 def _root_translation(motion: dict, n_frames: int) -> np.ndarray:
@@ -167,15 +166,17 @@ def motion_offsets(motion: dict, local_rot: np.ndarray | None = None, body=None)
 
 
 def _default_body():
-    from models.body.model import load_body
+    from models.body.mesh import load_body_mesh
     from models.settings import get_settings
 
-    return load_body(get_settings().body_dir)
+    return load_body_mesh(get_settings().body_dir)
 
 
 def _quaternions(rot: np.ndarray) -> np.ndarray:
     """(F, J, 3, 3) -> (F, J, 4) XYZW unit quaternions, sign-continuous over frames."""
-    q = matrix_to_quat(torch.as_tensor(rot)).numpy()
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_matrix(rot.reshape(-1, 3, 3)).as_quat().reshape(*rot.shape[:-2], 4)
     for f in range(1, len(q)):
         flip = (q[f] * q[f - 1]).sum(axis=-1) < 0
         q[f, flip] *= -1.0
@@ -222,7 +223,7 @@ def _add_skin(w: GlbWriter, joint_nodes: list[int], offsets: np.ndarray) -> int:
 
 def _add_body_mesh(w: GlbWriter, body, offsets: np.ndarray, skin: int) -> int:
     """Root node `body`: the rest mesh fitted to `offsets`, skinned by `skin`; its index."""
-    rest_v = body.rest_vertices_for(torch.as_tensor(offsets, dtype=torch.float64)).numpy()
+    rest_v = body.rest_vertices_np(offsets)
     weights = weights32(np.asarray(body.vertex_weights, dtype=np.float64))
     joints = np.where(weights > 0, body.joint_indices, 0).astype(np.uint8)
     faces = np.asarray(body.faces)
@@ -346,7 +347,7 @@ def motion_to_glb(
 
     scene: the scene (anything `_scene_arrays` takes), drawn when `include_scene`.
     markers: goal spheres; paths: key-joint line strips (default: as `markers`).
-    body: a `models.body.BodyModel` (default: the shared one from the settings' body folder).
+    body: a `models.body.mesh.BodyMesh` (default: the shared one from the settings' body folder).
     """
     body = body or _default_body()
     local_rot = _local_rotations(motion)

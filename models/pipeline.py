@@ -18,7 +18,6 @@ at the requested length directly (padded to a multiple of 4).
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -43,13 +42,12 @@ from models.environment import Environment, Frame, SceneEnvironment
 from models.kinematics import fk
 from models.motion_json import motion_json
 from models.polish import polish
-from models.request import FPS, GuidanceConfig, JobCanceled, JobRequest, PipelineError
+from models.request import GuidanceConfig, JobCanceled, JobRequest, PipelineError
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.scene.config import SceneConfig
-from models.scene.errors import InvalidStart, SceneError, Unreachable
 from models.scene.scene import Scene
 from models.settings import ModelSettings, get_settings
-from models.skeleton import FEET, shape_vector
+from models.skeleton import shape_vector
 from models.stage1.checkpoint import load_stage1, stage1_path
 from models.stage1.guidance import Goal, Objective
 from models.stage1.keyjoints import key_joint_features
@@ -57,17 +55,13 @@ from models.stage1.pathfeatures import path_condition, scene_basis
 from models.stage1.sampler import Stage1Sampler
 from models.stage2.checkpoint import load_stage2, stage2_path
 from models.stage2.collision import BodyCollision
-from models.stage2.grounding import foot_vertex_ids, ground_feet
-from models.stage2.projection import FLOOR_CLEARANCE_M, ProjectionConfig
+from models.stage2.grounding import ground_feet
+from models.stage2.projection import ProjectionConfig
 from models.stage2.sampler import Stage2Sampler
 from models.startpose import START_POSE_PATH, load_start_pose
-from models.tasks import ALL_KEY_JOINTS, GOAL_JOINT, TASK_KEY_JOINTS, TASKS
+from models.tasks import ALL_KEY_JOINTS, GOAL_JOINT, TASK_KEY_JOINTS
+from models.validation import Prepared, Validator
 
-MAX_WALK_SPEED = 1.5  # m/s: a goal farther than this x duration + arm reach is refused
-ARM_REACH_M = 0.9
-CLIMB_LIMB_SPEED = 1.0  # m/s: a limb moving farther than this x duration + slack is refused
-CLIMB_LIMB_SLACK_M = 0.3
-CLIMB_GOAL_DEPTH_M = 0.05  # a hold goal deeper than this inside the scene is refused
 CLIMB_PUSH_MARGIN_M, CLIMB_PUSH_STEP_M = 0.03, 0.06  # the climb start's push out of the scene
 # a climber's pelvis within 0.6 m (horizontally) of its hands' and feet's centroid and between
 # the lowest limb + 5 cm and the highest + 30 cm (captured climbs: 99 % within 0.56 m, 99 %
@@ -109,17 +103,6 @@ class ProgressEvent:
 
 
 @dataclass
-class Prepared:
-    frame: Frame
-    offsets: np.ndarray
-    start_rot6d: torch.Tensor  # (22, 6) canonical
-    start_root: torch.Tensor  # (3,) canonical
-    goals: list[tuple[str, int, np.ndarray]]  # joint, frame (request timeline), world
-    start_world: np.ndarray
-    sole_clearance: tuple[float, float, float, float] = FLOOR_CLEARANCE_M  # FEET, this body
-
-
-@dataclass
 class GenerateResult:
     motions: list[dict]
     seconds: dict[str, float]
@@ -146,7 +129,7 @@ class Pipeline:
         self.scene_config = scene_config
         self.basis = scene_basis(scene_config)
         self.samples = body.sample_surface_points(1024, seed=3)
-        self._foot_vertices = foot_vertex_ids(body)
+        self.validator = Validator(body, start_pose, list(stage1))
         self.threads = threads
         self.versions: dict = {}
         self.climb_poses: torch.Tensor | None = None  # the climb start's pose library
@@ -181,141 +164,20 @@ class Pipeline:
 
     # ------------------------------------------------------------------ validation
     def validate(self, scene: Scene | Environment, req: JobRequest) -> Prepared:
+        """The validator's checks (`models.validation`, what the API runs too); a climb's start
+        pose is solved here from its frame-0 holds, after one body is found to hold the
+        last-frame four."""
         env = scene if isinstance(scene, Environment) else SceneEnvironment(scene)
-        if req.task not in self.stage1:
-            raise PipelineError(
-                "task_unavailable",
-                f"task {req.task!r} has no trained model yet; available: {', '.join(self.tasks)}",
-                "task",
-            )
-        joints = TASK_KEY_JOINTS[req.task]
-        try:
-            offsets = self.body.offsets_for_height(req.body.height_m, req.body.segment_scales)
-        except ValueError as e:
-            raise PipelineError("invalid_body", str(e), "body.segment_scales") from e
-        for name, sc in (req.body.segment_scales or {}).items():
-            if not 0.8 <= sc <= 1.25:
-                raise PipelineError(
-                    "invalid_body",
-                    f"segment scale {name}={sc} is outside 0.8..1.25",
-                    f"body.segment_scales.{name}",
-                )
-        goals = self._parse_goals(req, joints)
-        if req.task == "climb":
-            if req.start is not None:
-                raise PipelineError(
-                    "invalid_start",
-                    "a climb starts on its frame-0 holds: its start pose is solved from the "
-                    "frame-0 goals; leave start out",
-                    "start",
-                )
-            self._check_climb(env, req, offsets, goals)
-            frame, rot6d, root, start = self._climb_start(env, req, offsets, goals)
-            clearance = self._sole_height(sixd_to_matrix(rot6d), offsets)[1]
-            return Prepared(frame, offsets, rot6d, root, goals, start, clearance)
-        if req.start is None:
-            raise PipelineError("invalid_start", f"task {req.task} needs a start", "start")
-        try:
-            start = np.asarray(env.validate_start(tuple(req.start.position)), dtype=np.float64)
-        except SceneError as e:
-            raise PipelineError(
-                getattr(e, "reason", e.code) or e.code, f"start: {e.detail}", "start.position"
-            ) from e
-        frame = Frame(
-            (float(start[0]), float(start[1]), float(start[2])), math.radians(req.start.facing_deg)
+        prep = self.validator.validate(env, req)
+        if prep is not None:
+            return prep
+        offsets, goals = self.validator.offsets(req), self.validator.parse_goals(req)
+        self._check_climb(req, offsets, goals)
+        frame, rot6d, root, start = self._climb_start(env, req, offsets, goals)
+        clearance = self.validator.sole_height(sixd_to_matrix(rot6d).double().numpy(), offsets)[1]
+        return Prepared(
+            frame, offsets, rot6d.double().numpy(), root.double().numpy(), goals, start, clearance
         )
-        rot6d, root = self._start_pose(req, offsets)
-        clearance = self._sole_height(sixd_to_matrix(rot6d), offsets)[1]
-        height = req.body.height_m
-        for i, (_, f, pos) in enumerate(goals):
-            where = f"goals[{i}]"
-            horiz = float(np.linalg.norm((pos - start)[[0, 2]]))
-            limit = MAX_WALK_SPEED * f / FPS + ARM_REACH_M
-            if horiz > limit:
-                raise PipelineError(
-                    "too_far",
-                    f"{where}: the goal is {horiz:.2f} m from the "
-                    f"start; in {f / FPS:.1f} s a person gets about {limit:.1f}"
-                    " m (give more frames)",
-                    f"{where}.position",
-                )
-        # the suggestive path of the task's goal joint is the reachability check; a task
-        # without one (contact) checks every goal from its joint's start position
-        gj = GOAL_JOINT.get(req.task)
-        last = [g for g in goals if g[0] == gj]
-        check = last[-1:] if gj is not None else goals
-        for goal in check:
-            jf = self._start_key_features(rot6d, root, offsets, (goal[0],))[0, 0, :3].numpy()
-            try:
-                env.end_effector_path(frame.to_world(jf.astype(np.float64)), goal[2], 120, height)
-            except (Unreachable, InvalidStart) as e:
-                i = next(k for k, g in enumerate(goals) if g is goal)
-                raise PipelineError(
-                    e.reason or "unreachable", f"goals[{i}]: {e.detail}", f"goals[{i}].position"
-                ) from e
-        return Prepared(frame, offsets, rot6d, root, goals, start, clearance)
-
-    def _parse_goals(
-        self, req: JobRequest, joints: tuple[str, ...]
-    ) -> list[tuple[str, int, np.ndarray]]:
-        """The request's goals as (joint, frame, world position), checked against the task
-        table: key joints only, frames where the task's goals apply, climb's eight all there."""
-        spec = TASKS[req.task]
-        last = req.frames - 1
-        goals = []
-        for i, g in enumerate(req.goals):
-            where = f"goals[{i}]"
-            if g.joint not in joints:
-                raise PipelineError(
-                    "invalid_goal",
-                    f"{where}: joint {g.joint!r} is not a key "
-                    f"joint of {req.task} ({', '.join(joints)})",
-                    f"{where}.joint",
-                )
-            f = last if g.frame is None else g.frame
-            if spec.goal_frames == "first_and_last":
-                if f not in (0, last):
-                    raise PipelineError(
-                        "invalid_goal",
-                        f"{where}: a {req.task} goal applies at frame 0 or at the last frame "
-                        f"({last}), not {f}",
-                        f"{where}.frame",
-                    )
-            elif not 1 <= f <= last:
-                raise PipelineError(
-                    "invalid_goal",
-                    f"{where}: frame {f} is outside 1..{last}",
-                    f"{where}.frame",
-                )
-            pos = np.asarray(g.position, dtype=np.float64)
-            if not np.all(np.isfinite(pos)):
-                raise PipelineError(
-                    "invalid_goal", f"{where}: position is not finite", f"{where}.position"
-                )
-            if any(j == g.joint and k == f for j, k, _ in goals):
-                raise PipelineError(
-                    "invalid_goal",
-                    f"{where}: a second goal for {g.joint} at frame {f}",
-                    f"{where}.frame",
-                )
-            goals.append((g.joint, f, pos))
-        if req.task == "sit" and not any(j == "pelvis" for j, _, _ in goals):
-            raise PipelineError(
-                "missing_goals", "a sit needs a pelvis goal (the seat point)", "goals"
-            )
-        if spec.goal_frames == "first_and_last":
-            have = {(j, f) for j, f, _ in goals}
-            missing = [
-                f"{j}@{f}" for f in (0, last) for j in spec.goal_joints if (j, f) not in have
-            ]
-            if missing:
-                raise PipelineError(
-                    "missing_goals",
-                    f"a {req.task} needs every one of {', '.join(spec.goal_joints)} at frame 0 "
-                    f"and at the last frame ({last}); missing: {', '.join(missing)}",
-                    "goals",
-                )
-        return goals
 
     def _climb_start(
         self, env: Environment, req: JobRequest, offsets: np.ndarray, goals: list
@@ -386,73 +248,13 @@ class Pipeline:
 
         return push
 
-    def _check_climb(
-        self, env: Environment, req: JobRequest, offsets: np.ndarray, goals: list
-    ) -> None:
-        """The last-frame holds: one body must hold all four, and each limb must get there."""
+    def _check_climb(self, req: JobRequest, offsets: np.ndarray, goals: list) -> None:
+        """The last-frame holds: one body must hold all four."""
         end = {j: p for j, f, p in goals if f > 0}
-        first = {j: p for j, f, p in goals if f == 0}
         holds = np.stack([end[j] for j in LIMBS])
         off_t = torch.as_tensor(offsets, dtype=torch.float32)
         res = solve_climb_start(self.climb_poses, off_t, holds)
         _refuse_unheld(res.miss_m, req.body.height_m, "last-frame")
-        seconds = (req.frames - 1) / FPS
-        limit = CLIMB_LIMB_SPEED * seconds + CLIMB_LIMB_SLACK_M
-        for j in LIMBS:
-            moved = float(np.linalg.norm(end[j] - first[j]))
-            if moved > limit:
-                i = next(k for k, g in enumerate(goals) if g[0] == j and g[1] > 0)
-                raise PipelineError(
-                    "too_far",
-                    f"goals[{i}]: {j} moves {moved:.2f} m between its holds; in {seconds:.1f} s "
-                    f"a climber's limb gets about {limit:.1f} m (give more frames)",
-                    f"goals[{i}].position",
-                )
-        pts = torch.as_tensor(np.stack([p for _, _, p in goals]), dtype=torch.float32)
-        with torch.no_grad():
-            depth = env.sdf(pts).numpy()
-        for i, d in enumerate(depth):
-            if d < -CLIMB_GOAL_DEPTH_M:
-                raise PipelineError(
-                    "inside_obstacle",
-                    f"goals[{i}]: the goal is {100 * -float(d):.0f} cm inside the scene",
-                    f"goals[{i}].position",
-                )
-
-    def _start_pose(
-        self, req: JobRequest, offsets: np.ndarray
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        if req.start.pose_6d is not None:
-            r = torch.tensor(req.start.pose_6d, dtype=torch.float32)
-            if r.shape != (22, 6) or not torch.isfinite(r).all():
-                raise PipelineError(
-                    "invalid_start", "start.pose_6d must be 22 x 6 finite numbers", "start.pose_6d"
-                )
-        else:
-            r = torch.tensor(self.start_pose["rotations_6d"], dtype=torch.float32)
-        m = sixd_to_matrix(r)
-        # face +Z in the canonical frame: remove the root's yaw
-        fwd = m[0, :, 2]
-        yaw = torch.atan2(fwd[0], fwd[2])
-        m = m.clone()
-        m[0] = yaw_matrix(-yaw) @ m[0]
-        return matrix_to_6d(m), torch.tensor([0.0, self._sole_height(m, offsets)[0], 0.0])
-
-    def _sole_height(
-        self, rot: torch.Tensor, offsets: np.ndarray
-    ) -> tuple[float, tuple[float, float, float, float]]:
-        """For a pose (22, 3, 3) on this body: the root height that puts its lowest vertex on
-        the floor, and each foot joint's height above its foot's sole (FEET order)."""
-        off = torch.as_tensor(offsets, dtype=torch.float32)
-        with torch.no_grad():
-            verts, pos, _ = self.body.skin_with_joints(rot[None], torch.zeros(1, 3), off)
-        verts, pos = verts[0], pos[0]
-        clear = []
-        for j in FEET:
-            side = FEET.index(j) % 2
-            ids = self._foot_vertices[side]
-            clear.append(float(pos[j, 1] - verts[ids, 1].min()))
-        return float(-verts[:, 1].min()), tuple(clear)  # type: ignore[return-value]
 
     @staticmethod
     def _ground_bound(
@@ -551,6 +353,8 @@ class Pipeline:
         joints = s1.model.config.joints
         n1 = s1.model.config.frames
         frame, offsets = prep.frame, prep.offsets
+        start_rot6d = torch.as_tensor(prep.start_rot6d, dtype=torch.float32)
+        start_root = torch.as_tensor(prep.start_root, dtype=torch.float32)
         off_t = torch.as_tensor(offsets, dtype=torch.float32)
         shape = torch.from_numpy(shape_vector(offsets)).float()
 
@@ -565,7 +369,7 @@ class Pipeline:
 
         # ---- Stage 1
         t0 = time.perf_counter()
-        start_feats = self._start_key_features(prep.start_rot6d, prep.start_root, offsets, joints)[
+        start_feats = self._start_key_features(start_rot6d, start_root, offsets, joints)[
             0
         ]  # (K, 9)
         goals = [
@@ -647,7 +451,7 @@ class Pipeline:
             collision=BodyCollision(env, frame, self.body, self.samples)
             if opt.body_collision
             else None,
-            start=(prep.start_rot6d, prep.start_root),
+            start=(start_rot6d, start_root),
             progress=report("stage2"),
             smoothing=opt.smoothing_sigma,
             root_y_range=None

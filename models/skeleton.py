@@ -72,6 +72,9 @@ FEET = (
     JOINT_INDEX["left_foot"],
     JOINT_INDEX["right_foot"],
 )
+# height of each foot joint (FEET order) above the sole of a planted foot, for the default
+# 1.70 m body (the pipeline measures it on the skinned mesh of each request)
+FLOOR_CLEARANCE_M = (0.075, 0.08, 0.02, 0.025)
 
 # Canonical rest direction of the bone parent -> joint (unit vectors, T-pose, facing +Z).
 _CANON = {

@@ -38,9 +38,9 @@ import numpy as np
 import torch
 
 from models.body import BodyModel
+from models.body.mesh import foot_vertex_ids
 from models.environment import BoxEnvironment, Environment, Frame, SceneEnvironment
 from models.metrics import COLLISION_DEPTH_M
-from models.stage2.grounding import foot_vertex_ids
 
 EXACT_MARGIN_M = 0.005  # on top of the grid's error bound (float16 rounding: < 0.1 mm)
 BOX_BAND_M = 0.002  # procedural boxes: their "grid" is the analytic SDF in float32

@@ -11,16 +11,18 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
-from models.data.build import MotionData
-from models.data.windows import WindowSampler
+from models.settings import PROJECT_ROOT
 from models.skeleton import JOINT_INDEX
-from models.training import CHECKPOINT_DIR
 
-START_POSE_PATH = CHECKPOINT_DIR / "start_pose.json"
+if TYPE_CHECKING:
+    from models.data.build import MotionData
+
+# models.training.CHECKPOINT_DIR (this module is read by the torch-free API: no import of it)
+START_POSE_PATH = PROJECT_ROOT / "models" / "checkpoints" / "start_pose.json"
 
 
 def leg_length(offsets: np.ndarray) -> float:
@@ -31,6 +33,10 @@ def leg_length(offsets: np.ndarray) -> float:
 
 
 def compute_start_pose(data: MotionData) -> dict:
+    import torch
+
+    from models.data.windows import WindowSampler
+
     sampler = WindowSampler(data, "train", mirror_prob=0.0)
     b = sampler.batch(np.arange(len(sampler)))
     speed = (b["root"][:, 10] - b["root"][:, 0]).norm(dim=-1) * 3.0  # m/s over 1/3 s

@@ -17,7 +17,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from jobs.runtime import get_pipeline
+from jobs.runtime import get_validator
 from service import problems
 from service.auth import KeyTable
 from service.backend import Backend, backend_for
@@ -123,9 +123,9 @@ def create_app(settings: ServiceSettings | None = None, backend: Backend | None 
 
 def _preload(settings: ServiceSettings) -> None:
     try:
-        get_pipeline(settings)
+        get_validator(settings)
     except Exception:
-        log.exception("the pipeline failed to load; job submissions will fail until it does")
+        log.exception("the job validator failed to load; job submissions fail until it does")
 
 
 def _openapi(app: FastAPI) -> dict:

@@ -12,7 +12,7 @@ import redis.asyncio as aredis
 from fastapi import Depends, Query, Request
 from rq import Queue, Worker
 
-from jobs.runtime import MotionPipeline, SceneLRU, get_pipeline, make_scene_lru
+from jobs.runtime import JobValidator, SceneLRU, get_validator, make_scene_lru
 from jobs.settings import queue_names
 from jobs.state import Keys
 from models.scene.store import BlobStore
@@ -57,15 +57,15 @@ class ServiceContext:
         assert self.scenes.meshes is not None
         return self.scenes.meshes
 
-    async def pipeline(self) -> MotionPipeline:
-        """The loaded pipeline (job validation needs its models); 503 if it cannot load."""
+    async def validator(self) -> JobValidator:
+        """The loaded job validator (`jobs.runtime.get_validator`); 503 if it cannot load."""
         try:
-            return await anyio.to_thread.run_sync(get_pipeline, self.settings)
+            return await anyio.to_thread.run_sync(get_validator, self.settings)
         except Exception as e:
             raise ProblemError(
                 503,
                 "pipeline_unavailable",
-                f"the motion models failed to load ({type(e).__name__}: {e}); see the server log",
+                f"the job validator failed to load ({type(e).__name__}: {e}); see the server log",
                 headers={"Retry-After": "30"},
             ) from None
 

@@ -2,7 +2,8 @@
 all over models/. `models` imports none of the others; `jobs` imports neither side; `worker`
 never imports `service`; `service` imports `worker` only in its embedded backend (the worker
 threads of `goalmotion serve` without Redis); nothing below cli/ and bench/ imports them. The
-request schema and the task table import without torch (the API validates requests with them).
+API side imports without torch: the request schema, the task table, the validator, the
+exports and the app itself.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def test_imports_point_one_way():
     assert {p for p, names in service.items() if "worker" in names} == {"service/backend.py"}
 
 
-def test_the_request_schema_and_task_table_import_without_torch():
+def test_the_api_side_imports_without_torch():
     code = (
         "import sys\n"
         "class Block:\n"
@@ -52,6 +53,7 @@ def test_the_request_schema_and_task_table_import_without_torch():
         "sys.meta_path.insert(0, Block())\n"
         "from models.request import JobRequest, Motion\n"
         "from models.tasks import TASKS\n"
+        "import service.app, models.validation, models.gltf, models.export, models.amass\n"
         "JobRequest.model_validate({'start': {'position': [0, 0]},\n"
         "    'goals': [{'joint': 'right_wrist', 'position': [0, 1, 1]}]})\n"
         "assert 'torch' not in sys.modules\n"

@@ -1,39 +1,29 @@
 """Skinned body model (stands in for SMPL): the CC0 MakeHuman base mesh on our 22-joint skeleton.
 
 - `models.body.rig`: the source files (OBJ, rig, weights) parsed and posed into our T-pose.
-- `models.body.model`: `BodyModel` (shape fitting, skinning, surface samples) and `load_body`.
+- `models.body.mesh`: `BodyMesh` (arrays, shape fitting, one pose skinned; no torch) and
+  `load_body_mesh`: what the API process needs.
+- `models.body.model`: `BodyModel` (batched torch skinning, surface samples, boxes) and
+  `load_body`.
 - `models.body.boxes`: the upper / lower body boxes and the point helpers on them.
 
-The names other modules use are re-exported here.
+`BodyModel` and `load_body` are re-exported here, imported on first use (so that importing
+`models.body.mesh` does not import torch).
 """
 
-from models.body.boxes import (
-    LOWER,
-    UPPER,
-    BodyBoxes,
-    box_points,
-    box_signed_distance,
-    points_in_boxes,
-    sample_box_points,
-    unit_box_grid,
-    unit_box_points,
-)
-from models.body.model import BodyModel, SurfaceSamples, load_body, rest_positions_torch
-from models.body.rig import BONE_TO_JOINT
+from __future__ import annotations
 
-__all__ = [
-    "BONE_TO_JOINT",
-    "LOWER",
-    "UPPER",
-    "BodyBoxes",
-    "BodyModel",
-    "SurfaceSamples",
-    "box_points",
-    "box_signed_distance",
-    "load_body",
-    "points_in_boxes",
-    "rest_positions_torch",
-    "sample_box_points",
-    "unit_box_grid",
-    "unit_box_points",
-]
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from models.body.model import BodyModel, load_body
+
+__all__ = ["BodyModel", "load_body"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in __all__:
+        from models.body import model
+
+        return getattr(model, name)
+    raise AttributeError(f"module 'models.body' has no attribute {name!r}")

@@ -1,22 +1,13 @@
-"""The skinned body model (stands in for SMPL): `BodyModel` (rest mesh fitted to a skeleton,
-linear blend skinning, surface samples, body boxes of a pose) and the shared `load_body`.
+"""The skinned body model (stands in for SMPL): `BodyModel` (`models.body.mesh.BodyMesh` plus
+batched, differentiable torch skinning: rest mesh fitted to a skeleton, linear blend skinning,
+surface samples, body boxes of a pose) and the shared `load_body`.
 
-All vertex positions are pelvis-relative; the data comes from `models.body.rig.parse_body`.
-
-Shape. `BodyModel.rest_vertices_for(offsets)` fits the rest mesh to any subject's skeleton: the
-mesh is scaled uniformly by the ratio s of the subjects' head-to-ankle spans (so head, hands and
-feet keep their proportions), then each vertex moves by the weight-blended displacement of its
-joints' rest positions (P'_j - s P_j). For a vertex bound to a joint with one bone below it,
-the displacement is interpolated along that bone (by the vertex' projection on it), so limbs
-and the torso stretch smoothly instead of shifting rigidly. For the body's own offsets the
-mesh is unchanged. `offsets_for_height(h)` scales the body's offsets so that its mesh is h tall
-(soles to crown); `models.skeleton.scale_offsets` targets the leg-based `standing_height`, which
-for this body is 4 cm below the mesh height.
+All vertex positions are pelvis-relative; the data comes from `models.body.rig.parse_body`;
+the shape fitting is described in `models.body.mesh`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from pathlib import Path
 
@@ -24,20 +15,11 @@ import numpy as np
 import torch
 
 from models.body.boxes import LOWER_JOINTS, BodyBoxes, fit_body_boxes
-from models.body.rig import MAX_INFLUENCES, BodyData, parse_body
+from models.body.mesh import BodyMesh, SurfaceSamples
+from models.body.rig import BodyData
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
-from models.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS, children, scale_segments
-
-
-def _segment_child() -> list[int]:
-    """For each joint, the child along whose bone its vertices' shape displacement is
-    interpolated (-1: the joint's displacement is applied rigidly)."""
-    kids = children()
-    out = [k[0] if len(k) == 1 else -1 for k in kids]
-    out[JOINT_INDEX["spine3"]] = JOINT_INDEX["neck"]
-    return out
-
+from models.skeleton import JOINT_INDEX, PARENTS
 
 # ----------------------------------------------------------------------------- torch helpers
 
@@ -86,18 +68,10 @@ def apply_lbs(mats: torch.Tensor, basis: torch.Tensor, axis: int | None = None) 
     return out[..., 0, :] if axis is not None else out.transpose(-1, -2)
 
 
-@dataclass(frozen=True)
-class SurfaceSamples:
-    """Fixed points on the mesh surface: face index and barycentric coordinates."""
-
-    face_index: np.ndarray  # (n,) int64
-    barycentric: np.ndarray  # (n, 3)
-
-
 # ----------------------------------------------------------------------------- the model
 
 
-class BodyModel:
+class BodyModel(BodyMesh):
     """The skinned body: `load_body(get_settings().body_dir)` (shared) or `BodyModel.load(...)`.
 
     All vertex positions are pelvis-relative in the rest pose; the floor is at
@@ -105,93 +79,14 @@ class BodyModel:
     """
 
     def __init__(self, data: BodyData) -> None:
-        self.data = data
+        super().__init__(data)
         self._tensors: dict[tuple[str, torch.dtype, torch.device], torch.Tensor] = {}
-
-    @classmethod
-    def load(cls, body_dir: Path) -> BodyModel:
-        """Parse the body files (about 0.4 s, so nothing is cached on disk)."""
-        return cls(parse_body(body_dir))
-
-    # --- plain data
-    @property
-    def rest_vertices(self) -> np.ndarray:
-        """(V, 3) T-pose vertices, pelvis at the origin."""
-        return self.data.rest_vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        """(T, 3) triangle vertex indices."""
-        return self.data.faces
-
-    @property
-    def rest_offsets(self) -> np.ndarray:
-        """(22, 3) the body's own rest offsets (bone vectors of its T-pose), meters."""
-        return self.data.rest_offsets
-
-    @property
-    def rest_joints(self) -> np.ndarray:
-        """(22, 3) the body's own rest joint positions, pelvis at the origin."""
-        return self.data.rest_joints
-
-    @property
-    def rest_root_translation(self) -> np.ndarray:
-        """(3,) root translation that stands the rest body on y = 0."""
-        return np.array([0.0, self.data.pelvis_height, 0.0])
-
-    @property
-    def joint_indices(self) -> np.ndarray:
-        """(V, 4) int64 joints influencing each vertex (unused slots have weight 0)."""
-        return self.data.joint_indices
-
-    @property
-    def vertex_weights(self) -> np.ndarray:
-        """(V, 4) skin weights, rows sum to 1."""
-        return self.data.vertex_weights
-
-    @property
-    def num_vertices(self) -> int:
-        return len(self.data.rest_vertices)
-
-    @cached_property
-    def mesh_height(self) -> float:
-        """Rest mesh height (soles to crown), meters."""
-        y = self.data.rest_vertices[:, 1]
-        return float(y.max() - y.min())
-
-    @cached_property
-    def dense_weights(self) -> np.ndarray:
-        """(V, 22) skin weights as a dense matrix."""
-        out = np.zeros((self.num_vertices, NUM_JOINTS))
-        np.add.at(
-            out, (np.arange(self.num_vertices)[:, None], self.joint_indices), self.vertex_weights
-        )
-        return out
 
     @cached_property
     def lower_mask(self) -> np.ndarray:
         """(V,) True where the dominant joint is the pelvis or a leg joint."""
         lower = np.array([JOINT_INDEX[n] for n in LOWER_JOINTS])
         return np.isin(self.joint_indices[:, 0], lower)
-
-    @cached_property
-    def _shape_matrix(self) -> np.ndarray:
-        """(V, 22): a vertex' shape displacement is this matrix times the joints' ones."""
-        seg_child = _segment_child()
-        rest, joints = self.data.rest_vertices, self.data.rest_joints
-        out = np.zeros((self.num_vertices, NUM_JOINTS))
-        rows = np.arange(self.num_vertices)
-        for k in range(MAX_INFLUENCES):
-            j = self.joint_indices[:, k]
-            w = self.vertex_weights[:, k]
-            c = np.asarray(seg_child)[j]
-            bone = np.where((c >= 0)[:, None], joints[np.maximum(c, 0)] - joints[j], 0.0)
-            length2 = np.maximum((bone**2).sum(axis=1), 1e-12)
-            t = np.clip(((rest - joints[j]) * bone).sum(axis=1) / length2, 0.0, 1.0)
-            t = np.where(c >= 0, t, 0.0)
-            np.add.at(out, (rows, j), w * (1.0 - t))
-            np.add.at(out, (rows, np.maximum(c, 0)), w * t)
-        return out
 
     def tensor(self, name: str, like: torch.Tensor) -> torch.Tensor:
         """A model array (attribute `name`) as a tensor with `like`'s dtype and device."""
@@ -203,13 +98,6 @@ class BodyModel:
         return self._tensors[key]
 
     # --- shape
-    def offsets_for_height(
-        self, height_m: float, segment_scales: dict[str, float] | None = None
-    ) -> np.ndarray:
-        """The body's offsets scaled so that its mesh is `height_m` tall (soles to crown), then
-        per-segment scales (names from `models.skeleton.SEGMENTS`)."""
-        return scale_segments(self.rest_offsets * (height_m / self.mesh_height), segment_scales)
-
     def rest_vertices_for(
         self, offsets: torch.Tensor, vertex_ids: np.ndarray | None = None
     ) -> torch.Tensor:
@@ -217,7 +105,8 @@ class BodyModel:
         With `vertex_ids`, only those vertices (..., len(vertex_ids), 3).
 
         Uniform scale by the head-to-ankle span ratio, then the weight-blended (and along-bone
-        interpolated) displacement of the joints' rest positions; see the module docstring.
+        interpolated) displacement of the joints' rest positions (`models.body.mesh`; the
+        batched torch form of `rest_vertices_np`).
         """
         own = self.tensor("rest_joints", offsets)
         new = rest_positions_torch(offsets)
@@ -290,17 +179,6 @@ class BodyModel:
         return (w[..., :, :, None] * rest_h[..., :, None, :]).flatten(-2)
 
     # --- surface samples and boxes
-    def sample_surface_points(self, n: int, seed: int = 0) -> SurfaceSamples:
-        """n area-weighted points on the rest mesh (deterministic for a seed)."""
-        tri = self.rest_vertices[self.faces]  # (T, 3, 3)
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        rng = np.random.default_rng(seed)
-        face = rng.choice(len(area), size=n, p=area / area.sum())
-        r1, r2 = rng.random(n), rng.random(n)
-        sq = np.sqrt(r1)
-        bary = np.stack([1.0 - sq, sq * (1.0 - r2), sq * r2], axis=1)
-        return SurfaceSamples(face.astype(np.int64), bary)
-
     def surface_points(self, vertices: torch.Tensor, samples: SurfaceSamples) -> torch.Tensor:
         """Positions (..., n, 3) of surface samples on (posed) vertices (..., V, 3)."""
         corners = torch.as_tensor(self.faces[samples.face_index], device=vertices.device)

@@ -30,13 +30,14 @@ import numpy as np
 import torch
 
 from models.body import BodyModel
+from models.body.mesh import SIDES, foot_vertex_ids
 from models.ik import solve_ik
 from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import JOINT_INDEX
 from models.temporal import gaussian_smooth, median_filter_bool
 
-SIDES = ("left", "right")
+MOVE_EPS_M = 1e-6  # a foot joint whose target is closer than this does not move
 
 
 @dataclass(frozen=True)
@@ -55,15 +56,6 @@ class GroundingConfig:
     lock_drift: float = 0.45  # m: a planted segment re-anchors after sliding this far
     release: int = 6  # frames over which a held offset fades after lift-off
     fps: float = 30.0
-
-
-def foot_vertex_ids(body: BodyModel) -> list[np.ndarray]:
-    """The vertices of each foot (left, right): ankle + toe skin weight > 0.5."""
-    w = body.dense_weights
-    return [
-        np.flatnonzero(w[:, JOINT_INDEX[f"{s}_ankle"]] + w[:, JOINT_INDEX[f"{s}_foot"]] > 0.5)
-        for s in SIDES
-    ]
 
 
 def foot_soles(
@@ -223,5 +215,19 @@ def _ground(
             target[..., 0], target[..., 2] = hold[..., 0], hold[..., 1]
             if keep_first:
                 target[:, 0] = pos[:, 0, joints]
-        rot = solve_ik(rot, root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping)
+        # IK on the frames whose feet move only: elsewhere its step is zero (round-off aside)
+        moves = (target - pos[:, :, joints]).abs().amax((-1, -2)) > MOVE_EPS_M  # (S, N)
+        if not bool(moves.any()):
+            break
+        s, f = moves.nonzero(as_tuple=True)
+        rot = rot.clone()
+        rot[s, f] = solve_ik(
+            rot[s, f],
+            root[s, f],
+            offsets,
+            joints,
+            target[s, f],
+            iters=cfg.iters,
+            damping=cfg.damping,
+        )
     return rot

@@ -29,12 +29,8 @@ import torch
 from models.ik import solve_ik
 from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix
-from models.skeleton import FEET, JOINT_INDEX
+from models.skeleton import FEET, FLOOR_CLEARANCE_M, JOINT_INDEX
 from models.temporal import gaussian_smooth, median_filter_bool
-
-# height of each foot joint (left/right ankle, left/right toe) above the sole of a planted foot,
-# for the default 1.70 m body (the pipeline measures it on the skinned mesh of each request)
-FLOOR_CLEARANCE_M = (0.075, 0.08, 0.02, 0.025)
 
 
 @dataclass(frozen=True)

@@ -4,9 +4,9 @@ status, cancel, Server-Sent Events. Every route answers only for the caller's ow
 A job's record is one Redis hash written by the worker as it goes, so a status poll is one
 HGETALL. Submission order: the key (401 / 403) -> parse (422) -> the caller's Idempotency-Key
 replay -> frames x samples (422) -> scene lookup, the caller's or shared (422 / 409; an evicted
-scene's rebuild is queued) -> `Pipeline.validate` (422 with the field and reason) -> queue
-depth (503) -> the key's jobs in flight (429) -> record + `queued` event + owner index + RQ job
-in one MULTI/EXEC -> 202 with `Location`.
+scene's rebuild is queued) -> the validator (`models.validation`, no torch: 422 with the field
+and reason) -> queue depth (503) -> the key's jobs in flight (429) -> record + `queued` event +
+owner index + RQ job in one MULTI/EXEC -> 202 with `Location`.
 """
 
 from __future__ import annotations
@@ -279,9 +279,9 @@ async def create_job(
             field="samples",
         )
     scene = await _validated_scene(ctx, body, owner)
-    pipe = await ctx.pipeline()
+    validator = await ctx.validator()
     try:
-        await anyio.to_thread.run_sync(pipe.validate, scene, body)
+        await anyio.to_thread.run_sync(validator.validate, scene, body)
     except PipelineError as e:
         raise ProblemError(422, e.code, e.detail, field=e.field) from None
 

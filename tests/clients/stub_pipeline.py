@@ -21,7 +21,7 @@ import torch
 from models.body.model import load_body
 from models.environment import SceneEnvironment
 from models.kinematics import fk
-from models.pipeline import ARM_REACH_M, MAX_WALK_SPEED, GenerateResult, ProgressEvent
+from models.pipeline import GenerateResult, ProgressEvent
 from models.request import FPS, JobCanceled, PipelineError
 from models.retarget import swing_rotation
 from models.rotations import axis_angle_to_matrix, matrix_to_6d
@@ -29,6 +29,7 @@ from models.scene.errors import SceneError
 from models.settings import get_settings
 from models.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 from models.tasks import TASK_KEY_JOINTS
+from models.validation import ARM_REACH_M, MAX_WALK_SPEED
 
 RS, RE, RW = (JOINT_INDEX[n] for n in ("right_shoulder", "right_elbow", "right_wrist"))
 LS, SP = JOINT_INDEX["left_shoulder"], JOINT_INDEX["spine1"]

@@ -132,8 +132,8 @@ def test_the_first_frame_is_the_start_pose(pipe, env):
     prep = pipe.validate(env, req)
     m = pipe.generate(env, req).motions[0]
     # the start frame is the world frame here (start at the origin facing +Z)
-    assert np.allclose(m["root_translation"][0], prep.start_root.numpy(), atol=1e-4)
-    assert np.allclose(np.asarray(m["rotations_6d"][0]), prep.start_rot6d.numpy(), atol=1e-4)
+    assert np.allclose(m["root_translation"][0], prep.start_root, atol=1e-4)
+    assert np.allclose(np.asarray(m["rotations_6d"][0]), prep.start_rot6d, atol=1e-4)
 
 
 def test_the_ik_polish_can_be_added(pipe, env):

@@ -34,7 +34,8 @@ def _start(sampler) -> torch.Tensor:
         goals=[GoalSpec(joint="right_wrist", position=[0.3, 1.0, 0.6])],
         body=BodySpec(),
     )
-    rot6d, root = pipe._start_pose(req, off)
+    rot6d, root = pipe.validator.start_pose_of(req, off)
+    rot6d, root = torch.as_tensor(rot6d).float(), torch.as_tensor(root).float()
     return pipe._start_key_features(rot6d, root, off, sampler.model.config.joints)[0], off
 
 

@@ -9,9 +9,9 @@ from models.environment import BoxEnvironment, Frame
 from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.settings import get_settings
-from models.skeleton import FEET, JOINT_INDEX
+from models.skeleton import FEET, FLOOR_CLEARANCE_M, JOINT_INDEX
 from models.stage2.collision import BodyCollision, CollisionConfig
-from models.stage2.projection import FLOOR_CLEARANCE_M, ProjectionConfig, foot_anchors, project
+from models.stage2.projection import ProjectionConfig, foot_anchors, project
 from tests.data import needs_body
 
 pytestmark = needs_body
