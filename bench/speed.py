@@ -8,8 +8,7 @@ its captured motion in the motion encoder's latent space (reach-random only: rea
 captured motion). Seconds are the pipeline's own per-stage figures (Stage 1, Stage 2, metrics)
 for one returned motion, so ratios between rows are measured in the same process.
 
-The previous code's row comes from the same module run in a checkout of that commit
-(`run_speed_bench(..., configs={NEW: {}})` there), on the same machine right after.
+`PREVIOUS` is the previous default configuration (Stage 1 at DDIM-15) on this code.
 
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
 episodes (Stage 1 draws max(samples, best_of) either way; Stage 2 and the metrics run on each
@@ -39,12 +38,12 @@ from models.environment import SceneEnvironment
 from models.pipeline import Pipeline
 from models.training import git_commit
 
-NEW = "new default"
-FEWER_STEPS = "DDIM-5 in Stage 1"
+NEW = "new default (DDIM-10 / DDIM-10)"
+PREVIOUS = "previous default (DDIM-15 / DDIM-10)"
 PAPER = "paper config (DDPM-100 both stages, 1 draw)"
 CONFIGS: dict[str, dict] = {  # name -> request options
     NEW: {},
-    FEWER_STEPS: {"stage1_steps": 5},
+    PREVIOUS: {"stage1_steps": 15},
     PAPER: PAPER_OPTIONS,
 }
 SAMPLES = 4

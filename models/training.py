@@ -16,12 +16,14 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import torch
 from torch import nn
 
 from models.settings import PROJECT_ROOT
 
+M = TypeVar("M", bound=nn.Module)
 CHECKPOINT_DIR = PROJECT_ROOT / "models" / "checkpoints"
 
 
@@ -156,6 +158,15 @@ def save_checkpoint(
         **card,
     }
     path.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
+
+
+def with_weights(make: Callable[[], M], state_dict: dict) -> M:
+    """`make()` built on the meta device (no weight initialization, which is most of a cold
+    load: Stage 2's 5.8M parameters 0.18 s -> 0.07 s), then given `state_dict`'s tensors."""
+    with torch.device("meta"):
+        model = make()
+    model.load_state_dict(state_dict, assign=True)
+    return model
 
 
 def load_checkpoint(path: Path) -> dict:

@@ -24,7 +24,7 @@ from typing import Self
 import numpy as np
 
 from models import posing
-from models.body.rig import MAX_INFLUENCES, BodyData, parse_body
+from models.body.rig import MAX_INFLUENCES, BodyData, load_body_data
 from models.skeleton import (
     JOINT_INDEX,
     NUM_JOINTS,
@@ -70,9 +70,12 @@ class BodyMesh:
         self.data = data
 
     @classmethod
-    def load(cls, body_dir: Path) -> Self:
-        """Parse the body files (about 0.4 s, so nothing is cached on disk)."""
-        return cls(parse_body(body_dir))
+    def load(cls, body_dir: Path, cache_dir: Path | None = None) -> Self:
+        """The body from its files (`load_body_data`: parsed once, then read from
+        `cache_dir`, default the settings' cache folder)."""
+        from models.settings import get_settings
+
+        return cls(load_body_data(body_dir, cache_dir or get_settings().cache_dir / "body"))
 
     # --- plain data
     @property

@@ -28,12 +28,17 @@ four influences per vertex are kept and renormalized.
 
 from __future__ import annotations
 
+import hashlib
 import json
-from dataclasses import dataclass
+import os
+import tempfile
+import zipfile
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from models import retarget, skeleton
 from models.retarget import MB_JOINTS, swing_rotation
 from models.skeleton import (
     JOINT_INDEX,
@@ -183,6 +188,41 @@ class BodyData:
     joint_indices: np.ndarray  # (V, 4) int64
     vertex_weights: np.ndarray  # (V, 4), rows sum to 1
     source_vertex_ids: np.ndarray  # (V,) index of each vertex in base.obj
+
+
+SOURCES = (
+    "3dobjs/base.obj",
+    "rigs/standard/rig.cmu_mb.json",
+    "rigs/standard/weights.cmu_mb.json",
+    "mesh_metadata/basemesh_vertex_groups.json",
+)
+
+
+def load_body_data(body_dir: Path, cache_dir: Path | None = None) -> BodyData:
+    """`parse_body`, its result kept in `cache_dir` (an npz named by the sha256 of the source
+    files and of the code that parses them, so either changing makes a new one): a process
+    start reads it in ~20 ms instead of parsing for ~0.35 s. A damaged file is parsed again."""
+    if cache_dir is None:
+        return parse_body(body_dir)
+    h = hashlib.sha256()
+    for rel in SOURCES:
+        h.update((body_dir / rel).read_bytes())
+    for module in (__file__, retarget.__file__, skeleton.__file__):
+        h.update(Path(module).read_bytes())
+    path = cache_dir / f"body-{h.hexdigest()[:16]}.npz"
+    try:
+        with np.load(path) as z:
+            fields = {k: z[k] for k in z.files}
+        return BodyData(**{**fields, "pelvis_height": float(fields["pelvis_height"])})
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile):
+        pass
+    data = parse_body(body_dir)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz")
+    with os.fdopen(fd, "wb") as f:
+        np.savez(f, **asdict(data))
+    os.replace(tmp, path)  # atomic: concurrent processes each publish a complete file
+    return data
 
 
 def parse_body(body_dir: Path) -> BodyData:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from models.settings import get_settings
 from models.stage2.model import MotionDenoiser, Stage2Config
-from models.training import load_checkpoint
+from models.training import load_checkpoint, with_weights
 
 
 def stage2_path(folder: Path | None = None) -> Path:
@@ -17,6 +17,6 @@ def load_stage2(path: Path) -> MotionDenoiser:
     ck = load_checkpoint(path)
     if ck.get("kind") != "stage2":
         raise ValueError(f"{path} is not a Stage 2 checkpoint")
-    model = MotionDenoiser(Stage2Config.from_dict(ck["config"]))
-    model.load_state_dict(ck["state_dict"])
+    config = Stage2Config.from_dict(ck["config"])
+    model = with_weights(lambda: MotionDenoiser(config), ck["state_dict"])
     return model.eval()

@@ -289,3 +289,22 @@ def test_box_signed_distance() -> None:
     d = box_signed_distance(pts, boxes)
     assert torch.allclose(d[:3, 0], torch.tensor([-0.25, 1.0, -0.15]))
     assert torch.allclose(d[1:, 1], torch.tensor([2.5, 4.0, math.sqrt(2.0)]))
+
+
+def test_the_parsed_body_is_kept_in_the_cache_and_a_damaged_copy_is_parsed_again(tmp_path):
+    from dataclasses import asdict
+
+    from models.body.rig import load_body_data, parse_body
+
+    fresh = asdict(parse_body(BODY_DIR))
+    first = load_body_data(BODY_DIR, tmp_path)
+    (cached,) = tmp_path.glob("body-*.npz")
+    second = load_body_data(BODY_DIR, tmp_path)
+    for data in (first, second):
+        for k, v in asdict(data).items():
+            assert np.array_equal(np.asarray(v), np.asarray(fresh[k])), k
+            assert np.asarray(v).dtype == np.asarray(fresh[k]).dtype, k
+    cached.write_bytes(b"not a zip")
+    again = load_body_data(BODY_DIR, tmp_path)
+    assert np.array_equal(again.rest_vertices, fresh["rest_vertices"])
+    assert cached.read_bytes()[:2] == b"PK"  # rewritten
