@@ -1818,14 +1818,12 @@ components:
     Options:
       properties:
         stage1_steps:
-          anyOf:
-          - type: integer
-            maximum: 1000.0
-            minimum: 2.0
-          - type: 'null'
+          type: integer
+          maximum: 1000.0
+          minimum: 2.0
           title: Stage1 Steps
-          description: 'Stage 1 denoising steps (default: the task''s, `stage1_steps` in GET /v1/tasks:
-            reach 10, the others 15).'
+          description: Stage 1 denoising steps.
+          default: 15
         stage2_steps:
           type: integer
           maximum: 1000.0
@@ -2355,8 +2353,7 @@ components:
           - 0.35
           - 0.95
         tasks:
-        - available: true
-          goal_frames: last
+        - goal_frames: last
           goal_joints:
           - right_wrist
           key_joints:
@@ -2364,7 +2361,6 @@ components:
           - right_wrist
           name: reach
           path_joint: right_wrist
-          stage1_steps: 10
           summary: Walk to and put the right hand on a point.
     TaskInfo:
       properties:
@@ -2407,10 +2403,6 @@ components:
           type: string
           title: Summary
           description: What the task does, for a person.
-        stage1_steps:
-          type: integer
-          title: Stage1 Steps
-          description: Stage 1's denoising steps when a job leaves `options.stage1_steps` out.
         available:
           type: boolean
           title: Available
@@ -2424,7 +2416,6 @@ components:
       - goal_frames
       - path_joint
       - summary
-      - stage1_steps
       - available
       title: TaskInfo
   securitySchemes:

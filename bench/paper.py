@@ -51,10 +51,9 @@ WRIST = JOINT_INDEX["right_wrist"]
 WORLD = Frame((0.0, 0.0, 0.0), 0.0)
 
 CAPTURED = "captured motion"
-_DEFAULTS = JobRequest(goals=[{"joint": "right_wrist", "position": [0, 1, 1]}])  # a reach
+_DEFAULTS = Options()
 OURS = (  # the service's defaults (an older run's result.json says "ours (DDIM-15/10, ...)")
-    f"ours (DDIM-{_DEFAULTS.stage1_steps}/{_DEFAULTS.options.stage2_steps}, "
-    f"best-of-{_DEFAULTS.options.best_of})"
+    f"ours (DDIM-{_DEFAULTS.stage1_steps}/{_DEFAULTS.stage2_steps}, best-of-{_DEFAULTS.best_of})"
 )
 PAPER = "paper config (DDPM-100 both stages)"
 SINGLE = "single-stage"

@@ -127,6 +127,8 @@ class Deployment:
             "GOALMOTION_QUEUE_NAME": tag,
             "GOALMOTION_TORCH_THREADS": str(torch_threads),
             "GOALMOTION_SCENE_CACHE_DIR": str(self.tmp / "scenes"),
+            # the throughput runs submit 2 x jobs at once from one (open-mode) caller
+            "GOALMOTION_MAX_JOBS_IN_FLIGHT": "1000",
             "PYTHONPATH": str(PROJECT_ROOT),
         }
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):

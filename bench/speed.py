@@ -8,7 +8,7 @@ its captured motion in the motion encoder's latent space (reach-random only: rea
 captured motion). Seconds are the pipeline's own per-stage figures (Stage 1, Stage 2, metrics)
 for one returned motion, so ratios between rows are measured in the same process.
 
-`PREVIOUS` is the previous default configuration (Stage 1 at DDIM-15) on this code.
+`FEWER_STEPS` is the lever the defaults were last weighed against (Stage 1 at DDIM-10).
 
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
 episodes (Stage 1 draws max(samples, best_of) either way; Stage 2 and the metrics run on each
@@ -38,12 +38,12 @@ from models.environment import SceneEnvironment
 from models.pipeline import Pipeline
 from models.training import git_commit
 
-NEW = "new default (DDIM-10 / DDIM-10)"
-PREVIOUS = "previous default (DDIM-15 / DDIM-10)"
+NEW = "default (DDIM-15 / DDIM-10)"
+FEWER_STEPS = "DDIM-10 in Stage 1"
 PAPER = "paper config (DDPM-100 both stages, 1 draw)"
 CONFIGS: dict[str, dict] = {  # name -> request options
     NEW: {},
-    PREVIOUS: {"stage1_steps": 15},
+    FEWER_STEPS: {"stage1_steps": 10},
     PAPER: PAPER_OPTIONS,
 }
 SAMPLES = 4

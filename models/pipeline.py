@@ -416,7 +416,7 @@ class Pipeline:
                 path_info = {"path": frame.to_world(cond.path.astype(np.float64)).tolist()}
         n_draw = max(req.samples, opt.best_of)
         res1 = s1.sample(
-            objective, n1, n_draw, req.stage1_steps, opt.sampler, hint, req.seed, report("stage1")
+            objective, n1, n_draw, opt.stage1_steps, opt.sampler, hint, req.seed, report("stage1")
         )
         keep = res1.order[: req.samples]
         kf = res1.features[keep]  # (S, n1, K, 9)
@@ -428,7 +428,7 @@ class Pipeline:
                 j: frame.to_world(best[:, i, :3].numpy().astype(np.float64)).round(4).tolist()
                 for i, j in enumerate(joints)
             }
-            progress(ProgressEvent("stage1", req.stage1_steps, req.stage1_steps, preview))
+            progress(ProgressEvent("stage1", opt.stage1_steps, opt.stage1_steps, preview))
 
         # ---- Stage 2
         t0 = time.perf_counter()

@@ -13,7 +13,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from models.skeleton import SEGMENTS
-from models.tasks import TASKS, TaskName
+from models.tasks import TaskName
 
 FPS = 30
 MAX_FRAMES = 360
@@ -156,16 +156,10 @@ class BodySpec(BaseModel):
 
 class Options(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    # None: the task's count (`models.tasks`: reach 10, `goalmotion bench speed`; 5 lost success
-    # on the real scenes, 75 vs 80 %). Stage 2 at 5 saved 0.1-0.2 s but left the wrist up to 3.3
-    # cm off its key joint (the projection's tolerance is 3)
-    stage1_steps: int | None = Field(
-        None,
-        ge=2,
-        le=1000,
-        description="Stage 1 denoising steps (default: the task's, `stage1_steps` in "
-        "GET /v1/tasks: reach 10, the others 15).",
-    )
+    # 15: DDIM-10 (`goalmotion bench speed`) matched it on the 158 clutter episodes (81.6 vs
+    # 82.9 % success, FID 60 vs 62) for 0.3-0.4 s less, but not on the real scenes (80 vs 85 %,
+    # collision frames 0.42 vs 0.08 %); DDIM-5 lost more there (75 vs 80 %, 0.5 vs 0.08 %)
+    stage1_steps: int = Field(15, ge=2, le=1000, description="Stage 1 denoising steps.")
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
     sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")
@@ -217,11 +211,6 @@ class JobRequest(BaseModel):
     samples: int = Field(1, ge=1, le=8, description="Motions returned, best first.")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     options: Options = Field(default_factory=Options)
-
-    @property
-    def stage1_steps(self) -> int:
-        """The Stage 1 steps this request runs: its option's, else its task's."""
-        return self.options.stage1_steps or TASKS[self.task].stage1_steps
 
 
 class PipelineError(ValueError):

@@ -20,10 +20,6 @@ class TaskSpec:
     goal_frames: GoalFrames  # when the task's goals apply
     path_joint: str | None  # the joint whose suggestive path (A*) conditions Stage 1
     summary: str
-    # Stage 1's DDIM steps when a request leaves them out: the count its benchmarks were run
-    # at (reach: `goalmotion bench speed`, 10 gave the success and FID of 15 for 0.3-0.6 s
-    # less; the others were benchmarked at 15)
-    stage1_steps: int = 15
 
     def as_dict(self) -> dict:
         return {
@@ -33,7 +29,6 @@ class TaskSpec:
             "goal_frames": self.goal_frames,
             "path_joint": self.path_joint,
             "summary": self.summary,
-            "stage1_steps": self.stage1_steps,
         }
 
 
@@ -47,7 +42,6 @@ TASKS: dict[str, TaskSpec] = {
         "last",
         "right_wrist",
         "Walk to and put the right hand on a point.",
-        stage1_steps=10,
     ),
     "climb": TaskSpec(
         "climb",

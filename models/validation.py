@@ -140,7 +140,7 @@ class Validator:
         last = [g for g in goals if g[0] == gj]
         joints_at = posing.fk(posing.sixd_to_matrix(rot6d), root, offsets)[0]
         for goal in last[-1:] if gj is not None else goals:
-            joint_c = joints_at[JOINT_INDEX[goal[0]]].astype(np.float32).astype(np.float64)
+            joint_c = joints_at[JOINT_INDEX[goal[0]]]
             try:
                 scene.end_effector_path(frame.to_world(joint_c), goal[2], 120, req.body.height_m)
             except (Unreachable, InvalidStart) as e:

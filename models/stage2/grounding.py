@@ -37,8 +37,6 @@ from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import JOINT_INDEX
 from models.temporal import gaussian_smooth, median_filter_bool
 
-MOVE_EPS_M = 1e-6  # a foot joint whose target is closer than this does not move
-
 
 @dataclass(frozen=True)
 class GroundingConfig:
@@ -215,19 +213,5 @@ def _ground(
             target[..., 0], target[..., 2] = hold[..., 0], hold[..., 1]
             if keep_first:
                 target[:, 0] = pos[:, 0, joints]
-        # IK on the frames whose feet move only: elsewhere its step is zero (round-off aside)
-        moves = (target - pos[:, :, joints]).abs().amax((-1, -2)) > MOVE_EPS_M  # (S, N)
-        if not bool(moves.any()):
-            break
-        s, f = moves.nonzero(as_tuple=True)
-        rot = rot.clone()
-        rot[s, f] = solve_ik(
-            rot[s, f],
-            root[s, f],
-            offsets,
-            joints,
-            target[s, f],
-            iters=cfg.iters,
-            damping=cfg.damping,
-        )
+        rot = solve_ik(rot, root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping)
     return rot

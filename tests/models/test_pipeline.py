@@ -104,9 +104,7 @@ def test_fk_of_the_output_follows_the_stage1_key_joints(result):
     horiz = np.linalg.norm(off[:, [0, 2]], axis=-1)
     assert horiz[0] < 1e-3 and horiz.mean() < 0.01 and horiz.max() < 0.05
     wrist = _wrist_error(m)
-    # the projection's tolerance; the worst frame: seeds 0-7 peaked at 1.2-3.1 cm with Stage 1 at
-    # DDIM-10 and 1.8-3.5 cm at the previous DDIM-15
-    assert wrist.mean() < 0.01 and wrist.max() < 0.035
+    assert wrist.mean() < 0.01 and wrist.max() < 0.03  # the stated tolerance (projection)
 
 
 def test_the_key_joint_projection_is_what_makes_stage2_track(pipe, env):
@@ -167,9 +165,9 @@ def test_progress_reports_every_step_and_the_stage1_preview(result):
     _, events = result
     s1 = [e for e in events if e.stage == "stage1" and e.preview is None]
     s2 = [e for e in events if e.stage == "stage2"]
-    req = request()
-    assert [e.step for e in s1] == list(range(1, req.stage1_steps + 1))
-    assert [e.step for e in s2] == list(range(1, req.options.stage2_steps + 1))
+    opt = request().options
+    assert [e.step for e in s1] == list(range(1, opt.stage1_steps + 1))
+    assert [e.step for e in s2] == list(range(1, opt.stage2_steps + 1))
     previews = [e for e in events if e.preview is not None]
     assert len(previews) == 1 and len(previews[0].preview["right_wrist"]) == 120
 
