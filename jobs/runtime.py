@@ -77,7 +77,7 @@ class JobValidator(Protocol):
 
 
 _lock = threading.Lock()
-_pipelines: dict[tuple[str, int], Any] = {}
+_loaded_by_path: dict[tuple[str, int], Any] = {}  # (loader, threads) -> what it loaded
 
 
 def import_string(path: str) -> Any:
@@ -102,19 +102,19 @@ def get_validator(settings: JobSettings) -> JobValidator:
 
 def _loaded(path: str, threads: int, what: str) -> Any:
     key = (path, threads)
-    obj = _pipelines.get(key)
+    obj = _loaded_by_path.get(key)
     if obj is not None:
         return obj
     with _lock:
-        if key not in _pipelines:
+        if key not in _loaded_by_path:
             t0 = time.perf_counter()
-            _pipelines[key] = import_string(path)(threads=threads)
+            _loaded_by_path[key] = import_string(path)(threads=threads)
             log.info("%s loaded in %.2f s (%s)", what, time.perf_counter() - t0, path)
-        return _pipelines[key]
+        return _loaded_by_path[key]
 
 
 def pipeline_loaded(settings: JobSettings) -> bool:
-    return (settings.pipeline_loader, settings.torch_threads) in _pipelines
+    return (settings.pipeline_loader, settings.torch_threads) in _loaded_by_path
 
 
 def release_memory() -> None:

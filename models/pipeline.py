@@ -125,7 +125,6 @@ class Pipeline:
         self.stage1 = stage1  # task -> Stage1Sampler
         self.stage2 = stage2
         self.body = body
-        self.start_pose = start_pose
         self.scene_config = scene_config
         self.basis = scene_basis(scene_config)
         self.samples = body.sample_surface_points(1024, seed=3)
