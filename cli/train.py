@@ -74,6 +74,45 @@ def stage1(
     print(json.dumps(card))
 
 
+@app.command("stage1-distill")
+def stage1_distill(
+    task: Annotated[str, typer.Option(help="The teacher's task (its checkpoint).")] = "reach",
+    student_steps: Annotated[int, typer.Option(help="DDIM steps of the student.")] = 8,
+    minutes: Annotated[float, typer.Option(help="Wall-clock budget.")] = 60.0,
+    steps: Annotated[int, typer.Option(help="Step cap.")] = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+) -> None:
+    """Distill a Stage 1 checkpoint to half its DDIM steps (progressive distillation: one
+    student step learns two teacher steps, models/stage1/distill.py)."""
+    import torch
+
+    from models.body import load_body
+    from models.data.build import build
+    from models.stage1.checkpoint import stage1_path
+    from models.stage1.distill import distill_stage1
+
+    torch.set_num_threads(threads)
+    s = get_settings()
+    data = build(s.mocap_dir, s.cache_dir)
+    card = distill_stage1(
+        data,
+        load_body(s.body_dir),
+        s.cache_dir,
+        stage1_path(task, s.checkpoint_dir),
+        student_steps,
+        minutes,
+        steps,
+        batch,
+        seed,
+        out=out,
+        log=_log,
+    )
+    print(json.dumps(card))
+
+
 @app.command("stage2")
 def stage2(
     minutes: Annotated[float, typer.Option(help="Wall-clock budget.")] = 70.0,

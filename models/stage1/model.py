@@ -36,6 +36,7 @@ class Stage1Config:
     bps_samples: int = 8
     bps_width: int = 32
     diffusion_steps: int = 1000
+    sampling_steps: int = 0  # 0: any DDIM / DDPM steps; K: distilled for its K-step DDIM grid
 
     @property
     def joints(self) -> tuple[str, ...]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -73,6 +74,71 @@ def any_goal_masks(b: int, n: int, k: int, gen: torch.Generator) -> torch.Tensor
     return mask.flatten(-2).transpose(1, 2)
 
 
+@dataclass
+class TrainingSet:
+    """A task's training episodes as tensors: key-joint features (E, N, K, 9) of the task's
+    joints, body shapes (E, 10), suggestive paths (E, N, 3) and their BPS features."""
+
+    feats: torch.Tensor
+    shape: torch.Tensor
+    path: torch.Tensor
+    bps: torch.Tensor
+    path_task: bool
+
+    def __len__(self) -> int:
+        return self.feats.shape[0]
+
+
+def training_set(
+    data: MotionData,
+    body: BodyModel,
+    cache_dir: Path,
+    cfg: Stage1Config,
+    stride: int = TRAIN_STRIDE,
+    grounded: bool = True,
+    log=print,
+) -> TrainingSet:
+    t0 = time.perf_counter()
+    path_task = cfg.task in GOAL_JOINT
+    ep = build_episodes(
+        data,
+        body,
+        "train",
+        cfg.task if path_task else "reach",
+        TRAIN_TYPES,
+        draws=2,
+        mirror=True,
+        seed=0,
+        cache_dir=cache_dir,
+        stride=stride,
+        grounded=grounded,
+    )
+    log(f"episodes: {len(ep)} in {time.perf_counter() - t0:.1f} s, planned {ep.planned.mean():.2%}")
+    sel = [ALL_KEY_JOINTS.index(j) for j in cfg.joints]
+    return TrainingSet(
+        torch.from_numpy(ep.features[:, :, sel]),
+        torch.from_numpy(ep.shape),
+        torch.from_numpy(ep.path),
+        torch.from_numpy(ep.bps),
+        path_task,
+    )
+
+
+def conditions(
+    model: KeyJointDenoiser, ts: TrainingSet, idx: torch.Tensor, gen: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    """One batch's given-entry mask (B, C, N), path hint and branch scale, drawn as the module
+    docstring says."""
+    cfg, b = model.config, len(idx)
+    if not ts.path_task:
+        return any_goal_masks(b, cfg.frames, len(cfg.joints), gen), None, None
+    mask = goal_masks(b, cfg.frames, cfg.joints, GOAL_JOINT[cfg.task], gen)
+    jitter = 0.02 * torch.randn(ts.path[idx].shape, generator=gen)
+    hint = model.hint(ts.path[idx] + jitter, ts.bps[idx])
+    scale = (torch.rand(b, generator=gen) >= P_NO_PATH).float()
+    return mask, hint, scale
+
+
 def train_stage1(
     data: MotionData,
     body: BodyModel,
@@ -89,51 +155,24 @@ def train_stage1(
 ) -> dict:
     torch.manual_seed(seed)
     cfg = Stage1Config(task=task)
-    t0 = time.perf_counter()
-    path_task = task in GOAL_JOINT
-    ep = build_episodes(
-        data,
-        body,
-        "train",
-        task if path_task else "reach",
-        TRAIN_TYPES,
-        draws=2,
-        mirror=True,
-        seed=0,
-        cache_dir=cache_dir,
-        stride=stride,
-        grounded=grounded,
-    )
-    log(f"episodes: {len(ep)} in {time.perf_counter() - t0:.1f} s, planned {ep.planned.mean():.2%}")
-    sel = [ALL_KEY_JOINTS.index(j) for j in cfg.joints]
-    feats = torch.from_numpy(ep.features[:, :, sel])  # (E, N, K, 9)
-    shape = torch.from_numpy(ep.shape)
-    path = torch.from_numpy(ep.path)
-    bps = torch.from_numpy(ep.bps)
+    ts = training_set(data, body, cache_dir, cfg, stride, grounded, log)
+    path_task = ts.path_task
     model = KeyJointDenoiser(cfg)
-    flat = feats.flatten(-2).reshape(-1, cfg.channels)
+    flat = ts.feats.flatten(-2).reshape(-1, cfg.channels)
     model.mean.copy_(flat.mean(0))
     model.std.copy_(flat.std(0).clamp_min(1e-3))
     sched = cosine_schedule(cfg.diffusion_steps)
     gen = torch.Generator().manual_seed(seed)
-    n = cfg.frames
     log(f"stage1 model: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters")
 
     def loss_fn(step: int):
-        idx = torch.randint(len(ep), (batch,), generator=gen)
-        x0 = model.normalize(feats[idx])
+        idx = torch.randint(len(ts), (batch,), generator=gen)
+        x0 = model.normalize(ts.feats[idx])
         t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
         noise = torch.randn(x0.shape, generator=gen)
         x_t = sched.q_sample(x0, t, noise).float()
-        if path_task:
-            mask = goal_masks(batch, n, cfg.joints, GOAL_JOINT[task], gen)
-            jitter = 0.02 * torch.randn(path[idx].shape, generator=gen)
-            hint = model.hint(path[idx] + jitter, bps[idx])
-            scale = (torch.rand(batch, generator=gen) >= P_NO_PATH).float()
-        else:
-            mask = any_goal_masks(batch, n, len(cfg.joints), gen)
-            hint, scale = None, None
-        pred = model(x_t, t, x0, mask, shape[idx], hint, scale)
+        mask, hint, scale = conditions(model, ts, idx, gen)
+        pred = model(x_t, t, x0, mask, ts.shape[idx], hint, scale)
         loss = (pred - x0).square().mean()
         return loss, {}
 
@@ -144,7 +183,7 @@ def train_stage1(
     card = {
         "task": task,
         "data_key": data.key,
-        "episodes": len(ep),
+        "episodes": len(ts),
         "steps": history[-1]["step"],
         "train_seconds": history[-1]["seconds"],
         "final_loss": history[-1]["loss"],
