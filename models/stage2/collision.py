@@ -117,19 +117,24 @@ class BodyCollision:
         above = height > self.config.floor_band_m
         return torch.where(above, d, torch.full_like(d, float("inf"))), pos
 
-    def near_frames(
+    def near_mask(
         self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, final: bool = False
     ) -> torch.Tensor:
-        """Indices of the frames (over every sample) with a body sample within margin +
-        `near_m` of something other than the floor: where the floor is the nearest surface
-        the SDF equals the height (to `floor_tol_m`, the grid's interpolation), and a foot
-        near the floor is standing, not colliding. Samples in the floor band count here: a
-        foot sole inside a box on the floor is near."""
+        """(S, N) bool: the frames of each sample with a body sample within margin + `near_m`
+        of something other than the floor: where the floor is the nearest surface the SDF
+        equals the height (to `floor_tol_m`, the grid's interpolation), and a foot near the
+        floor is standing, not colliding. Samples in the floor band count here: a foot sole
+        inside a box on the floor is near."""
         c = self.config
         with torch.no_grad():
             d, _, height = self._scene_distance(sixd_to_matrix(rot6d), root, offsets, final)
-            near = (d < c.margin_m + c.near_m) & (d < height - c.floor_tol_m)
-        return near.any(-1).any(0).nonzero()[:, 0]
+            return ((d < c.margin_m + c.near_m) & (d < height - c.floor_tol_m)).any(-1)
+
+    def near_frames(
+        self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, final: bool = False
+    ) -> torch.Tensor:
+        """Indices of the frames near the scene in any sample (`near_mask`)."""
+        return self.near_mask(rot6d, root, offsets, final).any(0).nonzero()[:, 0]
 
     def penalty(
         self, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
@@ -153,58 +158,63 @@ class BodyCollision:
         final: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """rot6d (S, N, 22, 6), root (S, N, 3) -> both with the body moved out of the scene
-        (`final`: the last denoising step, `final_iters` Adam steps, the root may move)."""
+        (`final`: the last denoising step, `final_iters` Adam steps, the root may move).
+        Each sample is optimized on its own near frames (`near_mask`), all samples' frames in
+        one batch of (sample, frame) pairs; every term is a per-sample mean over its frames,
+        so a sample's result does not depend on the others in the batch."""
         c = self.config
-        frames = self.near_frames(rot6d, root, offsets, final)
-        if len(frames) == 0:
+        s_idx, f_idx = self.near_mask(rot6d, root, offsets, final).nonzero(as_tuple=True)
+        if len(s_idx) == 0:
             return rot6d, root
+        n_s, n_f = rot6d.shape[:2]
+        count = torch.bincount(s_idx, minlength=n_s).clamp_min(1).to(rot6d.dtype)
+        per = (1.0 / count)[s_idx][None]  # (1, P): each pair's share of its sample's mean
         ids = [JOINT_INDEX[n] for n in target_names]
         move_root = final and c.root_lr > 0
         weight = torch.tensor(
             [c.root_track if move_root and n == "pelvis" else 1.0 for n in target_names]
         )
-        base = rot6d[:, frames].detach()
-        sub_root, sub_targets = root[:, frames].detach(), targets[:, frames]
+        # the pairs as one sample of P frames: FK, skinning and the SDF are per frame
+        base = rot6d[s_idx, f_idx].detach()[None]
+        sub_root, sub_targets = root[s_idx, f_idx].detach()[None], targets[s_idx, f_idx][None]
         delta = torch.zeros_like(base[:, :, 1:])  # every joint but the root
         delta.requires_grad_(True)
         params = [{"params": [delta], "lr": c.lr}]
         # x and z move, y stays; frame 0 (the start pose) stays
-        root_mask = torch.tensor([1.0, 0.0, 1.0]) * (frames != 0).float()[None, :, None]
+        root_mask = torch.tensor([1.0, 0.0, 1.0]) * (f_idx != 0).float()[None, :, None]
         droot = torch.zeros_like(sub_root, requires_grad=True)
         if move_root:
             params.append({"params": [droot], "lr": c.root_lr})
         opt = Adam(params)
         zero = torch.zeros_like(base[:, :, :1])
 
-        def spread(x: torch.Tensor) -> torch.Tensor:  # near frames -> every frame (zeros)
-            full = x.new_zeros(x.shape[0], rot6d.shape[1], *x.shape[2:])
-            return full.index_copy(1, frames, x)
-
-        def accel(x: torch.Tensor) -> torch.Tensor:
-            full = spread(x)
-            return (full[:, 2:] - 2 * full[:, 1:-1] + full[:, :-2]).square().sum() / len(frames)
+        def accel(x: torch.Tensor) -> torch.Tensor:  # pairs -> (S, N) with zeros elsewhere
+            full = x.new_zeros(n_s, n_f, *x.shape[2:]).index_put((s_idx, f_idx), x[0])
+            acc = (full[:, 2:] - 2 * full[:, 1:-1] + full[:, :-2]).square()
+            return (acc.flatten(1).sum(1) / count).sum()
 
         with torch.enable_grad():
             for _ in range(c.final_iters if final else c.iters):
                 r = base + torch.cat([zero, delta], dim=2)
                 rt = sub_root + droot * root_mask
                 d, pos = self._clearance(sixd_to_matrix(r), rt, offsets, final)
-                loss = self._penalty(d).sum()
+                m = c.margin_m
+                loss = ((m - d).clamp_min(0.0).square().sum(-1) * per).sum() / m**2
                 if ids:
                     err = (pos[:, :, ids] - sub_targets).square().sum(-1) * weight
-                    loss = loss + c.w_track * err.mean((1, 2)).sum() / 1e-4
-                loss = loss + c.w_prox * delta.square().mean((1, 2, 3)).sum()
+                    loss = loss + c.w_track * (err.mean(-1) * per).sum() / 1e-4
+                loss = loss + c.w_prox * (delta.square().mean((2, 3)) * per).sum()
                 if c.w_smooth > 0:
                     loss = loss + c.w_smooth * accel(delta)
                 if move_root:
                     dr = droot * root_mask / 0.1
-                    loss = loss + c.w_root * dr.square().sum(-1).mean(1).sum()
+                    loss = loss + c.w_root * (dr.square().sum(-1) * per).sum()
                     loss = loss + c.w_smooth * accel(dr)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
         out = rot6d.detach().clone()
-        out[:, frames] = base + torch.cat([zero, delta.detach()], dim=2)
+        out[s_idx, f_idx] = (base + torch.cat([zero, delta.detach()], dim=2))[0]
         out_root = root.detach().clone()
-        out_root[:, frames] = sub_root + droot.detach() * root_mask
+        out_root[s_idx, f_idx] = (sub_root + droot.detach() * root_mask)[0]
         return out, out_root

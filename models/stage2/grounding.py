@@ -194,11 +194,20 @@ def _ground(
     hold: torch.Tensor | None,
 ) -> torch.Tensor:
     """The measure-and-solve rounds; `hold` (S, N, 4, 2): horizontal targets of the foot
-    joints (None: as they are)."""
+    joints (None: as they are). A sample whose corrections are all within `tolerance_m` is
+    done (after the first round with `hold`) and is not solved again: each sample's rounds
+    are its own, whatever the others in the batch need."""
+    active = torch.ones(rot.shape[0], dtype=torch.bool)
     for k in range(cfg.rounds):
-        move = corrections(foot_soles(body, feet, rot, root, offsets), cfg)
-        if move.abs().max() < cfg.tolerance_m and (hold is None or k > 0):
-            break
+        move = corrections(foot_soles(body, feet, rot[active], root[active], offsets), cfg)
+        if hold is None or k > 0:
+            still = move.flatten(1).abs().max(1).values >= cfg.tolerance_m
+            move = move[still]
+            active = active.clone()
+            active[active.clone()] = still
+            if not bool(active.any()):
+                break
+        sub_rot, sub_root = rot[active], root[active]
         if keep_first:
             move[:, 0] = 0.0
         smooth = gaussian_smooth(move[..., None], cfg.sigma)[..., 0]
@@ -206,12 +215,15 @@ def _ground(
         move = torch.where(move > 0, torch.maximum(move, smooth), smooth)
         if keep_first:  # the start pose stays exact
             move[:, 0] = 0.0
-        pos, _ = fk(rot, root, offsets)
+        pos, _ = fk(sub_rot, sub_root, offsets)
         target = pos[:, :, joints].clone()
         target[..., 1] += move[:, :, side_of]
         if hold is not None:
-            target[..., 0], target[..., 2] = hold[..., 0], hold[..., 1]
+            target[..., 0], target[..., 2] = hold[active, ..., 0], hold[active, ..., 1]
             if keep_first:
                 target[:, 0] = pos[:, 0, joints]
-        rot = solve_ik(rot, root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping)
+        rot = rot.clone()
+        rot[active] = solve_ik(
+            sub_rot, sub_root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping
+        )
     return rot

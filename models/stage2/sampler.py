@@ -111,7 +111,11 @@ class Stage2Sampler:
             rot_ch = start[0].reshape(1, -1).float()
             sx = torch.cat([rot_ch, start[1].reshape(1, 3).float()], dim=-1)
             start_x = (sx - m.mean[: ROT_CH + 3]) / m.std[: ROT_CH + 3]  # (1, ROT_CH + 3)
-        x = torch.randn((n_samples, m.mean.numel(), n), generator=gen)
+        # one draw per sample, in turn: sample i's noise does not depend on how many follow
+        # (one (S, C, N) draw fills its tail differently when C * N is not a multiple of 16)
+        x = torch.cat(
+            [torch.randn((1, m.mean.numel(), n), generator=gen) for _ in range(n_samples)]
+        )
         n_t = len(sched.timesteps)
         for i, t in enumerate(sched.timesteps):
             tt = torch.full((n_samples,), t, dtype=torch.long)

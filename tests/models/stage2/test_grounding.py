@@ -141,3 +141,21 @@ def test_a_pinned_foot_goal_holds_its_planted_segment_at_the_goal(body):
     assert (p_pin[0, 8, toe, [0, 2]] - goal).norm() < 0.015
     slide = (p_pin[0, 1:, toe, [0, 2]] - p_pin[0, :-1, toe, [0, 2]]).norm(dim=-1)
     assert slide.max() < 0.004  # the whole planted segment moved with it: no slide
+
+
+def test_a_sample_is_grounded_as_it_is_alone_whatever_the_batch_holds(body):
+    """The rounds stop per sample: a hovering crouch beside a body standing 10 cm into the
+    floor (which needs more rounds) gets exactly the correction it gets alone (the batch used
+    to run every sample for as many rounds as its neediest one)."""
+    n = 12
+    rot, root, off = _standing(body, n)
+    sunk = root - torch.tensor([0.0, 0.1, 0.0])
+    bent = rot.clone()
+    for side in ("left", "right"):
+        bent[0, :, JOINT_INDEX[f"{side}_hip"]] = axis_angle_to_matrix(torch.tensor([-0.9, 0, 0]))
+        bent[0, :, JOINT_INDEX[f"{side}_knee"]] = axis_angle_to_matrix(torch.tensor([1.5, 0, 0]))
+    alone = ground_feet(body, matrix_to_6d(bent), root, off, keep_first=False)
+    both = ground_feet(
+        body, matrix_to_6d(torch.cat([bent, rot])), torch.cat([root, sunk]), off, keep_first=False
+    )
+    assert torch.equal(both[0], alone[0])

@@ -193,3 +193,28 @@ def test_the_final_push_steps_the_body_back_out_of_a_slab_through_its_hips():
     assert float(moved[0, -1, 2] - root[0, -1, 2]) < -0.01  # back, away from the slab
     p2, _ = fk(sixd_to_matrix(out), moved, off)
     assert (p2[0, :, WRIST] - pos[0, :, WRIST]).norm(dim=-1).max() < 0.05
+
+
+def test_each_sample_is_pushed_on_its_own_frames_whatever_the_batch_holds():
+    """A batch of two samples, one clear of the slab: the colliding one moves as it does
+    alone (to float rounding), the clear one not at all (it used to be optimized on the
+    other's frames, and every term averaged over their union)."""
+    body, rot6d, root, off = _standing(8)
+    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
+    hip = pos[0, 0, 0].numpy()
+    env = BoxEnvironment(np.array([[hip[0], hip[1], hip[2] + 0.16, 0.5, 0.15, 0.1, 0.0]]))
+    clear = root.clone()
+    clear[..., 2] -= 1.0  # a metre back: nothing near
+    rot2, root2 = rot6d.expand(2, -1, -1, -1), torch.cat([root, clear])
+    targets = pos[:, :, [0, WRIST]]
+    targets2 = torch.cat([targets, targets - torch.tensor([0.0, 0.0, 1.0])])
+    coll = BodyCollision(
+        env, Frame((0.0, 0.0, 0.0), 0.0), body, body.sample_surface_points(1024, seed=3)
+    )
+    for final in (False, True):
+        alone, alone_root = coll.push(rot6d, root, off, targets, ("pelvis", "right_wrist"), final)
+        both, both_root = coll.push(rot2, root2, off, targets2, ("pelvis", "right_wrist"), final)
+        assert (alone - rot6d).abs().max() > 1e-3  # it did move
+        assert torch.allclose(both[0], alone[0], atol=1e-5)
+        assert torch.allclose(both_root[0], alone_root[0], atol=1e-5)
+        assert torch.equal(both[1], rot2[1]) and torch.equal(both_root[1], root2[1])
