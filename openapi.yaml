@@ -1818,12 +1818,15 @@ components:
     Options:
       properties:
         stage1_steps:
-          type: integer
-          maximum: 1000.0
-          minimum: 2.0
+          anyOf:
+          - type: integer
+            maximum: 1000.0
+            minimum: 2.0
+          - type: 'null'
           title: Stage1 Steps
-          description: Stage 1 denoising steps.
-          default: 15
+          description: 'Stage 1 denoising steps. Unset: the task''s default, the steps of its distilled
+            model where one is installed (DDIM only), else 15. A count a distilled model is made for uses
+            that model.'
         stage2_steps:
           type: integer
           maximum: 1000.0

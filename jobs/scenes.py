@@ -11,8 +11,9 @@ from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
+from models.scene.formats import SceneMesh
+
 if TYPE_CHECKING:
-    from models.scene.ingest import SceneMesh
     from models.scene.scene import Scene
     from models.scene.store import BlobStore
 
@@ -42,8 +43,6 @@ def load_staged_mesh(store: BlobStore, scene_id: str) -> SceneMesh | None:
         return None
     with np.load(io.BytesIO(raw)) as z:
         source = json.loads(z["source"].tobytes().decode())
-        from models.scene.ingest import SceneMesh  # trimesh: only where a mesh is staged
-
         return SceneMesh(vertices=z["vertices"], faces=z["faces"], key=scene_id, source=source)
 
 

@@ -100,12 +100,32 @@ def decimate(
         cell *= 1.5
 
 
-def icosphere(radius: float, subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """Unit icosphere scaled to `radius`: vertices (V, 3), faces (T, 3)."""
-    import trimesh
-
-    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
-    return np.asarray(sphere.vertices), np.asarray(sphere.faces)
+def uv_sphere(radius: float, rings: int = 8, segments: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """A goal marker: a latitude-longitude sphere of `radius`, vertices (V, 3) and faces
+    (T, 3) wound counter-clockwise seen from outside (two poles, `rings - 1` rings of
+    `segments` vertices; numpy only, so that the API writes a glb without trimesh)."""
+    theta = np.pi * np.arange(1, rings) / rings  # polar angle of each ring
+    phi = 2 * np.pi * np.arange(segments) / segments
+    ring = np.stack(
+        [
+            np.sin(theta)[:, None] * np.cos(phi)[None],
+            np.cos(theta)[:, None].repeat(segments, 1),
+            -np.sin(theta)[:, None] * np.sin(phi)[None],
+        ],
+        -1,
+    ).reshape(-1, 3)
+    verts = np.concatenate([[[0.0, 1.0, 0.0]], ring, [[0.0, -1.0, 0.0]]]) * radius
+    bottom = len(verts) - 1
+    j = np.arange(segments)
+    k = (j + 1) % segments
+    faces = [np.stack([np.zeros(segments, int), 1 + j, 1 + k], -1)]  # the top cap
+    for r in range(rings - 2):  # quads between ring r and r + 1, as two triangles each
+        a, b = 1 + r * segments + j, 1 + r * segments + k
+        c, d = a + segments, b + segments
+        faces += [np.stack([a, c, b], -1), np.stack([b, c, d], -1)]
+    last = 1 + (rings - 2) * segments
+    faces.append(np.stack([np.full(segments, bottom), last + k, last + j], -1))  # bottom cap
+    return verts, np.concatenate(faces).astype(np.int64)
 
 
 def _scene_arrays(scene) -> tuple[np.ndarray, np.ndarray]:
@@ -278,7 +298,7 @@ def _add_goal_markers(w: GlbWriter, goals: list[dict], material: _JointMaterials
     """A sphere node per goal (`goal_<joint>`, `_<k>` appended for a joint's later goals)."""
     if not goals:
         return
-    sv, sf = icosphere(MARKER_RADIUS_M)
+    sv, sf = uv_sphere(MARKER_RADIUS_M)
     sphere_attrs = {
         "POSITION": w.accessor(sv.astype(np.float32), ARRAY_BUFFER, minmax=True),
         "NORMAL": w.accessor(unit32(sv), ARRAY_BUFFER),

@@ -42,7 +42,13 @@ from models.environment import Environment, Frame, SceneEnvironment
 from models.kinematics import fk
 from models.motion_json import motion_json
 from models.polish import polish
-from models.request import GuidanceConfig, JobCanceled, JobRequest, PipelineError
+from models.request import (
+    STAGE1_STEPS,
+    GuidanceConfig,
+    JobCanceled,
+    JobRequest,
+    PipelineError,
+)
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.scene.config import SceneConfig
 from models.scene.scene import Scene
@@ -59,7 +65,12 @@ from models.stage2.grounding import ground_feet
 from models.stage2.projection import ProjectionConfig
 from models.stage2.sampler import Stage2Sampler
 from models.startpose import START_POSE_PATH, load_start_pose
-from models.tasks import ALL_KEY_JOINTS, GOAL_JOINT, TASK_KEY_JOINTS
+from models.tasks import (
+    ALL_KEY_JOINTS,
+    GOAL_JOINT,
+    TASK_KEY_JOINTS,
+    stage1_distilled_checkpoints,
+)
 from models.validation import Prepared, Validator
 
 CLIMB_PUSH_MARGIN_M, CLIMB_PUSH_STEP_M = 0.03, 0.06  # the climb start's push out of the scene
@@ -71,21 +82,39 @@ CLIMB_IK_STEP_M = 0.10  # Stage 2's projection: a climb's IK steps at most this 
 
 
 class LazyStage1(Mapping):
-    """task -> Stage1Sampler, each checkpoint loaded on its task's first use (a worker that
-    serves reaches does not pay for the other tasks' models at start-up); thread-safe."""
+    """task -> Stage1Sampler (the task's model, any steps), each checkpoint loaded on its
+    task's first use (a worker that serves reaches does not pay for the other tasks' models at
+    start-up); thread-safe. `for_steps` gives a model distilled for the asked DDIM steps where
+    one is installed (`models/stage1/distill.py`), and `default_steps` a task's default."""
 
-    def __init__(self, paths: dict[str, Path]) -> None:
+    def __init__(
+        self, paths: dict[str, Path], distilled: dict[str, dict[int, Path]] | None = None
+    ) -> None:
         self._paths = paths
-        self._loaded: dict[str, Stage1Sampler] = {}
+        self._distilled = distilled or {}
+        self._loaded: dict[Path, Stage1Sampler] = {}
         self._lock = threading.Lock()
 
-    def __getitem__(self, task: str) -> Stage1Sampler:
-        if task not in self._loaded:
+    def _load(self, path: Path) -> Stage1Sampler:
+        if path not in self._loaded:
             with self._lock:
-                if task not in self._loaded:
-                    model, box = load_stage1(self._paths[task])
-                    self._loaded[task] = Stage1Sampler(model, box)
-        return self._loaded[task]
+                if path not in self._loaded:
+                    model, box = load_stage1(path)
+                    self._loaded[path] = Stage1Sampler(model, box)
+        return self._loaded[path]
+
+    def __getitem__(self, task: str) -> Stage1Sampler:
+        return self._load(self._paths[task])
+
+    def for_steps(self, task: str, steps: int, kind: str) -> Stage1Sampler:
+        """The sampler for `steps` of `kind`: the distilled model for that DDIM grid if there
+        is one, else the task's model."""
+        student = self._distilled.get(task, {}).get(steps) if kind == "ddim" else None
+        return self._load(student) if student is not None else self[task]
+
+    def default_steps(self, task: str) -> int:
+        """The fewest steps a distilled model of `task` is made for, else STAGE1_STEPS."""
+        return min(self._distilled.get(task) or {STAGE1_STEPS: None})
 
     def __iter__(self):
         return iter(self._paths)
@@ -146,8 +175,11 @@ class Pipeline:
         folder = checkpoint_dir or s.checkpoint_dir
         paths = {t: stage1_path(t, folder) for t in TASK_KEY_JOINTS}
         paths = {t: p for t, p in paths.items() if p.exists()}
-        stage1 = LazyStage1(paths)
+        distilled = {t: stage1_distilled_checkpoints(t, folder) for t in paths}
+        stage1 = LazyStage1(paths, distilled)
         versions = {t: _card_version(p) for t, p in paths.items()}
+        for t, students in distilled.items():
+            versions |= {f"{t}_ddim{k}": _card_version(p) for k, p in students.items()}
         p2 = stage2_path(folder)
         stage2 = Stage2Sampler(load_stage2(p2))
         pose = load_start_pose(folder / START_POSE_PATH.name)
@@ -348,7 +380,8 @@ class Pipeline:
         env = scene if isinstance(scene, Environment) else SceneEnvironment(scene)
         prep = prepared or self.validate(env, req)
         opt = req.options
-        s1: Stage1Sampler = self.stage1[req.task]
+        steps1 = opt.stage1_steps or self.stage1.default_steps(req.task)
+        s1: Stage1Sampler = self.stage1.for_steps(req.task, steps1, opt.sampler)
         joints = s1.model.config.joints
         n1 = s1.model.config.frames
         frame, offsets = prep.frame, prep.offsets
@@ -415,7 +448,7 @@ class Pipeline:
                 path_info = {"path": frame.to_world(cond.path.astype(np.float64)).tolist()}
         n_draw = max(req.samples, opt.best_of)
         res1 = s1.sample(
-            objective, n1, n_draw, opt.stage1_steps, opt.sampler, hint, req.seed, report("stage1")
+            objective, n1, n_draw, steps1, opt.sampler, hint, req.seed, report("stage1")
         )
         keep = res1.order[: req.samples]
         kf = res1.features[keep]  # (S, n1, K, 9)
@@ -427,7 +460,7 @@ class Pipeline:
                 j: frame.to_world(best[:, i, :3].numpy().astype(np.float64)).round(4).tolist()
                 for i, j in enumerate(joints)
             }
-            progress(ProgressEvent("stage1", opt.stage1_steps, opt.stage1_steps, preview))
+            progress(ProgressEvent("stage1", steps1, steps1, preview))
 
         # ---- Stage 2
         t0 = time.perf_counter()

@@ -18,6 +18,11 @@ from models.tasks import TaskName
 FPS = 30
 MAX_FRAMES = 360
 MIN_FRAMES = 30
+# Stage 1's steps for a task without a distilled model: DDIM-10 (`goalmotion bench speed`)
+# matched 15 on the 158 clutter episodes (81.6 vs 82.9 % success, FID 60 vs 62) for 0.3-0.4 s
+# less, but not on the real scenes (80 vs 85 %, collision frames 0.42 vs 0.08 %); DDIM-5 lost
+# more there (75 vs 80 %, 0.5 vs 0.08 %)
+STAGE1_STEPS = 15
 
 
 class GuidanceConfig(BaseModel):
@@ -156,10 +161,14 @@ class BodySpec(BaseModel):
 
 class Options(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    # 15: DDIM-10 (`goalmotion bench speed`) matched it on the 158 clutter episodes (81.6 vs
-    # 82.9 % success, FID 60 vs 62) for 0.3-0.4 s less, but not on the real scenes (80 vs 85 %,
-    # collision frames 0.42 vs 0.08 %); DDIM-5 lost more there (75 vs 80 %, 0.5 vs 0.08 %)
-    stage1_steps: int = Field(15, ge=2, le=1000, description="Stage 1 denoising steps.")
+    stage1_steps: int | None = Field(
+        None,
+        ge=2,
+        le=1000,
+        description="Stage 1 denoising steps. Unset: the task's default, the steps of its "
+        "distilled model where one is installed (DDIM only), else "
+        f"{STAGE1_STEPS}. A count a distilled model is made for uses that model.",
+    )
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
     sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")

@@ -82,6 +82,17 @@ def stage1_checkpoint(task: str, folder: Path) -> Path:
     return folder / f"stage1_{task}.pt"
 
 
+def stage1_distilled_checkpoints(task: str, folder: Path) -> dict[int, Path]:
+    """A task's Stage 1 models distilled for a K-step DDIM grid, by K
+    (`goalmotion train stage1-distill --task T --student-steps K`)."""
+    out = {}
+    for path in folder.glob(f"stage1_{task}_ddim*.pt"):
+        k = path.stem.rsplit("_ddim", 1)[1]
+        if k.isdigit():
+            out[int(k)] = path
+    return dict(sorted(out.items()))
+
+
 def available_tasks(folder: Path) -> set[str]:
     """The tasks with a trained Stage 1 model in `folder` (the others are refused)."""
     return {n for n in TASKS if stage1_checkpoint(n, folder).exists()}

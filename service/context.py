@@ -18,6 +18,7 @@ from jobs.state import Keys
 from models.scene.store import BlobStore
 from service.auth import KeyTable
 from service.backend import Backend, Mode
+from service.parsing import MeshParser
 from service.problems import ProblemError
 from service.settings import ServiceSettings
 
@@ -32,6 +33,7 @@ class ServiceContext:
     jobs_queue: Queue = field(init=False)
     scenes_queue: Queue = field(init=False)
     scenes: SceneLRU = field(init=False)
+    parser: MeshParser = field(init=False)
     _workers_seen: tuple[float, int] = (0.0, 0)
 
     def __post_init__(self) -> None:
@@ -41,6 +43,7 @@ class ServiceContext:
         self.jobs_queue = Queue(jobs_q, connection=self.backend.sync)
         self.scenes_queue = Queue(scenes_q, connection=self.backend.sync)
         self.scenes = make_scene_lru(s)
+        self.parser = MeshParser(s.mesh_parsers)
 
     @property
     def mode(self) -> Mode:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import anyio
 from fastapi.responses import JSONResponse
@@ -17,12 +17,14 @@ from fastapi.responses import JSONResponse
 from jobs.scenes import mesh_blob_key, scene_summary, write_mesh
 from jobs.state import decode_record, encode_fields, now
 from models.scene.errors import SceneError
-from models.scene.ingest import SceneMesh, ingest
 from models.scene.store import BlobStore
 from service.context import ServiceContext
 from service.ownership import claim_scene, may_read_scene
 from service.problems import ProblemError
 from service.schemas import SceneResource, iso
+
+if TYPE_CHECKING:
+    from models.scene.formats import SceneMesh
 
 SCENE_ID = re.compile(r"^[0-9a-f]{64}$")
 BUILD_SCENE = "worker.jobs.build_scene"  # the RQ function (by name: no import of worker/)
@@ -97,10 +99,11 @@ async def ingest_mesh(
     ctx: ServiceContext, path: Path | list[Path], up_axis: str, scale: float, field: str
 ) -> SceneMesh:
     """Parse, weld and hash a mesh file, or a mesh with the files it references (the cheap
-    part of ingest); a refused mesh is a problem on `field` (with the error's extras, e.g.
-    `missing`: the files a glTF needs that were not given)."""
+    part of ingest), in a child process (`service.parsing`); a refused mesh is a problem on
+    `field` (with the error's extras, e.g. `missing`: the files a glTF needs that were not
+    given)."""
     try:
-        return await anyio.to_thread.run_sync(ingest, path, ctx.scenes.cache.config, up_axis, scale)
+        return await ctx.parser.parse(path, ctx.scenes.cache.config, up_axis, scale)
     except SceneError as e:
         extra: dict[str, Any] = dict(e.extra)
         raise ProblemError(e.status, e.code, e.detail, field=field, **extra) from None

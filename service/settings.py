@@ -39,6 +39,12 @@ class ServiceSettings(JobSettings):
         "past it.",
     )
 
+    mesh_parsers: int = Field(
+        2,
+        ge=1,
+        description="Uploads parsed at once, each in its own child process (service/parsing.py).",
+    )
+
     # ---- access ----
     api_keys: SecretStr | None = Field(
         None,

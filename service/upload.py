@@ -20,7 +20,7 @@ from pathlib import Path, PurePosixPath
 from fastapi import Request
 from python_multipart.multipart import MultipartParser, parse_options_header
 
-from models.scene.ingest import SIDE_FORMATS, SUPPORTED
+from models.scene.formats import SIDE_FORMATS, SUPPORTED
 from service.problems import ProblemError
 
 MAX_FIELD_BYTES = 1024

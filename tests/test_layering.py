@@ -43,13 +43,15 @@ def test_imports_point_one_way():
     assert {p for p, names in service.items() if "worker" in names} == {"service/backend.py"}
 
 
-def test_the_api_side_imports_without_torch():
+def test_the_api_side_imports_without_torch_or_trimesh():
+    """The API process needs neither: validation and exports are numpy, uploads are parsed in
+    child processes (`service.parsing`)."""
     code = (
         "import sys\n"
         "class Block:\n"
         "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name == 'torch' or name.startswith('torch.'):\n"
-        "            raise ImportError('torch is blocked')\n"
+        "        if name.split('.')[0] in ('torch', 'trimesh'):\n"
+        "            raise ImportError(name + ' is blocked')\n"
         "sys.meta_path.insert(0, Block())\n"
         "from models.request import JobRequest, Motion\n"
         "from models.tasks import TASKS\n"

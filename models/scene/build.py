@@ -8,7 +8,7 @@ import numpy as np
 
 from models.scene.bps import bps_basis
 from models.scene.config import PROCESSING_VERSION, SceneConfig
-from models.scene.ingest import SceneMesh
+from models.scene.formats import SceneMesh
 from models.scene.parts import classify_parts
 from models.scene.sdf import SignedDistance, accuracy, build_sdf, grid_spec
 from models.scene.walkable import detect_floor

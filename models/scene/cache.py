@@ -21,7 +21,7 @@ from models.scene.scene import Scene
 from models.scene.store import BlobStore, LocalBlobStore
 
 if TYPE_CHECKING:
-    from models.scene.ingest import SceneMesh
+    from models.scene.formats import SceneMesh
 
 log = logging.getLogger(__name__)
 

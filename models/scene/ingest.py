@@ -21,7 +21,6 @@ import os
 import shutil
 import tempfile
 import zipfile
-from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from urllib.parse import unquote
 
@@ -42,25 +41,10 @@ from models.scene.errors import (
     Unreadable,
     UnsupportedFormat,
 )
+from models.scene.formats import MESH_FORMATS, SIDE_FORMATS, SUPPORTED, SceneMesh
 
 log = logging.getLogger(__name__)
 
-MESH_FORMATS = {".obj": "obj", ".ply": "ply", ".stl": "stl", ".glb": "glb", ".gltf": "gltf"}
-SUPPORTED = (*MESH_FORMATS, ".zip")
-# files a mesh may reference (glTF buffers and images, OBJ materials): accepted next to a mesh
-SIDE_FORMATS = (
-    ".bin",
-    ".png",
-    ".jpg",
-    ".jpeg",
-    ".webp",
-    ".ktx2",
-    ".dds",
-    ".tga",
-    ".bmp",
-    ".gif",
-    ".mtl",
-)
 _SKIP_MATERIALS = {"obj", "glb", "gltf"}
 _Z_UP_TO_Y_UP = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])  # (x, y, z) -> (x, z, -y)
 
@@ -68,20 +52,6 @@ _Z_UP_TO_Y_UP = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])  # (x, y, z) 
 class MissingFile(Unreadable):
     """A glTF references a buffer that is not among the files given (code `unreadable`);
     `extra["missing"]` names them."""
-
-
-@dataclass(frozen=True)
-class SceneMesh:
-    """Canonical scene geometry: float64 vertices [V, 3] (m, +Y up), int64 faces [F, 3]."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    key: str
-    source: dict = field(default_factory=dict)
-
-    @property
-    def bounds(self) -> np.ndarray:
-        return np.stack([self.vertices.min(0), self.vertices.max(0)])
 
 
 def ingest(

@@ -28,7 +28,7 @@ from service.scenes import SCENE_LINKS, ingest_mesh, register_scene, visible_sce
 from service.schemas import SceneResource
 
 if TYPE_CHECKING:
-    from models.scene.ingest import SceneMesh
+    from models.scene.formats import SceneMesh
     from models.scene.scene import Scene
 
 router = APIRouter(tags=["scenes"], dependencies=[Depends(caller)])

@@ -197,3 +197,15 @@ def test_validator_zero_errors_zero_warnings(tmp_path, body, motion, glb):
     body_tris = by_name["motion_bare.glb"]["info"]["totalTriangleCount"]
     assert 0 < scene_tris - body_tris <= 20_000
     assert len(Glb(files["motion_scene.glb"]).doc["animations"]) == 1
+
+
+def test_the_goal_marker_is_a_closed_outward_sphere_of_its_radius():
+    import trimesh
+
+    from models.gltf import uv_sphere
+
+    v, f = uv_sphere(0.04)
+    m = trimesh.Trimesh(v, f, process=False)
+    assert m.is_watertight and m.is_winding_consistent
+    assert 0.9 * 4 / 3 * np.pi * 0.04**3 < m.volume  # positive: the faces wind outward
+    assert np.allclose(np.linalg.norm(v, axis=1), 0.04)
