@@ -63,6 +63,33 @@ def test_get_or_build_hits_and_loads_by_key(box_file, fast_config, tmp_path):
     assert loaded.mesh.faces.shape[0] == scene.meta["triangles"] == 12
 
 
+def test_a_file_ingested_before_is_served_by_its_digest_without_parsing(
+    box_file, fast_config, tmp_path, monkeypatch
+):
+    import models.scene.ingest as ingest_module
+
+    cache = SceneCache.local(tmp_path / "cache", fast_config)
+    scene, _ = cache.get_or_build(box_file)
+    real = ingest_module.ingest
+
+    def refuse(*a, **k):
+        raise AssertionError("parsed again")
+
+    monkeypatch.setattr(ingest_module, "ingest", refuse)
+    again, hit = cache.get_or_build(box_file)
+    assert hit and again.key == scene.key
+    with pytest.raises(AssertionError):  # another up axis is another scene: parsed
+        cache.get_or_build(box_file, up_axis="z")
+    moved = tmp_path / f"moved{box_file.suffix}"
+    raw = box_file.read_bytes()
+    moved.write_bytes(raw)
+    assert cache.get_or_build(moved)[0].key == scene.key  # the bytes decide, not the name
+    monkeypatch.setattr(ingest_module, "ingest", real)
+    cache.store.delete(scene.key)  # the entry evicted: the alias leads nowhere, built again
+    rebuilt, hit = cache.get_or_build(box_file)
+    assert not hit and rebuilt.key == scene.key
+
+
 @pytest.mark.parametrize("damage", ["flip", "truncate"])
 def test_corrupted_entry_is_rebuilt(box_file, fast_config, tmp_path, damage):
     cache = SceneCache.local(tmp_path / "cache", fast_config)
