@@ -1825,8 +1825,14 @@ components:
           - type: 'null'
           title: Stage1 Steps
           description: 'Stage 1 denoising steps. Unset: the task''s default, the steps of its distilled
-            model where one is installed (DDIM only), else 15. A count a distilled model is made for uses
-            that model.'
+            model where one is installed (DDIM, `distilled` on), else 15. A count a distilled model is
+            made for uses that model.'
+        distilled:
+          type: boolean
+          title: Distilled
+          description: 'Use the Stage 1 model distilled for `stage1_steps` DDIM steps where one is installed;
+            off: the task''s full model at any steps.'
+          default: true
         stage2_steps:
           type: integer
           maximum: 1000.0

@@ -106,15 +106,18 @@ class LazyStage1(Mapping):
     def __getitem__(self, task: str) -> Stage1Sampler:
         return self._load(self._paths[task])
 
-    def for_steps(self, task: str, steps: int, kind: str) -> Stage1Sampler:
+    def for_steps(self, task: str, steps: int, kind: str, distilled: bool = True) -> Stage1Sampler:
         """The sampler for `steps` of `kind`: the distilled model for that DDIM grid if there
-        is one, else the task's model."""
-        student = self._distilled.get(task, {}).get(steps) if kind == "ddim" else None
+        is one (and `distilled`), else the task's model."""
+        ok = distilled and kind == "ddim"
+        student = self._distilled.get(task, {}).get(steps) if ok else None
         return self._load(student) if student is not None else self[task]
 
-    def default_steps(self, task: str) -> int:
-        """The fewest steps a distilled model of `task` is made for, else STAGE1_STEPS."""
-        return min(self._distilled.get(task) or {STAGE1_STEPS: None})
+    def default_steps(self, task: str, distilled: bool = True) -> int:
+        """The fewest steps a distilled model of `task` is made for (`distilled`), else
+        STAGE1_STEPS."""
+        students = self._distilled.get(task) if distilled else None
+        return min(students or {STAGE1_STEPS: None})
 
     def __iter__(self):
         return iter(self._paths)
@@ -380,8 +383,17 @@ class Pipeline:
         env = scene if isinstance(scene, Environment) else SceneEnvironment(scene)
         prep = prepared or self.validate(env, req)
         opt = req.options
-        steps1 = opt.stage1_steps or self.stage1.default_steps(req.task)
-        s1: Stage1Sampler = self.stage1.for_steps(req.task, steps1, opt.sampler)
+        steps1 = opt.stage1_steps or self.stage1.default_steps(req.task, opt.distilled)
+        s1: Stage1Sampler = self.stage1.for_steps(req.task, steps1, opt.sampler, opt.distilled)
+        k = s1.model.config.sampling_steps
+        versions = {  # the checkpoints that made this motion
+            "stage1": {
+                req.task: self.versions.get("stage1", {}).get(
+                    f"{req.task}_ddim{k}" if k else req.task
+                )
+            },
+            "stage2": self.versions.get("stage2"),
+        }
         joints = s1.model.config.joints
         n1 = s1.model.config.frames
         frame, offsets = prep.frame, prep.offsets
@@ -523,7 +535,7 @@ class Pipeline:
                     prep.goals,
                     req,
                     s,
-                    self.versions,
+                    versions,
                 )
             )
             if progress is not None:

@@ -166,8 +166,13 @@ class Options(BaseModel):
         ge=2,
         le=1000,
         description="Stage 1 denoising steps. Unset: the task's default, the steps of its "
-        "distilled model where one is installed (DDIM only), else "
+        "distilled model where one is installed (DDIM, `distilled` on), else "
         f"{STAGE1_STEPS}. A count a distilled model is made for uses that model.",
+    )
+    distilled: bool = Field(
+        True,
+        description="Use the Stage 1 model distilled for `stage1_steps` DDIM steps where one "
+        "is installed; off: the task's full model at any steps.",
     )
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
     sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")

@@ -72,7 +72,7 @@ def test_the_motion_json_has_the_design_shape(result):
         "seconds",
     }
     assert set(res.seconds) == {"stage1", "stage2", "metrics", "total"}
-    assert m["model_versions"]["stage1"]["reach"].startswith("stage1_reach.pt")
+    assert m["model_versions"]["stage1"]["reach"].startswith("stage1_reach")
 
 
 def test_the_goal_is_reached_without_collision(result):
@@ -161,12 +161,13 @@ def test_same_seed_same_motion_other_seed_other_motion(pipe, env):
     assert not np.allclose(a, c.motions[0]["positions"])
 
 
-def test_progress_reports_every_step_and_the_stage1_preview(result):
+def test_progress_reports_every_step_and_the_stage1_preview(pipe, result):
     _, events = result
     s1 = [e for e in events if e.stage == "stage1" and e.preview is None]
     s2 = [e for e in events if e.stage == "stage2"]
     opt = request().options
-    assert [e.step for e in s1] == list(range(1, opt.stage1_steps + 1))
+    steps1 = pipe.stage1.default_steps("reach")  # the distilled model's, where installed
+    assert [e.step for e in s1] == list(range(1, steps1 + 1))
     assert [e.step for e in s2] == list(range(1, opt.stage2_steps + 1))
     previews = [e for e in events if e.preview is not None]
     assert len(previews) == 1 and len(previews[0].preview["right_wrist"]) == 120
