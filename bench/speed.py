@@ -8,7 +8,8 @@ its captured motion in the motion encoder's latent space (reach-random only: rea
 captured motion). Seconds are the pipeline's own per-stage figures (Stage 1, Stage 2, metrics)
 for one returned motion, so ratios between rows are measured in the same process.
 
-`FEWER_STEPS` is the lever the defaults were last weighed against (Stage 1 at DDIM-10).
+`PREVIOUS` is the default before the distilled Stage 1 (the full model at DDIM-15), and
+`FEWER_STEPS` the full model at the distilled model's step count: what distillation buys.
 
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
 episodes (Stage 1 draws max(samples, best_of) either way; Stage 2 and the metrics run on each
@@ -38,12 +39,14 @@ from models.environment import SceneEnvironment
 from models.pipeline import Pipeline
 from models.training import git_commit
 
-NEW = "default (DDIM-15 / DDIM-10)"
-FEWER_STEPS = "DDIM-10 in Stage 1"
+NEW = "default (distilled DDIM-8 / DDIM-10)"
+PREVIOUS = "previous default (DDIM-15 / DDIM-10)"
+FEWER_STEPS = "full model at DDIM-8"
 PAPER = "paper config (DDPM-100 both stages, 1 draw)"
 CONFIGS: dict[str, dict] = {  # name -> request options
     NEW: {},
-    FEWER_STEPS: {"stage1_steps": 10},
+    PREVIOUS: {"stage1_steps": 15},
+    FEWER_STEPS: {"stage1_steps": 8, "distilled": False},
     PAPER: PAPER_OPTIONS,
 }
 SAMPLES = 4

@@ -386,12 +386,9 @@ class Pipeline:
         steps1 = opt.stage1_steps or self.stage1.default_steps(req.task, opt.distilled)
         s1: Stage1Sampler = self.stage1.for_steps(req.task, steps1, opt.sampler, opt.distilled)
         k = s1.model.config.sampling_steps
-        versions = {  # the checkpoints that made this motion
-            "stage1": {
-                req.task: self.versions.get("stage1", {}).get(
-                    f"{req.task}_ddim{k}" if k else req.task
-                )
-            },
+        made_by = f"{req.task}_ddim{k}" if k else req.task  # the checkpoints of this motion
+        versions = {
+            "stage1": {req.task: self.versions.get("stage1", {}).get(made_by)},
             "stage2": self.versions.get("stage2"),
         }
         joints = s1.model.config.joints

@@ -1,0 +1,57 @@
+"""Progressive distillation's target (models/stage1/distill.py): one DDIM step from x_t with
+the student's target lands where two teacher steps land."""
+
+import torch
+
+from models.diffusion import make_scheduler
+from models.diffusion.schedule import cosine_schedule
+from models.stage1.distill import ddim_move, two_step_target
+from models.stage1.model import KeyJointDenoiser, Stage1Config
+
+
+def _teacher() -> KeyJointDenoiser:
+    torch.manual_seed(0)
+    model = KeyJointDenoiser(Stage1Config(base=8, emb_dim=16, bps_points=8, bps_width=4)).eval()
+    for p in model.parameters():  # zero-initialized AdaGN / ControlNet convs: make them act
+        torch.nn.init.normal_(p, std=0.05)
+    return model
+
+
+def test_one_ddim_step_to_the_target_lands_on_two_teacher_steps():
+    teacher, sched = _teacher(), cosine_schedule(1000)
+    c, n, b = teacher.config.channels, 120, 3
+    gen = torch.Generator().manual_seed(1)
+    x0 = torch.randn(b, c, n, generator=gen)
+    mask = torch.zeros(b, c, n)
+    mask[0, :, 0] = 1.0  # the first sample's start is given (imputed in both teacher steps)
+    t, t_next = torch.tensor([999, 571, 143]), torch.tensor([856, 428, 0])
+    x_t = sched.q_sample(x0, t, torch.randn(b, c, n, generator=gen)).float()
+    shape = torch.zeros(b, 10)
+    target = two_step_target(teacher, sched, x_t, t, t_next, x0, mask, shape, None, None)
+
+    # the two teacher steps, one sample at a time, with the sampler's own DDIM scheduler
+    for i in range(b):
+        sl = slice(i, i + 1)
+        mid = int((t[i] + t_next[i]) // 2)
+        x = x_t[sl]
+        for tt, nxt in ((int(t[i]), mid), (mid, int(t_next[i]))):
+            pred = teacher(x, torch.tensor([tt]), x0[sl], mask[sl], shape[sl])
+            if mask[i, 0, 0] > 0:
+                pred = torch.cat([x0[sl, :, :1], pred[..., 1:]], -1)
+            sch = make_scheduler("ddim", sched, 2)
+            sch.timesteps = [tt, nxt]  # one hop of DDIM (eq. 12) from tt to nxt
+            x = sch.step(pred, tt, x).prev_sample
+        landed = ddim_move(sched, x_t[sl], target[sl], t[sl], t_next[sl])
+        assert torch.allclose(landed, x, atol=1e-4), (i, (landed - x).abs().max())
+
+
+def test_on_the_last_step_the_target_is_the_teachers_x0():
+    teacher, sched = _teacher(), cosine_schedule(1000)
+    c, n = teacher.config.channels, 120
+    x0 = torch.randn(1, c, n)
+    t, t_next = torch.tensor([0]), torch.tensor([-1])
+    x_t = sched.q_sample(x0, t, torch.randn(1, c, n)).float()
+    mask, shape = torch.zeros(1, c, n), torch.zeros(1, 10)
+    target = two_step_target(teacher, sched, x_t, t, t_next, x0, mask, shape, None, None)
+    with torch.no_grad():
+        assert torch.allclose(target, teacher(x_t, t, x0, mask, shape), atol=1e-6)
