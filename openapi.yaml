@@ -1818,15 +1818,14 @@ components:
     Options:
       properties:
         stage1_steps:
-          anyOf:
-          - type: integer
-            maximum: 1000.0
-            minimum: 2.0
-          - type: 'null'
+          type: integer
+          maximum: 1000.0
+          minimum: 2.0
           title: Stage1 Steps
-          description: 'Stage 1 denoising steps. Unset: the task''s default, the steps of its distilled
-            model where one is installed (DDIM, `distilled` on), else 15. A count a distilled model is
-            made for uses that model.'
+          description: 'Stage 1 denoising steps. A count a distilled model is installed for (DDIM, `distilled`
+            on) uses that model: `stage1_steps=8`, the reach model distilled to 8 steps, is faster and
+            less often succeeds (README, Performance).'
+          default: 15
         distilled:
           type: boolean
           title: Distilled

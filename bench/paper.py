@@ -39,7 +39,7 @@ from models.environment import Environment, Frame, SceneEnvironment
 from models.fid.encoder import MotionAutoencoder
 from models.kinematics import fk
 from models.pipeline import Pipeline, Prepared
-from models.request import STAGE1_STEPS, JobRequest, Options, PipelineError
+from models.request import JobRequest, Options, PipelineError
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import JOINT_INDEX
 from models.skinned_metrics import skinned_report
@@ -53,7 +53,7 @@ WORLD = Frame((0.0, 0.0, 0.0), 0.0)
 CAPTURED = "captured motion"
 _DEFAULTS = Options()
 OURS = (  # the service's defaults (an older run's result.json says "ours (DDIM-15/10, ...)")
-    f"ours (DDIM-{STAGE1_STEPS}/{_DEFAULTS.stage2_steps}, best-of-{_DEFAULTS.best_of})"
+    f"ours (DDIM-{_DEFAULTS.stage1_steps}/{_DEFAULTS.stage2_steps}, best-of-{_DEFAULTS.best_of})"
 )
 PAPER = "paper config (DDPM-100 both stages)"
 SINGLE = "single-stage"

@@ -42,13 +42,7 @@ from models.environment import Environment, Frame, SceneEnvironment
 from models.kinematics import fk
 from models.motion_json import motion_json
 from models.polish import polish
-from models.request import (
-    STAGE1_STEPS,
-    GuidanceConfig,
-    JobCanceled,
-    JobRequest,
-    PipelineError,
-)
+from models.request import GuidanceConfig, JobCanceled, JobRequest, PipelineError
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.scene.config import SceneConfig
 from models.scene.scene import Scene
@@ -85,7 +79,7 @@ class LazyStage1(Mapping):
     """task -> Stage1Sampler (the task's model, any steps), each checkpoint loaded on its
     task's first use (a worker that serves reaches does not pay for the other tasks' models at
     start-up); thread-safe. `for_steps` gives a model distilled for the asked DDIM steps where
-    one is installed (`models/stage1/distill.py`), and `default_steps` a task's default."""
+    one is installed (`models/stage1/distill.py`)."""
 
     def __init__(
         self, paths: dict[str, Path], distilled: dict[str, dict[int, Path]] | None = None
@@ -112,12 +106,6 @@ class LazyStage1(Mapping):
         ok = distilled and kind == "ddim"
         student = self._distilled.get(task, {}).get(steps) if ok else None
         return self._load(student) if student is not None else self[task]
-
-    def default_steps(self, task: str, distilled: bool = True) -> int:
-        """The fewest steps a distilled model of `task` is made for (`distilled`), else
-        STAGE1_STEPS."""
-        students = self._distilled.get(task) if distilled else None
-        return min(students or {STAGE1_STEPS: None})
 
     def __iter__(self):
         return iter(self._paths)
@@ -383,7 +371,7 @@ class Pipeline:
         env = scene if isinstance(scene, Environment) else SceneEnvironment(scene)
         prep = prepared or self.validate(env, req)
         opt = req.options
-        steps1 = opt.stage1_steps or self.stage1.default_steps(req.task, opt.distilled)
+        steps1 = opt.stage1_steps
         s1: Stage1Sampler = self.stage1.for_steps(req.task, steps1, opt.sampler, opt.distilled)
         k = s1.model.config.sampling_steps
         made_by = f"{req.task}_ddim{k}" if k else req.task  # the checkpoints of this motion

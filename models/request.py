@@ -18,10 +18,10 @@ from models.tasks import TaskName
 FPS = 30
 MAX_FRAMES = 360
 MIN_FRAMES = 30
-# Stage 1's steps for a task without a distilled model: DDIM-10 (`goalmotion bench speed`)
-# matched 15 on the 158 clutter episodes (81.6 vs 82.9 % success, FID 60 vs 62) for 0.3-0.4 s
-# less, but not on the real scenes (80 vs 85 %, collision frames 0.42 vs 0.08 %); DDIM-5 lost
-# more there (75 vs 80 %, 0.5 vs 0.08 %)
+# Stage 1's default steps: DDIM-10 (`goalmotion bench speed`) matched 15 on the 158 clutter
+# episodes (81.6 vs 82.9 % success, FID 60 vs 62) for 0.3-0.4 s less, but not on the real
+# scenes (80 vs 85 %, collision frames 0.42 vs 0.08 %); DDIM-5 lost more there (75 vs 80 %,
+# 0.5 vs 0.08 %); the reach model distilled to DDIM-8 did not match it either (README)
 STAGE1_STEPS = 15
 
 
@@ -161,13 +161,13 @@ class BodySpec(BaseModel):
 
 class Options(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    stage1_steps: int | None = Field(
-        None,
+    stage1_steps: int = Field(
+        STAGE1_STEPS,
         ge=2,
         le=1000,
-        description="Stage 1 denoising steps. Unset: the task's default, the steps of its "
-        "distilled model where one is installed (DDIM, `distilled` on), else "
-        f"{STAGE1_STEPS}. A count a distilled model is made for uses that model.",
+        description="Stage 1 denoising steps. A count a distilled model is installed for "
+        "(DDIM, `distilled` on) uses that model: `stage1_steps=8`, the reach model distilled "
+        "to 8 steps, is faster and less often succeeds (README, Performance).",
     )
     distilled: bool = Field(
         True,

@@ -84,11 +84,11 @@ class Stage1Sampler:
         seed: int = 0,
         progress: Progress | None = None,
     ) -> Stage1Result:
-        cfg: GuidanceConfig = objective.config
         m = self.model
         k = m.config.sampling_steps
         if k and (steps != k or kind != "ddim"):
             raise ValueError(f"this model is distilled for DDIM-{k}, not {kind.upper()}-{steps}")
+        cfg: GuidanceConfig = objective.config
         gen = torch.Generator().manual_seed(seed)
         sched = make_scheduler(kind, self.schedule, steps)
         c = m.config.channels

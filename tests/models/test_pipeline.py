@@ -88,6 +88,28 @@ def test_the_goal_is_reached_without_collision(result):
     )
 
 
+def test_the_distilled_stage1_serves_its_8_steps_and_reaches_the_goal(pipe, env):
+    """`stage1_steps=8` runs the reach model distilled to 8 DDIM steps (models/stage1/
+    distill.py): it reaches the goal in the test scene, out of the table, feet on the floor;
+    `distilled` off runs the full model at those steps, and the student refuses other grids."""
+    m = pipe.generate(env, request(options={"stage1_steps": 8})).motions[0]
+    assert m["model_versions"]["stage1"]["reach"].startswith("stage1_reach_ddim8.pt@")
+    assert m["metrics"]["dist_to_goal_m"][0] <= 0.10
+    assert m["metrics"]["max_penetration_m"] <= 0.04
+    assert m["metrics"]["grounded"]
+    full = request(options={"stage1_steps": 8, "distilled": False})
+    assert (
+        pipe.generate(env, full)
+        .motions[0]["model_versions"]["stage1"]["reach"]
+        .startswith("stage1_reach.pt@")
+    )
+    student = pipe.stage1.for_steps("reach", 8, "ddim")
+    assert student.model.config.sampling_steps == 8
+    assert pipe.stage1.for_steps("reach", 8, "ddpm") is pipe.stage1["reach"]
+    with pytest.raises(ValueError, match="distilled for DDIM-8"):
+        student.sample(None, 120, steps=15)
+
+
 def _wrist_error(m: dict) -> np.ndarray:
     pos = np.asarray(m["positions"])
     return np.linalg.norm(
@@ -161,13 +183,12 @@ def test_same_seed_same_motion_other_seed_other_motion(pipe, env):
     assert not np.allclose(a, c.motions[0]["positions"])
 
 
-def test_progress_reports_every_step_and_the_stage1_preview(pipe, result):
+def test_progress_reports_every_step_and_the_stage1_preview(result):
     _, events = result
     s1 = [e for e in events if e.stage == "stage1" and e.preview is None]
     s2 = [e for e in events if e.stage == "stage2"]
     opt = request().options
-    steps1 = pipe.stage1.default_steps("reach")  # the distilled model's, where installed
-    assert [e.step for e in s1] == list(range(1, steps1 + 1))
+    assert [e.step for e in s1] == list(range(1, opt.stage1_steps + 1))
     assert [e.step for e in s2] == list(range(1, opt.stage2_steps + 1))
     previews = [e for e in events if e.preview is not None]
     assert len(previews) == 1 and len(previews[0].preview["right_wrist"]) == 120

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from models.environment import SceneEnvironment
 from models.pipeline import GenerateResult, ProgressEvent
-from models.request import STAGE1_STEPS, JobCanceled, JobRequest, PipelineError
+from models.request import JobCanceled, JobRequest, PipelineError
 from models.scene.errors import InvalidStart, Unreachable
 from models.skeleton import JOINT_NAMES, PARENTS, canonical_directions
 from models.tasks import TASK_KEY_JOINTS
@@ -61,7 +61,7 @@ class StubPipeline:
         t0 = time.perf_counter()
         seconds = {}
         for stage, n in (
-            ("stage1", req.options.stage1_steps or STAGE1_STEPS),
+            ("stage1", req.options.stage1_steps),
             ("stage2", req.options.stage2_steps),
         ):
             ts = time.perf_counter()
