@@ -11,7 +11,7 @@ timestep t with successor t'' and the midpoint t' = (t + t'') / 2:
   x_t''  = DDIM(x_t', T(x_t', t'), t' -> t'')                         (teacher)
   target = (x_t'' - r x_t) / (sqrt(abar_t'') - r sqrt(abar_t)),  r = sigma_t'' / sigma_t
 
-so that DDIM(x_t, target, t -> t'') = x_t'' (Salimans & Ho, eq. 8 solved for x~); on the last
+so that DDIM(x_t, target, t -> t'') = x_t'' (the x~ of their Alg. 2); on the last
 grid step (t = 0, successor none) the target is the teacher's own x_0. Both teacher steps get
 the start frame imputed, as the sampler does. Conditions (start, goals, the suggestive-path
 hint and its dropout) are drawn as in `models.stage1.train`. Loss: MSE of the student's x_0
