@@ -41,10 +41,8 @@ def ddim_move(
 ) -> torch.Tensor:
     """Deterministic DDIM from x_t at per-sample t to t_to (-1: the clean end), eq. 12 with
     eta = 0."""
-    a = sched.abar(t).float().view(-1, 1, 1)
     a_to = sched.abar(t_to).float().view(-1, 1, 1)
-    eps = (x_t - a.sqrt() * x0) / (1 - a).sqrt()
-    return a_to.sqrt() * x0 + (1 - a_to).sqrt() * eps
+    return a_to.sqrt() * x0 + (1 - a_to).sqrt() * sched.eps_from_x0(x_t, x0, t)
 
 
 def two_step_target(
