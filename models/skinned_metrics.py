@@ -151,10 +151,11 @@ def exact_sdf(env: Environment, points: np.ndarray) -> np.ndarray:
 def skinned_world_vertices(
     body: BodyModel, frame: Frame, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
 ) -> np.ndarray:
-    """(F, V, 3) world vertices of a canonical motion."""
+    """(F, V, 3) world vertices of a canonical motion (posed and moved in float32, as the
+    skinning is: < 1 um at 10 m; then float64 for the exact queries)."""
     with torch.no_grad():
-        v = body.skin(rot6d, root, offsets)
-    return frame.to_world(v.double().numpy())
+        v = frame.to_world_torch(body.skin(rot6d, root, offsets))
+    return v.double().numpy()
 
 
 def skinned_report(

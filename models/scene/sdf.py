@@ -33,6 +33,8 @@ negative grid point and read slightly positive; open sheets are thickened to a v
 reason, solids are not (that would dilate every obstacle).
 """
 
+import threading
+
 import igl
 import numpy as np
 from scipy import ndimage
@@ -41,6 +43,9 @@ from models.scene.config import SceneConfig
 from models.scene.grid import GridSpec, SdfGrid
 from models.scene.parts import PartKind, Parts
 from models.scene.walkable import Floor
+
+# libigl's `fast_winding_number(V, F, Q)` defaults: Taylor order 2, accuracy scale 2
+WINDING_ORDER, WINDING_ACCURACY = 2, 2.0
 
 
 def grid_spec(vertices: np.ndarray, floor: Floor, config: SceneConfig) -> tuple[GridSpec, bool]:
@@ -72,7 +77,14 @@ def grid_spec(vertices: np.ndarray, floor: Floor, config: SceneConfig) -> tuple[
 
 
 class SignedDistance:
-    """Exact per-point evaluation of the sign rule and distance (the grid's reference)."""
+    """Exact per-point evaluation of the sign rule and distance (the grid's reference).
+
+    libigl's one-shot calls (`point_mesh_squared_distance`, `fast_winding_number`) build their
+    tree on every call: 10-25 ms for the AABB tree and 5-17 ms for each winding-number
+    hierarchy of a 10-35 k triangle scene, more than the query costs for the few thousand
+    points of a motion's metrics. The trees are built once here, on first use (thread-safe),
+    and queried with the same arithmetic (the same distances, triangles and winding numbers,
+    bit for bit)."""
 
     def __init__(
         self,
@@ -92,10 +104,39 @@ class SignedDistance:
         )
         self.encl = np.ascontiguousarray(parts.select(PartKind.ENCLOSURE))
         self.floor, self.config = floor, config
+        self._lock = threading.Lock()
+        self._trees: dict[str, object] = {}
+
+    def _tree(self, name: str):
+        """The AABB tree of every face ("aabb") or the winding-number hierarchy of the solid /
+        enclosure faces ("solid" / "encl"), built on first use."""
+        tree = self._trees.get(name)
+        if tree is None:
+            with self._lock:
+                tree = self._trees.get(name)
+                if tree is None:
+                    if name == "aabb":
+                        tree = igl.AABB()
+                        tree.init(self.v, self.faces)
+                    else:
+                        tree = igl.FastWindingNumberBVH()
+                        tree.init(self.v, getattr(self, name), WINDING_ORDER)
+                    self._trees[name] = tree
+        return tree
+
+    def __getstate__(self) -> dict:  # the trees are libigl objects: rebuilt after unpickling
+        state = self.__dict__.copy()
+        del state["_lock"], state["_trees"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock, self._trees = threading.Lock(), {}
 
     def unsigned(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact distance to the nearest triangle and whether that triangle is a thin sheet."""
-        d2, idx, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(p), self.v, self.faces)
+        q = np.ascontiguousarray(p, dtype=np.float64)
+        d2, idx, _ = self._tree("aabb").squared_distance(self.v, self.faces, q)
         return np.sqrt(d2), self.thin[idx]
 
     def occupied(self, p: np.ndarray) -> np.ndarray:
@@ -104,9 +145,9 @@ class SignedDistance:
         if len(p) == 0:
             return occ
         if len(self.solid):
-            occ |= igl.fast_winding_number(self.v, self.solid, p) > 0.5
+            occ |= self._tree("solid").winding_number(p, WINDING_ACCURACY) > 0.5
         if len(self.encl):
-            occ |= igl.fast_winding_number(self.v, self.encl, p) > -0.5
+            occ |= self._tree("encl").winding_number(p, WINDING_ACCURACY) > -0.5
         return occ
 
     def combine(self, d: np.ndarray, thin: np.ndarray, occ: np.ndarray, y: np.ndarray):

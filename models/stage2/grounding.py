@@ -31,10 +31,11 @@ import torch
 
 from models.body import BodyModel
 from models.body.mesh import SIDES, foot_vertex_ids
+from models.body.model import apply_lbs, rest_positions_torch
 from models.ik import solve_ik
-from models.kinematics import fk
+from models.kinematics import fk_subset
 from models.rotations import matrix_to_6d, sixd_to_matrix
-from models.skeleton import JOINT_INDEX
+from models.skeleton import JOINT_INDEX, PARENTS
 from models.temporal import gaussian_smooth, median_filter_bool
 
 
@@ -64,11 +65,51 @@ def foot_soles(
     offsets: torch.Tensor,
 ) -> torch.Tensor:
     """(..., N, 2) lowest vertex height of each foot; rot (..., N, 22, 3, 3) local."""
-    pos, grot = fk(rot, root, offsets)
-    ids = np.concatenate(feet)
-    v = body.skin_from_globals(grot, pos, offsets, ids, axis=1)  # (..., N, V) heights
-    n = len(feet[0])
-    return torch.stack([v[..., :n].min(-1).values, v[..., n:].min(-1).values], -1)
+    return Soles(body, feet, offsets)(rot, root)
+
+
+class Soles:
+    """Each foot's lowest vertex height, from the leg joints alone: a foot's vertices are
+    weighted to its knee, ankle and toe only, so FK runs on the pelvis-to-toe chains (9 of
+    the 22 joints) and LBS on those joints' columns of the feet's basis, which is made once
+    per body (the rounds of `ground_feet` pose the same vertices on the same body ~25 times)."""
+
+    def __init__(self, body: BodyModel, feet: list[np.ndarray], offsets: torch.Tensor) -> None:
+        ids = np.concatenate(feet)
+        self.n = len(feet[0])
+        weighted = [int(j) for j in np.flatnonzero(np.asarray(body.dense_weights)[ids].any(0))]
+        self.fk_joints = ancestors(weighted)
+        self.at = [self.fk_joints.index(j) for j in weighted]
+        self.offsets = offsets
+        basis = body.lbs_basis(offsets, ids).unflatten(-1, (-1, 4))  # (..., V, 22, 4)
+        self.basis = basis[..., weighted, :].flatten(-2)
+        self.rest = rest_positions_torch(offsets)[..., weighted, :]
+
+    def __call__(self, rot: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+        pos, grot = fk_subset(rot, root, self.offsets, self.fk_joints)
+        r, p = grot[..., self.at, :, :], pos[..., self.at, :]
+        mats = torch.cat([r, (p - (r @ self.rest[..., None])[..., 0])[..., None]], dim=-1)
+        v = apply_lbs(mats, self.basis, axis=1)  # (..., N, V) heights
+        return torch.stack([v[..., : self.n].min(-1).values, v[..., self.n :].min(-1).values], -1)
+
+
+def ancestors(joints: Sequence[int]) -> list[int]:
+    """`joints` and every ancestor, sorted (what `fk_subset` needs to compute them)."""
+    out = set()
+    for j in joints:
+        while j >= 0:
+            out.add(j)
+            j = PARENTS[j]
+    return sorted(out)
+
+
+def _joint_positions(
+    rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, joints: list[int]
+) -> torch.Tensor:
+    """(..., N, len(joints), 3) FK positions of `joints` alone."""
+    chain = ancestors(joints)
+    pos, _ = fk_subset(rot, root, offsets, chain)
+    return pos[..., [chain.index(j) for j in joints], :]
 
 
 def corrections(soles: torch.Tensor, cfg: GroundingConfig) -> torch.Tensor:
@@ -136,15 +177,15 @@ def ground_feet(
     side_of = torch.tensor([0, 1, 0, 1])
     rot = sixd_to_matrix(rot6d)
     with torch.no_grad():
-        rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, None)
+        soles = Soles(body, feet, offsets)
+        rot = _ground(soles, joints, side_of, rot, root, offsets, cfg, keep_first, None)
         if cfg.foot_lock:
-            pos, _ = fk(rot, root, offsets)
-            xz = pos[:, :, joints][..., [0, 2]]
-            on = planted(foot_soles(body, feet, rot, root, offsets), xz, side_of, cfg)
+            xz = _joint_positions(rot, root, offsets, joints)[..., [0, 2]]
+            on = planted(soles(rot, root), xz, side_of, cfg)
             hold = _pin(xz + lock_offsets(xz, on, cfg), on, joints, pins, cfg.release)
-            rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, hold)
+            rot = _ground(soles, joints, side_of, rot, root, offsets, cfg, keep_first, hold)
             # where a held foot was out of the leg's reach, the floor and support again
-            rot = _ground(body, feet, joints, side_of, rot, root, offsets, cfg, keep_first, None)
+            rot = _ground(soles, joints, side_of, rot, root, offsets, cfg, keep_first, None)
     out = matrix_to_6d(rot)
     if keep_first:  # exact: the solver's round-off must not move the start pose either
         out[:, 0] = rot6d[:, 0]
@@ -182,8 +223,7 @@ def _pin(
 
 
 def _ground(
-    body: BodyModel,
-    feet: list[np.ndarray],
+    soles: Soles,
     joints: list[int],
     side_of: torch.Tensor,
     rot: torch.Tensor,
@@ -199,7 +239,7 @@ def _ground(
     are its own, whatever the others in the batch need."""
     active = torch.ones(rot.shape[0], dtype=torch.bool)
     for k in range(cfg.rounds):
-        move = corrections(foot_soles(body, feet, rot[active], root[active], offsets), cfg)
+        move = corrections(soles(rot[active], root[active]), cfg)
         if hold is None or k > 0:
             still = move.flatten(1).abs().max(1).values >= cfg.tolerance_m
             move = move[still]
@@ -215,13 +255,13 @@ def _ground(
         move = torch.where(move > 0, torch.maximum(move, smooth), smooth)
         if keep_first:  # the start pose stays exact
             move[:, 0] = 0.0
-        pos, _ = fk(sub_rot, sub_root, offsets)
-        target = pos[:, :, joints].clone()
+        pos = _joint_positions(sub_rot, sub_root, offsets, joints)
+        target = pos.clone()
         target[..., 1] += move[:, :, side_of]
         if hold is not None:
             target[..., 0], target[..., 2] = hold[active, ..., 0], hold[active, ..., 1]
             if keep_first:
-                target[:, 0] = pos[:, 0, joints]
+                target[:, 0] = pos[:, 0]
         rot = rot.clone()
         rot[active] = solve_ik(
             sub_rot, sub_root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping
