@@ -1818,20 +1818,21 @@ components:
     Options:
       properties:
         stage1_steps:
-          type: integer
-          maximum: 1000.0
-          minimum: 2.0
+          anyOf:
+          - type: integer
+            maximum: 1000.0
+            minimum: 2.0
+          - type: 'null'
           title: Stage1 Steps
-          description: 'Stage 1 denoising steps. A count a distilled model is installed for (DDIM, `distilled`
-            on) uses that model: `stage1_steps=8`, the reach model distilled to 8 steps, is faster and
-            less often succeeds (README, Performance).'
-          default: 15
+          description: 'Stage 1 denoising steps; null: the task''s default (`GET /v1/tasks`: `stage1_steps`,
+            8 for reach and sit, 15 for contact and climb).'
         distilled:
           type: boolean
           title: Distilled
-          description: 'Use the Stage 1 model distilled for `stage1_steps` DDIM steps where one is installed;
-            off: the task''s full model at any steps.'
-          default: true
+          description: 'Use the Stage 1 model distilled for `stage1_steps` DDIM steps where one is installed
+            (`stage1_steps=8` for reach: faster, less often succeeds; README, Performance); off: the task''s
+            full model at any steps.'
+          default: false
         stage2_steps:
           type: integer
           maximum: 1000.0
@@ -2361,7 +2362,8 @@ components:
           - 0.35
           - 0.95
         tasks:
-        - goal_frames: last
+        - available: true
+          goal_frames: last
           goal_joints:
           - right_wrist
           key_joints:
@@ -2369,6 +2371,7 @@ components:
           - right_wrist
           name: reach
           path_joint: right_wrist
+          stage1_steps: 8
           summary: Walk to and put the right hand on a point.
     TaskInfo:
       properties:
@@ -2411,6 +2414,10 @@ components:
           type: string
           title: Summary
           description: What the task does, for a person.
+        stage1_steps:
+          type: integer
+          title: Stage1 Steps
+          description: Stage 1's denoising steps for a job that does not set `options.stage1_steps`.
         available:
           type: boolean
           title: Available
@@ -2424,6 +2431,7 @@ components:
       - goal_frames
       - path_joint
       - summary
+      - stage1_steps
       - available
       title: TaskInfo
   securitySchemes:

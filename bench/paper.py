@@ -45,6 +45,7 @@ from models.skeleton import JOINT_INDEX
 from models.skinned_metrics import skinned_report
 from models.stage1.clutter import NOVEL_TYPES, TRAIN_TYPES
 from models.stage1.episodes import build_episodes
+from models.tasks import TASKS
 from models.training import git_commit
 
 WRIST = JOINT_INDEX["right_wrist"]
@@ -52,8 +53,9 @@ WORLD = Frame((0.0, 0.0, 0.0), 0.0)
 
 CAPTURED = "captured motion"
 _DEFAULTS = Options()
-OURS = (  # the service's defaults (an older run's result.json says "ours (DDIM-15/10, ...)")
-    f"ours (DDIM-{_DEFAULTS.stage1_steps}/{_DEFAULTS.stage2_steps}, best-of-{_DEFAULTS.best_of})"
+OURS = (  # the service's reach defaults (older runs' result.json say "ours (DDIM-15/10, ...)")
+    f"ours (DDIM-{TASKS['reach'].stage1_steps}/{_DEFAULTS.stage2_steps}, "
+    f"best-of-{_DEFAULTS.best_of})"
 )
 PAPER = "paper config (DDPM-100 both stages)"
 SINGLE = "single-stage"

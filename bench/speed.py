@@ -8,8 +8,9 @@ its captured motion in the motion encoder's latent space (reach-random only: rea
 captured motion). Seconds are the pipeline's own per-stage figures (Stage 1, Stage 2, metrics)
 for one returned motion, so ratios between rows are measured in the same process.
 
-`DISTILLED` is the reach model distilled to 8 DDIM steps (`models/stage1/distill.py`), and
-`FEWER_STEPS` the full model at the same 8 steps: what distillation buys.
+`NEW` is the service's defaults (the full reach model at its task default of DDIM-8),
+`PREVIOUS` the defaults before (DDIM-15), `DISTILLED` the reach model distilled to those 8
+DDIM steps (`models/stage1/distill.py`): what distillation buys over the full model there.
 
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
 episodes (Stage 1 draws max(samples, best_of) either way; Stage 2 and the metrics run on each
@@ -39,14 +40,15 @@ from models.environment import SceneEnvironment
 from models.pipeline import Pipeline
 from models.training import git_commit
 
-NEW = "default (DDIM-15 / DDIM-10)"
+NEW = "default (DDIM-8 / DDIM-10)"
+PREVIOUS = "previous default (DDIM-15 / DDIM-10)"
 DISTILLED = "distilled Stage 1 at DDIM-8"
-FEWER_STEPS = "full model at DDIM-8"
 PAPER = "paper config (DDPM-100 both stages, 1 draw)"
 CONFIGS: dict[str, dict] = {  # name -> request options
     NEW: {},
-    DISTILLED: {"stage1_steps": 8},  # stage1_reach_ddim8.pt (`goalmotion train stage1-distill`)
-    FEWER_STEPS: {"stage1_steps": 8, "distilled": False},
+    PREVIOUS: {"stage1_steps": 15},
+    # stage1_reach_ddim8.pt (`goalmotion train stage1-distill`)
+    DISTILLED: {"stage1_steps": 8, "distilled": True},
     PAPER: PAPER_OPTIONS,
 }
 SAMPLES = 4

@@ -74,13 +74,14 @@ def generate(
     seed: int = 0,
     height: Annotated[float, typer.Option(help="Body height (m).")] = 1.70,
     up_axis: Annotated[str, typer.Option(help="y or z (the mesh's up axis).")] = "y",
-    steps: Annotated[int | None, typer.Option(help="Stage 1 denoising steps.")] = None,
+    steps: Annotated[
+        int | None, typer.Option(help="Stage 1 denoising steps (default: the task's).")
+    ] = None,
     bvh: Annotated[Path | None, typer.Option(help="Also write a BVH.")] = None,
     threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 2,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Synthesize a motion in a scene; prints its metrics and per-stage seconds."""
-    from models.export import motion_to_bvh
     from models.pipeline import Pipeline
     from models.request import JobRequest, PipelineError
     from models.scene.cache import SceneCache
@@ -127,6 +128,8 @@ def generate(
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result.motions[0] if samples == 1 else result.motions))
     if bvh is not None:
+        from models.export import motion_to_bvh  # scipy's rotations: 0.3 s of imports
+
         bvh.write_text(motion_to_bvh(motion))
     summary = {
         "metrics": motion["metrics"],

@@ -100,7 +100,7 @@ class LazyStage1(Mapping):
     def __getitem__(self, task: str) -> Stage1Sampler:
         return self._load(self._paths[task])
 
-    def for_steps(self, task: str, steps: int, kind: str, distilled: bool = True) -> Stage1Sampler:
+    def for_steps(self, task: str, steps: int, kind: str, distilled: bool = False) -> Stage1Sampler:
         """The sampler for `steps` of `kind`: the distilled model for that DDIM grid if there
         is one (and `distilled`), else the task's model."""
         ok = distilled and kind == "ddim"
@@ -371,7 +371,7 @@ class Pipeline:
         env = scene if isinstance(scene, Environment) else SceneEnvironment(scene)
         prep = prepared or self.validate(env, req)
         opt = req.options
-        steps1 = opt.stage1_steps
+        steps1 = req.stage1_steps
         s1: Stage1Sampler = self.stage1.for_steps(req.task, steps1, opt.sampler, opt.distilled)
         k = s1.model.config.sampling_steps
         made_by = f"{req.task}_ddim{k}" if k else req.task  # the checkpoints of this motion

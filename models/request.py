@@ -13,16 +13,11 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from models.skeleton import SEGMENTS
-from models.tasks import TaskName
+from models.tasks import TASKS, TaskName
 
 FPS = 30
 MAX_FRAMES = 360
 MIN_FRAMES = 30
-# Stage 1's default steps: DDIM-10 (`goalmotion bench speed`) matched 15 on the 158 clutter
-# episodes (81.6 vs 82.9 % success, FID 60 vs 62) for 0.3-0.4 s less, but not on the real
-# scenes (80 vs 85 %, collision frames 0.42 vs 0.08 %); DDIM-5 lost more there (75 vs 80 %,
-# 0.5 vs 0.08 %); the reach model distilled to DDIM-8 did not match it either (README)
-STAGE1_STEPS = 15
 
 
 class GuidanceConfig(BaseModel):
@@ -161,18 +156,18 @@ class BodySpec(BaseModel):
 
 class Options(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    stage1_steps: int = Field(
-        STAGE1_STEPS,
+    stage1_steps: int | None = Field(
+        None,
         ge=2,
         le=1000,
-        description="Stage 1 denoising steps. A count a distilled model is installed for "
-        "(DDIM, `distilled` on) uses that model: `stage1_steps=8`, the reach model distilled "
-        "to 8 steps, is faster and less often succeeds (README, Performance).",
+        description="Stage 1 denoising steps; null: the task's default (`GET /v1/tasks`: "
+        "`stage1_steps`, 8 for reach and sit, 15 for contact and climb).",
     )
     distilled: bool = Field(
-        True,
+        False,
         description="Use the Stage 1 model distilled for `stage1_steps` DDIM steps where one "
-        "is installed; off: the task's full model at any steps.",
+        "is installed (`stage1_steps=8` for reach: faster, less often succeeds; README, "
+        "Performance); off: the task's full model at any steps.",
     )
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
     sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")
@@ -225,6 +220,11 @@ class JobRequest(BaseModel):
     samples: int = Field(1, ge=1, le=8, description="Motions returned, best first.")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     options: Options = Field(default_factory=Options)
+
+    @property
+    def stage1_steps(self) -> int:
+        """Stage 1's denoising steps: the request's, else the task's default."""
+        return self.options.stage1_steps or TASKS[self.task].stage1_steps
 
 
 class PipelineError(ValueError):

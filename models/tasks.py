@@ -20,6 +20,11 @@ class TaskSpec:
     goal_frames: GoalFrames  # when the task's goals apply
     path_joint: str | None  # the joint whose suggestive path (A*) conditions Stage 1
     summary: str
+    # Stage 1's DDIM steps when a request does not say (`options.stage1_steps`): the fewest
+    # that kept the task's benchmark (README, Performance): reach and sit lose nothing at 8;
+    # at 8 contact misses more goals (goals within 10 cm 0.63 vs 0.83 at 15) and climb moves
+    # less smoothly (joint acceleration 26.4 vs 23.1 m/s^2, the same success)
+    stage1_steps: int = 15
 
     def as_dict(self) -> dict:
         return {
@@ -29,6 +34,7 @@ class TaskSpec:
             "goal_frames": self.goal_frames,
             "path_joint": self.path_joint,
             "summary": self.summary,
+            "stage1_steps": self.stage1_steps,
         }
 
 
@@ -42,6 +48,7 @@ TASKS: dict[str, TaskSpec] = {
         "last",
         "right_wrist",
         "Walk to and put the right hand on a point.",
+        stage1_steps=8,
     ),
     "climb": TaskSpec(
         "climb",
@@ -66,6 +73,7 @@ TASKS: dict[str, TaskSpec] = {
         "last",
         None,
         "Pelvis on a seat point, hands on given points, at the last frame.",
+        stage1_steps=8,
     ),
 }
 

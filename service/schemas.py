@@ -182,6 +182,9 @@ class TaskInfo(BaseModel):
         description="The joint whose suggestive path (A*) conditions Stage 1, if the task has one."
     )
     summary: str = Field(description="What the task does, for a person.")
+    stage1_steps: int = Field(
+        description="Stage 1's denoising steps for a job that does not set `options.stage1_steps`."
+    )
     available: bool = Field(
         description="A trained model serves it here; a job for a task that is not available "
         "is refused 422 `task_unavailable`."
@@ -201,6 +204,8 @@ class TaskCatalog(BaseModel):
                             "goal_frames": "last",
                             "path_joint": "right_wrist",
                             "summary": "Walk to and put the right hand on a point.",
+                            "stage1_steps": 8,
+                            "available": True,
                         }
                     ],
                     "stage_spans": {

@@ -124,15 +124,6 @@ class SignedDistance:
                     self._trees[name] = tree
         return tree
 
-    def __getstate__(self) -> dict:  # the trees are libigl objects: rebuilt after unpickling
-        state = self.__dict__.copy()
-        del state["_lock"], state["_trees"]
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._lock, self._trees = threading.Lock(), {}
-
     def unsigned(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact distance to the nearest triangle and whether that triangle is a thin sheet."""
         q = np.ascontiguousarray(p, dtype=np.float64)

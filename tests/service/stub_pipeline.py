@@ -61,7 +61,7 @@ class StubPipeline:
         t0 = time.perf_counter()
         seconds = {}
         for stage, n in (
-            ("stage1", req.options.stage1_steps),
+            ("stage1", req.stage1_steps),
             ("stage2", req.options.stage2_steps),
         ):
             ts = time.perf_counter()

@@ -77,6 +77,30 @@ def test_sheet_is_a_thin_slab():
     np.testing.assert_allclose(sd(q), [-0.01, -0.005, 0.19], atol=1e-6)
 
 
+def test_the_cached_trees_answer_as_libigls_one_shot_calls():
+    """SignedDistance builds its AABB tree and winding-number hierarchies once and keeps them;
+    the answers are libigl's one-shot calls' (which rebuild them on every call), bit for bit."""
+    parts = room_parts()
+    v = np.concatenate([p.vertices for p in parts])
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    f = np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=True)])
+    config = SceneConfig()
+    sd = SignedDistance(v, classify_parts(v, f, config), Floor(0.0, "mesh", 1.0), config)
+    q = np.random.default_rng(0).uniform(v.min(0) - 0.2, v.max(0) + 0.2, (2000, 3))
+    d2, idx, _ = igl.point_mesh_squared_distance(q, sd.v, sd.faces)
+    d, thin = sd.unsigned(q)
+    np.testing.assert_array_equal(d, np.sqrt(d2))
+    np.testing.assert_array_equal(thin, sd.thin[idx])
+    occ = (igl.fast_winding_number(sd.v, sd.solid, q) > 0.5) | (
+        igl.fast_winding_number(sd.v, sd.encl, q) > -0.5
+    )
+    np.testing.assert_array_equal(sd.occupied(q), occ)
+    trees = dict(sd._trees)
+    assert set(trees) == {"aabb", "solid", "encl"}
+    sd(q[:10])
+    assert all(sd._trees[k] is t for k, t in trees.items())  # built once, reused
+
+
 def test_sealed_cavity_is_free_space_but_crate_walls_solid(room_scene):
     center = np.asarray(CRATE[0])
     wall = center + np.array([0.0, 0.0, 0.42])  # between the 0.35 cavity and the 0.5 outer face
