@@ -71,8 +71,8 @@ def foot_soles(
 class Soles:
     """Each foot's lowest vertex height, from the leg joints alone: a foot's vertices are
     weighted to its knee, ankle and toe only, so FK runs on the pelvis-to-toe chains (9 of
-    the 22 joints) and LBS on those joints' columns of the feet's basis, which is made once
-    per body (the rounds of `ground_feet` pose the same vertices on the same body ~25 times)."""
+    the 22 joints) and LBS on those joints' columns of the feet's basis, made once per
+    `ground_feet` call (its ~25 rounds pose the same vertices on the same body)."""
 
     def __init__(self, body: BodyModel, feet: list[np.ndarray], offsets: torch.Tensor) -> None:
         ids = np.concatenate(feet)
