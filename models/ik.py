@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import torch
 
-from models.kinematics import fk_subset
+from models.kinematics import ancestors, fk_subset
 from models.rotations import axis_angle_to_matrix, skew
 from models.skeleton import JOINT_NAMES, PARENTS
 
@@ -57,7 +57,7 @@ def solve_ik(
     if not target_joints:
         return rot
     var = sorted({j for t in target_joints for j in chain(t)})
-    joints = sorted({0, *var, *target_joints})  # what FK must compute (ancestor-closed)
+    joints = ancestors(target_joints)  # what FK must compute
     at = {j: i for i, j in enumerate(joints)}
     t_at, v_at = [at[t] for t in target_joints], [at[j] for j in var]
     parents = [at[PARENTS[j]] for j in var]

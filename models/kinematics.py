@@ -6,6 +6,8 @@ position plus the parent's global rotation applied to the joint's rest offset.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 
 from models.rotations import sixd_to_matrix, yaw_matrix
@@ -21,6 +23,16 @@ def fk(
     (..., J, 3). Returns global positions (..., J, 3) and global rotations (..., J, 3, 3).
     """
     return fk_subset(local_rot, root_translation, offsets, list(range(local_rot.shape[-3])))
+
+
+def ancestors(joints: Sequence[int]) -> list[int]:
+    """`joints` and every ancestor, sorted: the joints `fk_subset` must compute for them."""
+    out = set()
+    for j in joints:
+        while j >= 0:
+            out.add(j)
+            j = PARENTS[j]
+    return sorted(out)
 
 
 def fk_subset(

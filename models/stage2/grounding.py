@@ -33,9 +33,9 @@ from models.body import BodyModel
 from models.body.mesh import SIDES, foot_vertex_ids
 from models.body.model import apply_lbs, rest_positions_torch
 from models.ik import solve_ik
-from models.kinematics import fk_subset
+from models.kinematics import ancestors, fk_subset
 from models.rotations import matrix_to_6d, sixd_to_matrix
-from models.skeleton import JOINT_INDEX, PARENTS
+from models.skeleton import JOINT_INDEX
 from models.temporal import gaussian_smooth, median_filter_bool
 
 
@@ -91,16 +91,6 @@ class Soles:
         mats = torch.cat([r, (p - (r @ self.rest[..., None])[..., 0])[..., None]], dim=-1)
         v = apply_lbs(mats, self.basis, axis=1)  # (..., N, V) heights
         return torch.stack([v[..., : self.n].min(-1).values, v[..., self.n :].min(-1).values], -1)
-
-
-def ancestors(joints: Sequence[int]) -> list[int]:
-    """`joints` and every ancestor, sorted (what `fk_subset` needs to compute them)."""
-    out = set()
-    for j in joints:
-        while j >= 0:
-            out.add(j)
-            j = PARENTS[j]
-    return sorted(out)
 
 
 def _joint_positions(
