@@ -10,10 +10,19 @@ grounding figures and success all come from here).
   grid holds the exact SDF f at its lattice points (to float16 rounding), f is 1-Lipschitz,
   and the trilinear weights' mean distance to a cell's corners is at most sqrt(3)/2 voxel
   (sum_axes t(1-t) <= 3/4 voxel^2, then Jensen), so grid(p) <= f(p) + sqrt(3)/2 voxel: a
-  vertex whose grid value is larger than that (plus `EXACT_MARGIN_M`) has f(p) > 0. At 4 cm
-  that band is 4.0 cm instead of the former fixed 12 cm: a third of the winding numbers on a
-  reach beside a kitchen counter, the same report. The floor is a plane, measured
-  analytically.
+  vertex whose grid value is larger than that (plus `EXACT_MARGIN_M`) has f(p) > 0. Where a
+  scene has thin sheets f is not quite 1-Lipschitz: it is g - half x [the nearest face is a
+  sheet's] with g 1-Lipschitz and `half` the sheet's half-thickness (2 cm at 4 cm voxels), so
+  f jumps by up to `half` where the nearest face turns from a sheet to a solid, and the band
+  grows by `half` there (60 of the 70 real-scene reach episodes have sheets: no report
+  changed). The floor is a plane, measured analytically.
+- Within the band the report needs each frame's deepest point, not every point's SDF
+  (`raise_to_exact_depth`): the exact distance to the nearest triangle (AABB tree) leaves two
+  candidates, inside or outside, the grid's 8 lattice values around the point bound the SDF
+  (`corner_bounds`), and the winding number runs only where both candidates fit and the
+  deeper one could raise the frame's depth (17 % of the band's points on the real scenes).
+  Each frame's depth is the one the full evaluation gives: the same report on all 70
+  real-scene episodes, the exact part 3.0x faster (0.59 -> 0.20 s a motion, AMD EPYC).
 - Culling (`parts`: each vertex's body part): the same bound proves whole parts far from the
   scene without querying their vertices. With c a part's centroid in a frame and r its
   radius there, every vertex v of it has grid(v) >= f(v) - sqrt(3)/2 voxel >= f(c) - r -
@@ -136,7 +145,11 @@ def exact_band(env: Environment) -> float:
     """The grid SDF below which a point may be inside the scene (see the module's doc)."""
     if isinstance(env, BoxEnvironment):
         return BOX_BAND_M
-    return grid_error_m(env) + EXACT_MARGIN_M
+    band = grid_error_m(env) + EXACT_MARGIN_M
+    if isinstance(env, SceneEnvironment):  # the exact SDF's jump at a thin sheet's edge
+        sd = _exact(env.scene)
+        band += sd.thin_half if sd.thin.any() else 0.0
+    return band
 
 
 def exact_sdf(env: Environment, points: np.ndarray) -> np.ndarray:
@@ -146,6 +159,79 @@ def exact_sdf(env: Environment, points: np.ndarray) -> np.ndarray:
     if isinstance(env, SceneEnvironment):
         return _exact(env.scene)(np.asarray(points, dtype=np.float64))
     raise TypeError(f"no exact SDF for {type(env).__name__}")
+
+
+def raise_to_exact_depth(
+    env: Environment, points: np.ndarray, frame_of: np.ndarray, depth: np.ndarray
+) -> None:
+    """`depth` (F,) raised, in place, to each frame's deepest exact penetration of `points`
+    (P, 3) world, `frame_of` (P,) their frames: what the exact SDF of every point gives, at
+    a fraction of its cost in a scene. There f(p) = min(-d, h) where p is occupied, else
+    min(d - half x sheet, h): d the distance to the nearest triangle (an AABB query, ~3 us),
+    `sheet` whether that triangle is a thin sheet's (`half` its half-thickness), h the height
+    above an implicit floor; the winding number (~17 us) says which. G = the same without the
+    sheet term is 1-Lipschitz and the grid bounds it (`corner_bounds`): a point whose depth
+    cannot exceed its frame's so far is skipped, and of the rest only those where both
+    candidates for G fit the bounds and the deeper candidate for f would raise their frame's
+    depth get the winding number."""
+    if not isinstance(env, SceneEnvironment):
+        np.maximum.at(depth, frame_of, np.maximum(-exact_sdf(env, points), 0.0))
+        return
+    sd = _exact(env.scene)
+    p = np.asarray(points, dtype=np.float64)
+    to_sheet = sd.sheet_distance(p)
+    lo, hi = corner_bounds(env.scene, sd, p, to_sheet)
+    # outside, f < 0 only within `half` of a sheet: f >= d - half >= to_sheet - half there
+    may = np.maximum(np.maximum(-lo, sd.thin_half - to_sheet), 0.0) > depth[frame_of]
+    p, lo, hi, frame_of = p[may], lo[may], hi[may], frame_of[may]
+    d, sheet = sd.unsigned(p)
+    occupied, free = np.ones(len(p), dtype=bool), np.zeros(len(p), dtype=bool)
+    f_in = sd.combine(d, sheet, occupied, p[:, 1])
+    f_out = sd.combine(d, sheet, free, p[:, 1])
+    g_out = sd.combine(d, free, free, p[:, 1])  # G outside (G inside is f_in)
+    can_in, can_out = (f_in >= lo) & (f_in <= hi), (g_out >= lo) & (g_out <= hi)
+    known = can_in ^ can_out
+    f = np.where(can_in, f_in, f_out)
+    np.maximum.at(depth, frame_of[known], np.maximum(-f[known], 0.0))
+    deepest = np.maximum(np.maximum(-f_in, -f_out), 0.0)
+    ask = ~known & (deepest > depth[frame_of])
+    if ask.any():
+        f_ask = np.where(sd.occupied(p[ask]), f_in[ask], f_out[ask])
+        np.maximum.at(depth, frame_of[ask], np.maximum(-f_ask, 0.0))
+
+
+def corner_bounds(scene, sd, p: np.ndarray, to_sheet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (P,) with lo <= G(p) <= hi, G the scene's exact SDF (`sd`) without the thin
+    sheets' half-thickness (1-Lipschitz; the SDF f = G - half x [outside, nearest face a
+    sheet's], so G - half <= f <= G), from the grid's values f(c) at the 8 lattice points c
+    around each point: f(c) - |c - p| <= G(p) <= f(c) + half' + |c - p|, where half' = half
+    only if a sheet can be c's nearest face: then G(c) = f(c) + half is c's distance to a
+    sheet, at least `to_sheet` (p's, (P,)) - |c - p|. Each is widened by its float16 rounding
+    and, where the grid stores a distance upsampled from its coarser lattice (beyond
+    `exact_band_m` of every surface), by 3 voxels. Outside the grid's box, or off the mesh of
+    an open floor (where the grid's plane rule, not the mesh, bounds the SDF), (-inf, inf)."""
+    spec = scene.spec
+    h, shape = spec.voxel, np.asarray(spec.shape)
+    values = np.asarray(scene.grid.values).reshape(-1)
+    origin = np.asarray(spec.origin)
+    i0 = np.clip(np.floor((p - origin) / h), 0, shape - 2).astype(np.int64)
+    strides = np.array([shape[1] * shape[2], shape[2], 1])
+    lo = np.full(len(p), -np.inf)
+    hi = np.full(len(p), np.inf)
+    far = scene.config.exact_band_m - 2 * h
+    for corner in np.ndindex(2, 2, 2):
+        c = i0 + np.asarray(corner)
+        fc = values[c @ strides].astype(np.float64)
+        r = np.linalg.norm(origin + h * c - p, axis=1)
+        slack = 1e-4 + 1e-3 * np.abs(fc) + np.where(np.abs(fc) > far, 3 * h, 0.0)
+        half = np.where(fc + sd.thin_half + slack >= to_sheet - r, sd.thin_half, 0.0)
+        lo = np.maximum(lo, fc - r - slack)
+        hi = np.minimum(hi, fc + half + r + slack)
+    untrusted = ~spec.contains(p)
+    if scene.open_floor is not None:
+        untrusted |= scene.open_floor.off_mesh(p[:, 0], p[:, 2])
+    lo[untrusted], hi[untrusted] = -np.inf, np.inf
+    return lo, hi
 
 
 def skinned_world_vertices(
@@ -199,8 +285,7 @@ def vertex_report(
     near = (grid < band) & (np.abs(grid - height) > FLOOR_ONLY_M) & (height > 0)
     depth = below.copy()
     if near.any():
-        inside = np.maximum(-exact_sdf(env, flat[query[near]]), 0.0)
-        np.maximum.at(depth, frame_of[near], inside)
+        raise_to_exact_depth(env, flat[query[near]], frame_of[near], depth)
     soles = np.stack([h[:, ids].min(1) for ids in feet], -1)  # (F, 2)
     lowest = h.min(1)
     return SkinnedReport(

@@ -99,6 +99,7 @@ class SignedDistance:
         self.v = np.ascontiguousarray(vertices, dtype=np.float64)
         self.faces = np.ascontiguousarray(parts.faces, dtype=np.int64)
         self.thin = parts.face_kind() == PartKind.THIN
+        self.sheet_faces = np.ascontiguousarray(self.faces[self.thin])
         self.solid = np.ascontiguousarray(
             parts.select(PartKind.SOLID, PartKind.FLIPPED, PartKind.CAVITY)
         )
@@ -108,8 +109,9 @@ class SignedDistance:
         self._trees: dict[str, object] = {}
 
     def _tree(self, name: str):
-        """The AABB tree of every face ("aabb") or the winding-number hierarchy of the solid /
-        enclosure faces ("solid" / "encl"), built on first use."""
+        """The AABB tree of every face ("aabb") or of the thin sheets' ("sheet"), or the
+        winding-number hierarchy of the solid / enclosure faces ("solid" / "encl"), built on
+        first use."""
         tree = self._trees.get(name)
         if tree is None:
             with self._lock:
@@ -118,6 +120,9 @@ class SignedDistance:
                     if name == "aabb":
                         tree = igl.AABB()
                         tree.init(self.v, self.faces)
+                    elif name == "sheet":
+                        tree = igl.AABB()
+                        tree.init(self.v, self.sheet_faces)
                     else:
                         tree = igl.FastWindingNumberBVH()
                         tree.init(self.v, getattr(self, name), WINDING_ORDER)
@@ -129,6 +134,14 @@ class SignedDistance:
         q = np.ascontiguousarray(p, dtype=np.float64)
         d2, idx, _ = self._tree("aabb").squared_distance(self.v, self.faces, q)
         return np.sqrt(d2), self.thin[idx]
+
+    def sheet_distance(self, p: np.ndarray) -> np.ndarray:
+        """Exact distance to the nearest thin-sheet triangle (inf in a scene without sheets)."""
+        if not len(self.sheet_faces):
+            return np.full(len(p), np.inf)
+        q = np.ascontiguousarray(p, dtype=np.float64)
+        d2, _, _ = self._tree("sheet").squared_distance(self.v, self.sheet_faces, q)
+        return np.sqrt(d2)
 
     def occupied(self, p: np.ndarray) -> np.ndarray:
         p = np.ascontiguousarray(p, dtype=np.float64)

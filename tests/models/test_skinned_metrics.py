@@ -105,3 +105,65 @@ def test_culling_far_parts_gives_the_same_report(slab_env, which):
     np.testing.assert_array_equal(full.penetration, culled.penetration)
     np.testing.assert_array_equal(full.grid_penetration, culled.grid_penetration)
     assert full.as_dict() == culled.as_dict()
+
+
+@pytest.fixture(scope="module")
+def sheet_env(tmp_path_factory):
+    """A 1 cm-wide thin sheet (an open quad, no volume) leaning on a box, on a 4 cm grid: the
+    exact SDF jumps by the sheet's half-thickness where its nearest face turns from the sheet
+    to the box, so the grid's lattice values are not 1-Lipschitz there."""
+    path = tmp_path_factory.mktemp("sheet") / "sheet.ply"
+    move = trimesh.transformations.translation_matrix
+    box = trimesh.creation.box(extents=(0.6, 0.8, 0.6), transform=move((0.0, 0.4, 1.0)))
+    quad = trimesh.Trimesh(
+        vertices=[[0.3, 0.9, 0.7], [0.3, 0.9, 1.3], [0.9, 0.5, 1.3], [0.9, 0.5, 0.7]],
+        faces=[[0, 1, 2], [0, 2, 3]],
+    )
+    trimesh.util.concatenate([box, quad]).export(path)
+    cache = SceneCache.local(
+        tmp_path_factory.mktemp("sheet-cache"),
+        SceneConfig(voxel_size_m=0.04, accuracy_points=2000),
+    )
+    scene, _ = cache.get_or_build(path)
+    return SceneEnvironment(scene)
+
+
+@pytest.mark.parametrize("which", ["sheet", "slab"])
+def test_the_depth_from_the_grid_bounds_equals_the_exact_sdf_everywhere(
+    sheet_env, slab_env, which, monkeypatch
+):
+    """`raise_to_exact_depth` (AABB distances, the grid's corner bounds, winding numbers only
+    where both signs fit) gives each frame the depth the exact SDF of every point gives, on
+    points scattered within 6 cm of the surfaces (every frame some inside, some out), and it
+    asks for far fewer winding numbers than points."""
+    from models.skinned_metrics import _exact, corner_bounds, raise_to_exact_depth
+
+    env = sheet_env if which == "sheet" else slab_env
+    scene = env.scene
+    mesh = trimesh.Trimesh(np.asarray(scene.vertices), np.asarray(scene.faces))
+    frames, per = 40, 500
+    rng = np.random.default_rng(2)
+    surf = mesh.sample(frames * per, seed=3).reshape(frames, per, 3)
+    pts = surf + rng.normal(0, 0.025, surf.shape)
+    pts[..., 1] = np.maximum(pts[..., 1], 0.01)
+    flat = pts.reshape(-1, 3)
+    frame_of = np.repeat(np.arange(frames), per)
+    sd = _exact(scene)
+    d, sheet = sd.unsigned(flat)
+    occ = sd.occupied(flat)
+    f = sd.combine(d, sheet, occ, flat[:, 1])
+    g = sd.combine(d, np.zeros_like(sheet), occ, flat[:, 1])  # without the sheets' thickness
+    lo, hi = corner_bounds(scene, sd, flat, sd.sheet_distance(flat))
+    assert ((lo <= g) & (g <= hi)).all()
+    exact = np.zeros(frames)
+    np.maximum.at(exact, frame_of, np.maximum(-f, 0.0))
+    asked = []
+    occupied = type(sd).occupied
+    monkeypatch.setattr(
+        type(sd), "occupied", lambda self, p: asked.append(len(p)) or occupied(self, p)
+    )
+    depth = np.zeros(frames)
+    raise_to_exact_depth(env, flat, frame_of, depth)
+    assert (exact > 0.005).mean() > 0.5 and exact.max() > 0.02
+    np.testing.assert_array_equal(depth, exact)
+    assert sum(asked) < 0.25 * len(flat)
