@@ -18,6 +18,7 @@ from jobs.state import Keys
 from models.scene.store import BlobStore
 from service.auth import KeyTable
 from service.backend import Backend, Mode
+from service.exports import Exporter
 from service.parsing import MeshParser
 from service.problems import ProblemError
 from service.settings import ServiceSettings
@@ -34,6 +35,7 @@ class ServiceContext:
     scenes_queue: Queue = field(init=False)
     scenes: SceneLRU = field(init=False)
     parser: MeshParser = field(init=False)
+    exporter: Exporter = field(init=False)
     _workers_seen: tuple[float, int] = (0.0, 0)
 
     def __post_init__(self) -> None:
@@ -44,6 +46,7 @@ class ServiceContext:
         self.scenes_queue = Queue(scenes_q, connection=self.backend.sync)
         self.scenes = make_scene_lru(s)
         self.parser = MeshParser(s.mesh_parsers)
+        self.exporter = Exporter(s.exporters)
 
     @property
     def mode(self) -> Mode:

@@ -11,7 +11,6 @@ only the parsed arrays it gets back (the canonical mesh it stages for the worker
 
 from __future__ import annotations
 
-import multiprocessing
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -23,6 +22,7 @@ import anyio
 
 from models.scene.config import SceneConfig
 from models.scene.errors import SceneError
+from service.forkserver import forkserver
 
 PARSER_MODULE = "models.scene.ingest"
 
@@ -44,8 +44,7 @@ class MeshParser:
     def __init__(self, processes: int = 2, fn: Callable[..., Any] = _ingest) -> None:
         self.fn = fn
         self._slots = threading.BoundedSemaphore(processes)
-        self._ctx = multiprocessing.get_context("forkserver")
-        self._ctx.set_forkserver_preload([PARSER_MODULE])
+        self._ctx = forkserver([PARSER_MODULE])
 
     async def parse(
         self, paths: Path | list[Path], config: SceneConfig, up_axis: str, scale: float

@@ -44,6 +44,12 @@ class ServiceSettings(JobSettings):
         ge=1,
         description="Uploads parsed at once, each in its own child process (service/parsing.py).",
     )
+    exporters: int = Field(
+        2,
+        ge=1,
+        description="glTF / BVH / npz downloads written at once, each in its own child process "
+        "(service/exports.py).",
+    )
 
     # ---- access ----
     api_keys: SecretStr | None = Field(

@@ -3,17 +3,17 @@ job.
 
 `?sample=i` picks a sample (0 = best). JSON is the stored DESIGN.md motion; BVH, glTF and the
 AMASS-style npz are written from it on request (`models.export.motion_to_bvh`,
-`models.gltf.motion_to_glb`, `models.amass.motion_to_npz`); a writer that is not installed in
-this build answers 404 with a problem detail.
+`models.gltf.motion_to_glb`, `models.amass.motion_to_npz`), each in a child process
+(`service.exports`); a writer that is not installed in this build answers 404 with a problem
+detail.
 """
 
 from __future__ import annotations
 
-import importlib
-import json
 from typing import Annotated, cast
 
 import anyio
+import numpy as np
 from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 
@@ -63,17 +63,6 @@ def _attachment(data: str | bytes, media_type: str, rec: dict, sample: int, ext:
     )
 
 
-def _writer(module: str, name: str, what: str):
-    try:
-        return getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError):
-        raise ProblemError(
-            404,
-            "writer_unavailable",
-            f"{what} export is not available in this build of the service; use motion.json",
-        ) from None
-
-
 MOTION_JSON_RESPONSES = {
     200: {"description": "The motion (DESIGN.md motion JSON).", "model": Motion},
     **problems.responses(404, 409, 410, 422),
@@ -104,8 +93,7 @@ async def motion_json(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
 )
 async def motion_bvh(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
     body = await _motion_bytes(ctx, rec, sample)
-    to_bvh = _writer("models.export", "motion_to_bvh", "BVH")
-    text = await anyio.to_thread.run_sync(lambda: to_bvh(json.loads(body)))
+    text = await ctx.exporter.write("bvh", body)
     return _attachment(text, "text/plain; charset=utf-8", rec, sample, "bvh")
 
 
@@ -130,21 +118,22 @@ async def motion_glb(
     markers: Annotated[bool, Query(description="Goal spheres and key-joint paths.")] = True,
 ):
     body = await _motion_bytes(ctx, rec, sample)
-    to_glb = _writer("models.gltf", "motion_to_glb", "glTF")
+    ctx.exporter.check("glb")
     scene = None
     if include_scene:
         scene_id = rec.get("scene_id", "")
-        scene = await anyio.to_thread.run_sync(
+        loaded = await anyio.to_thread.run_sync(
             lambda: ctx.scenes.get(scene_id) or ctx.scenes.rebuild(scene_id)
         )
-        if scene is None:
+        if loaded is None:
             raise ProblemError(
                 404,
                 "scene_not_found",
                 f"scene {rec.get('scene_id')} is no longer in the cache; ask without include_scene",
             )
-    data = await anyio.to_thread.run_sync(
-        lambda: to_glb(json.loads(body), scene=scene, include_scene=include_scene, markers=markers)
+        scene = (np.asarray(loaded.vertices), np.asarray(loaded.faces))  # to the writer
+    data = await ctx.exporter.write(
+        "glb", body, scene=scene, include_scene=include_scene, markers=markers
     )
     return _attachment(data, "model/gltf-binary", rec, sample, "glb")
 
@@ -170,6 +159,5 @@ async def motion_glb(
 )
 async def motion_npz(rec: ExistingJob, ctx: Ctx, sample: SampleIndex = 0):
     body = await _motion_bytes(ctx, rec, sample)
-    to_npz = _writer("models.amass", "motion_to_npz", "npz")
-    data = await anyio.to_thread.run_sync(lambda: to_npz(json.loads(body)))
+    data = await ctx.exporter.write("npz", body)
     return _attachment(data, "application/octet-stream", rec, sample, "npz")
