@@ -30,11 +30,10 @@ print(loaded)
 
 
 def test_the_api_process_writes_downloads_without_loading_the_writers(tmp_path):
-    from tests.models.test_gltf import _public, make_motion  # skips without the body data
-
     from models.body.model import load_body
     from models.settings import get_settings
     from models.skeleton import PARENTS
+    from tests.models.test_gltf import _public, make_motion  # skips without the body data
 
     made = make_motion(load_body(get_settings().body_dir))
     motion = _public(made) | {"parents": list(PARENTS), "offsets": made["_offsets"].tolist()}
