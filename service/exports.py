@@ -14,14 +14,12 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import json
-import threading
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import anyio
 
-from service.forkserver import forkserver
+from service.forkserver import ChildProcesses
 from service.problems import ProblemError
 
 # format -> (module, function, what the problem calls it)
@@ -49,8 +47,9 @@ class Exporter:
     own child process (at most `processes` at once; the others wait)."""
 
     def __init__(self, processes: int = 2) -> None:
-        self._slots = threading.BoundedSemaphore(processes)
-        self._ctx = forkserver([m for m, _, _ in WRITERS.values() if _installed(m)])
+        self._children = ChildProcesses(
+            processes, [m for m, _, _ in WRITERS.values() if _installed(m)]
+        )
 
     def check(self, kind: str) -> None:
         """404 `writer_unavailable` if this build has no writer for `kind`."""
@@ -67,13 +66,12 @@ class Exporter:
         return await anyio.to_thread.run_sync(self._run, kind, motion, kwargs)
 
     def _run(self, kind: str, motion: bytes, kwargs: dict[str, Any]) -> bytes | str:
-        with self._slots, ProcessPoolExecutor(1, mp_context=self._ctx) as pool:
-            try:
-                return pool.submit(_write, kind, motion, kwargs).result()
-            except BrokenProcessPool:
-                raise ProblemError(
-                    500,
-                    "export_crashed",
-                    f"the {WRITERS[kind][2]} writer's process died writing this motion; "
-                    "motion.json has it",
-                ) from None
+        try:
+            return self._children.run(_write, kind, motion, kwargs)
+        except BrokenProcessPool:
+            raise ProblemError(
+                500,
+                "export_crashed",
+                f"the {WRITERS[kind][2]} writer's process died writing this motion; "
+                "motion.json has it",
+            ) from None

@@ -11,9 +11,7 @@ only the parsed arrays it gets back (the canonical mesh it stages for the worker
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
@@ -22,7 +20,7 @@ import anyio
 
 from models.scene.config import SceneConfig
 from models.scene.errors import SceneError
-from service.forkserver import forkserver
+from service.forkserver import ChildProcesses
 
 PARSER_MODULE = "models.scene.ingest"
 
@@ -43,8 +41,7 @@ class MeshParser:
 
     def __init__(self, processes: int = 2, fn: Callable[..., Any] = _ingest) -> None:
         self.fn = fn
-        self._slots = threading.BoundedSemaphore(processes)
-        self._ctx = forkserver([PARSER_MODULE])
+        self._children = ChildProcesses(processes, [PARSER_MODULE])
 
     async def parse(
         self, paths: Path | list[Path], config: SceneConfig, up_axis: str, scale: float
@@ -52,11 +49,10 @@ class MeshParser:
         return await anyio.to_thread.run_sync(self._run, paths, config, up_axis, scale)
 
     def _run(self, *args: Any) -> Any:
-        with self._slots, ProcessPoolExecutor(1, mp_context=self._ctx) as pool:
-            try:
-                return pool.submit(self.fn, *args).result()
-            except BrokenProcessPool:
-                raise ParserCrashed(
-                    "the mesh parser stopped on this file (it crashed or ran out of memory); "
-                    "export the scene again (glb, obj or ply) and upload that"
-                ) from None
+        try:
+            return self._children.run(self.fn, *args)
+        except BrokenProcessPool:
+            raise ParserCrashed(
+                "the mesh parser stopped on this file (it crashed or ran out of memory); "
+                "export the scene again (glb, obj or ply) and upload that"
+            ) from None
