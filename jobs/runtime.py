@@ -181,6 +181,7 @@ class SceneLRU:
             return None
         if scene is None:
             return None
+        release_memory()  # the entry's read and checksum buffers (an API keeps them otherwise)
         return self._keep(scene_id, scene)
 
     def has_mesh(self, scene_id: str) -> bool:

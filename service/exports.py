@@ -19,6 +19,7 @@ from typing import Any
 
 import anyio
 
+from jobs.runtime import release_memory
 from service.forkserver import ChildProcesses
 from service.problems import ProblemError
 
@@ -75,3 +76,5 @@ class Exporter:
                 f"the {WRITERS[kind][2]} writer's process died writing this motion; "
                 "motion.json has it",
             ) from None
+        finally:
+            release_memory()  # the pool's pipes and buffers of the motion sent and the file back

@@ -26,6 +26,7 @@ from rq import Retry
 from rq.job import Callback
 
 from jobs.records import STAGE_SPAN, fraction, request_cancel
+from jobs.runtime import release_memory
 from jobs.state import (
     TERMINAL,
     decode_record,
@@ -171,6 +172,16 @@ IdempotencyKey = Annotated[
 ]
 
 
+def _validate(validator: Any, scene: Scene, body: JobRequest) -> None:
+    """The validator's checks, then the freed heap back to the OS: the first validation on a
+    scene builds its planner and walkable maps (tens of MB of short-lived arrays) that glibc
+    would otherwise keep in the API process."""
+    try:
+        validator.validate(scene, body)
+    finally:
+        release_memory()
+
+
 async def _validated_scene(ctx: ServiceContext, req: JobRequest, owner: str) -> Scene:
     if not req.scene_id:
         raise ProblemError(
@@ -281,7 +292,7 @@ async def create_job(
     scene = await _validated_scene(ctx, body, owner)
     validator = await ctx.validator()
     try:
-        await anyio.to_thread.run_sync(validator.validate, scene, body)
+        await anyio.to_thread.run_sync(_validate, validator, scene, body)
     except PipelineError as e:
         raise ProblemError(422, e.code, e.detail, field=e.field) from None
 
