@@ -6,6 +6,10 @@ The writer emits our 22-joint skeleton (rest offsets, ZYX Euler channels, degree
 
 BVH semantics: "CHANNELS 3 Zrotation Yrotation Xrotation" means the local rotation is
 R = Rz @ Ry @ Rx acting on column vectors, i.e. intrinsic rotations in the listed order.
+
+SciPy's rotations are imported by the two conversions, not with the module: the body rig
+imports this module (its skeleton tables), and every process that loads the body (the worker,
+the API's validator, `goalmotion generate`) would pay 0.4 s and 4 MB for them otherwise.
 """
 
 from __future__ import annotations
@@ -14,7 +18,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 _AXIS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 _POS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
@@ -93,6 +96,8 @@ class BvhClip:
 def euler_to_matrix(angles_deg: np.ndarray, axes: str) -> np.ndarray:
     """Intrinsic Euler angles in degrees, (..., len(axes)), to rotation matrices (..., 3, 3)."""
     shape = angles_deg.shape[:-1]
+    from scipy.spatial.transform import Rotation
+
     flat = angles_deg.reshape(-1, len(axes))
     mats = Rotation.from_euler(axes.upper(), flat, degrees=True).as_matrix()
     return mats.reshape(*shape, 3, 3)
@@ -100,6 +105,8 @@ def euler_to_matrix(angles_deg: np.ndarray, axes: str) -> np.ndarray:
 
 def matrix_to_euler(mats: np.ndarray, axes: str = "ZYX") -> np.ndarray:
     """Rotation matrices (..., 3, 3) to intrinsic Euler angles in degrees (..., 3)."""
+    from scipy.spatial.transform import Rotation
+
     shape = mats.shape[:-2]
     eul = Rotation.from_matrix(mats.reshape(-1, 3, 3)).as_euler(axes.upper(), degrees=True)
     return eul.reshape(*shape, 3)

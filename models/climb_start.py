@@ -27,17 +27,19 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from models.data.build import MotionData
-from models.data.climb import LIMB_IDS, climb_clips, limb_holds
 from models.ik import solve_ik
 from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
-from models.skeleton import MIRROR
+from models.skeleton import LIMB_IDS, MIRROR
 from models.training import CHECKPOINT_DIR
+
+if TYPE_CHECKING:
+    from models.data.build import MotionData
 
 CLIMB_POSES_PATH = CHECKPOINT_DIR / "climb_poses.npz"
 POSE_EVERY = 5
@@ -53,6 +55,8 @@ PUSH_ROUNDS = 6
 
 def compute_climb_poses(data: MotionData, standing_rot6d: list) -> dict:
     """Local 6D rotations (P, 22, 6) of the holding poses, root yaw removed (facing +Z)."""
+    from models.data.climb import climb_clips, limb_holds  # the dataset's code: training only
+
     rots, sources = [np.asarray(standing_rot6d, dtype=np.float32)[None]], ["standing"]
     for c in climb_clips(data, "train"):
         a = data.clip_arrays(c)

@@ -37,7 +37,6 @@ from models.climb_start import (
 )
 from models.climb_start import MAX_MISS_M as CLIMB_MAX_MISS_M
 from models.climb_start import MAX_PENETRATION_M as CLIMB_MAX_PENETRATION_M
-from models.data.climb import LIMBS
 from models.environment import Environment, Frame, SceneEnvironment
 from models.kinematics import fk
 from models.motion_json import motion_json
@@ -47,7 +46,7 @@ from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.scene.config import SceneConfig
 from models.scene.scene import Scene
 from models.settings import ModelSettings, get_settings
-from models.skeleton import shape_vector
+from models.skeleton import LIMBS, shape_vector
 from models.stage1.checkpoint import load_stage1, stage1_path
 from models.stage1.guidance import Goal, Objective
 from models.stage1.keyjoints import key_joint_features

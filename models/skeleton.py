@@ -76,6 +76,10 @@ FEET = (
 # 1.70 m body (the pipeline measures it on the skinned mesh of each request)
 FLOOR_CLEARANCE_M = (0.075, 0.08, 0.02, 0.025)
 
+# the four limb ends a climber holds on with (the climb task's key joints, its holds' order)
+LIMBS = ("left_wrist", "right_wrist", "left_foot", "right_foot")
+LIMB_IDS = tuple(JOINT_INDEX[j] for j in LIMBS)
+
 # Canonical rest direction of the bone parent -> joint (unit vectors, T-pose, facing +Z).
 _CANON = {
     "left_hip": (1.0, -1.0, 0.3),

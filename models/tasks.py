@@ -9,6 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from models.skeleton import LIMBS
+
 GoalFrames = Literal["last", "first_and_last", "any"]
 
 
@@ -38,8 +40,6 @@ class TaskSpec:
         }
 
 
-_LIMBS = ("left_wrist", "right_wrist", "left_foot", "right_foot")
-
 TASKS: dict[str, TaskSpec] = {
     "reach": TaskSpec(
         "reach",
@@ -52,16 +52,16 @@ TASKS: dict[str, TaskSpec] = {
     ),
     "climb": TaskSpec(
         "climb",
-        _LIMBS,
-        _LIMBS,
+        LIMBS,
+        LIMBS,
         "first_and_last",
         None,
         "Both hands and both feet on holds at the first and the last frame.",
     ),
     "contact": TaskSpec(
         "contact",
-        _LIMBS,
-        _LIMBS,
+        LIMBS,
+        LIMBS,
         "any",
         None,
         "Hands and feet on given points at given frames.",

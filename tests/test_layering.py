@@ -66,3 +66,25 @@ def test_the_api_side_imports_without_torch_or_trimesh():
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "4"
+
+
+def test_the_worker_loads_its_pipeline_without_the_dataset_code():
+    """The sampler needs its checkpoints, not the code that builds the training data from
+    the mocap (`models.data`, SciPy's rotations and slerp): 0.3-0.6 s of a worker's cold start
+    and of every `goalmotion generate`. Blocked here, the worker's modules and the pipeline
+    module must still import."""
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'models.data' or name.startswith(('models.data.', 'scipy.spatial')):\n"
+        "            raise ImportError(name + ' is blocked')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import models.pipeline, worker.worker, jobs.runtime\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"

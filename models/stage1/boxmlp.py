@@ -12,6 +12,7 @@ Reported: the mean IoU of predicted vs fitted boxes on test frames (Monte-Carlo 
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -19,13 +20,14 @@ from torch import nn
 
 from models.body.boxes import BodyBoxes, unit_box_points
 from models.body.model import BodyModel
-from models.data.build import MotionData
-from models.data.windows import mirror
 from models.diffusion.activations import Mish
 from models.kinematics import facing_yaw, fk
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
 from models.skeleton import SHAPE_DIM, shape_vector
 from models.stage1.keyjoints import key_joint_features
+
+if TYPE_CHECKING:
+    from models.data.build import MotionData
 
 HIDDEN = 256
 
@@ -79,6 +81,8 @@ def box_targets(
 ) -> dict[str, torch.Tensor]:
     """Key-joint features, shape vectors and fitted boxes of `n` random frames of a split;
     half of them mirrored."""
+    from models.data.windows import mirror  # the dataset's code: training only
+
     rng = np.random.default_rng(seed)
     rows = _frames(data, split, n, rng)
     out: dict[str, list] = {"feats": [], "shape": [], "center": [], "half": [], "rotation": []}
