@@ -95,9 +95,9 @@ class BvhClip:
 
 def euler_to_matrix(angles_deg: np.ndarray, axes: str) -> np.ndarray:
     """Intrinsic Euler angles in degrees, (..., len(axes)), to rotation matrices (..., 3, 3)."""
-    shape = angles_deg.shape[:-1]
     from scipy.spatial.transform import Rotation
 
+    shape = angles_deg.shape[:-1]
     flat = angles_deg.reshape(-1, len(axes))
     mats = Rotation.from_euler(axes.upper(), flat, degrees=True).as_matrix()
     return mats.reshape(*shape, 3, 3)
