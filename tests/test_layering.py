@@ -43,16 +43,32 @@ def test_imports_point_one_way():
     assert {p for p, names in service.items() if "worker" in names} == {"service/backend.py"}
 
 
-def test_the_api_side_imports_without_torch_or_trimesh():
-    """The API process needs neither: validation and exports are numpy, uploads are parsed in
-    child processes (`service.parsing`)."""
+def _run_blocked(blocked: str, body: str, timeout: float = 120) -> str:
+    """`body` run in a fresh interpreter where importing a module for which the expression
+    `blocked` (of `name`) is true raises ImportError; its stdout (the test fails on an error)."""
     code = (
         "import sys\n"
         "class Block:\n"
         "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name.split('.')[0] in ('torch', 'trimesh'):\n"
+        f"        if {blocked}:\n"
         "            raise ImportError(name + ' is blocked')\n"
         "sys.meta_path.insert(0, Block())\n"
+    ) + body
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=PROJECT_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_the_api_side_imports_without_torch_or_trimesh():
+    """The API process needs neither: validation and exports are numpy, uploads are parsed in
+    child processes (`service.parsing`)."""
+    body = (
         "from models.request import JobRequest, Motion\n"
         "from models.tasks import TASKS\n"
         "import service.app, models.validation, models.gltf, models.export, models.amass\n"
@@ -61,11 +77,7 @@ def test_the_api_side_imports_without_torch_or_trimesh():
         "assert 'torch' not in sys.modules\n"
         "print(len(TASKS))\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=60
-    )
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "4"
+    assert _run_blocked("name.split('.')[0] in ('torch', 'trimesh')", body) == "4"
 
 
 def test_the_worker_loads_its_pipeline_without_the_dataset_code():
@@ -73,18 +85,6 @@ def test_the_worker_loads_its_pipeline_without_the_dataset_code():
     the mocap (`models.data`, SciPy's rotations and slerp): 0.3-0.6 s of a worker's cold start
     and of every `goalmotion generate`. Blocked here, the worker's modules and the pipeline
     module must still import."""
-    code = (
-        "import sys\n"
-        "class Block:\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name == 'models.data' or name.startswith(('models.data.', 'scipy.spatial')):\n"
-        "            raise ImportError(name + ' is blocked')\n"
-        "sys.meta_path.insert(0, Block())\n"
-        "import models.pipeline, worker.worker, jobs.runtime\n"
-        "print('ok')\n"
-    )
-    out = subprocess.run(
-        [sys.executable, "-c", code], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=120
-    )
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "ok"
+    blocked = "name == 'models.data' or name.startswith(('models.data.', 'scipy.spatial'))"
+    body = "import models.pipeline, worker.worker, jobs.runtime\nprint('ok')\n"
+    assert _run_blocked(blocked, body) == "ok"
