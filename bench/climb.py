@@ -34,14 +34,14 @@ import torch
 from bench.pipeline import single_stage
 from models.body import BodyModel
 from models.data.build import MotionData
-from models.data.climb import LIMB_IDS, LIMBS, climb_clips, is_climb_window, limb_holds
+from models.data.climb import climb_clips, is_climb_window, limb_holds
 from models.environment import BoxEnvironment, Frame
 from models.kinematics import fk
 from models.metrics import mean_acceleration
 from models.pipeline import Pipeline, Prepared
 from models.request import JobRequest, PipelineError
 from models.rotations import matrix_to_6d, sixd_to_matrix, yaw_matrix
-from models.skeleton import JOINT_INDEX, SEGMENTS, bone_lengths, standing_height
+from models.skeleton import JOINT_INDEX, LIMB_IDS, LIMBS, SEGMENTS, bone_lengths, standing_height
 
 TASK = "climb"
 LENGTHS = (90, 120, 150)

@@ -14,9 +14,8 @@ import numpy as np
 from models.data.build import MotionData
 from models.data.clips import FPS
 from models.data.windows import WINDOW_FRAMES
-from models.skeleton import LIMB_IDS, LIMBS
+from models.skeleton import LIMB_IDS
 
-__all__ = ["LIMBS", "LIMB_IDS", "climb_clips", "limb_holds"]
 HOLD_SPEED_MPS = 0.35
 OFF_FLOOR_M = 0.25  # a foot joint this high (or a hand this high above 1.9 m) is on a hold
 HAND_HIGH_M = 1.9

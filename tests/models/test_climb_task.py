@@ -10,14 +10,13 @@ import torch
 
 from models.body import load_body
 from models.climb_start import align_yaw, load_climb_poses, solve_climb_start
-from models.data.climb import LIMB_IDS
 from models.environment import BoxEnvironment
 from models.kinematics import fk
 from models.pipeline import Pipeline
 from models.request import JobRequest, PipelineError
 from models.rotations import sixd_to_matrix, yaw_matrix
 from models.settings import get_settings
-from models.skeleton import JOINT_INDEX
+from models.skeleton import JOINT_INDEX, LIMB_IDS
 from tests.data import needs_body
 
 # a ladder-like structure: four rungs (boxes) in front of the body; floor y = 0
