@@ -113,6 +113,41 @@ def stage1_distill(
     print(json.dumps(card))
 
 
+@app.command("stage2-distill")
+def stage2_distill(
+    student_steps: Annotated[int, typer.Option(help="DDIM steps of the student.")] = 4,
+    minutes: Annotated[float, typer.Option(help="Wall-clock budget.")] = 60.0,
+    steps: Annotated[int, typer.Option(help="Step cap.")] = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+) -> None:
+    """Distill the Stage 2 checkpoint to `student_steps` DDIM steps (progressive
+    distillation: one student step learns two teacher steps, models/stage2/distill.py)."""
+    import torch
+
+    from models.data.build import build
+    from models.stage2.checkpoint import stage2_path
+    from models.stage2.distill import distill_stage2
+
+    torch.set_num_threads(threads)
+    s = get_settings()
+    data = build(s.mocap_dir, s.cache_dir)
+    card = distill_stage2(
+        data,
+        stage2_path(s.checkpoint_dir),
+        student_steps,
+        minutes,
+        steps,
+        batch,
+        seed,
+        out=out,
+        log=_log,
+    )
+    print(json.dumps(card))
+
+
 @app.command("stage2")
 def stage2(
     minutes: Annotated[float, typer.Option(help="Wall-clock budget.")] = 70.0,

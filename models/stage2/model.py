@@ -39,6 +39,7 @@ class Stage2Config:
     emb_dim: int = 128
     diffusion_steps: int = 1000
     contacts: bool = True  # the 4 foot-contact channels (False: the ablation without them)
+    sampling_steps: int = 0  # 0: any DDIM / DDPM steps; K: distilled for its K-step DDIM grid
 
     @property
     def motion_channels(self) -> int:

@@ -1,11 +1,13 @@
-"""Progressive distillation's target (models/stage1/distill.py): one DDIM step from x_t with
-the student's target lands where two teacher steps land."""
+"""Progressive distillation's target (models/diffusion/distillation.py, with the Stage 1
+teacher of models/stage1/distill.py): one DDIM step from x_t with the student's target lands
+where two teacher steps land."""
 
 import torch
 
 from models.diffusion import make_scheduler
+from models.diffusion.distillation import ddim_move, two_step_target
 from models.diffusion.schedule import cosine_schedule
-from models.stage1.distill import ddim_move, two_step_target
+from models.stage1.distill import imputing_teacher
 from models.stage1.model import KeyJointDenoiser, Stage1Config
 
 
@@ -27,7 +29,8 @@ def test_one_ddim_step_to_the_target_lands_on_two_teacher_steps():
     t, t_next = torch.tensor([999, 571, 143]), torch.tensor([856, 428, 0])
     x_t = sched.q_sample(x0, t, torch.randn(b, c, n, generator=gen)).float()
     shape = torch.zeros(b, 10)
-    target = two_step_target(teacher, sched, x_t, t, t_next, x0, mask, shape, None, None)
+    denoise = imputing_teacher(teacher, x0, mask, shape, None, None)
+    target = two_step_target(denoise, sched, x_t, t, t_next)
 
     # the two teacher steps, one sample at a time, with the sampler's own DDIM scheduler
     for i in range(b):
@@ -52,6 +55,7 @@ def test_on_the_last_step_the_target_is_the_teachers_x0():
     t, t_next = torch.tensor([0]), torch.tensor([-1])
     x_t = sched.q_sample(x0, t, torch.randn(1, c, n)).float()
     mask, shape = torch.zeros(1, c, n), torch.zeros(1, 10)
-    target = two_step_target(teacher, sched, x_t, t, t_next, x0, mask, shape, None, None)
+    denoise = imputing_teacher(teacher, x0, mask, shape, None, None)
+    target = two_step_target(denoise, sched, x_t, t, t_next)
     with torch.no_grad():
         assert torch.allclose(target, teacher(x_t, t, x0, mask, shape), atol=1e-6)

@@ -1,0 +1,124 @@
+"""Progressive distillation of the Stage 2 denoiser to half the DDIM steps of its teacher's
+grid (Salimans & Ho 2022, Alg. 2, x_0 form: `models/diffusion/distillation.py`).
+
+The student starts as a copy of the teacher (`stage2.pt`) and learns, on its own K-step DDIM
+grid, to make in one step the move the teacher makes in two, for a captured training window
+noised to the grid's timestep. The conditions are drawn as in `models.stage2.train` (the
+window's key joints with its noise augmentation and a task's availability mask), with the
+ControlNet branch always on (the student serves the two-stage pipeline; the single-stage
+baseline keeps the teacher). Both teacher steps, and the student's x_0 in the loss, get what
+`Stage2Sampler` imputes: the root translation from the pelvis key joint where it is given, and
+the start frame (rotations and root). Loss: MSE of the student's x_0 to the target on
+normalized features. The checkpoint's config records `sampling_steps = K`: the student is only
+meant for that grid (`Stage2Sampler` refuses another).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from models.data.build import MotionData
+from models.data.windows import WindowSampler
+from models.diffusion.distillation import student_grid, two_step_target
+from models.diffusion.schedule import cosine_schedule
+from models.kinematics import fk
+from models.rotations import sixd_to_matrix
+from models.stage1.keyjoints import key_joint_features
+from models.stage2.checkpoint import load_stage2
+from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, Stage2Config, motion_tensor
+from models.stage2.train import augment, joint_masks
+from models.tasks import ALL_KEY_JOINTS
+from models.training import loss_png, save_checkpoint, train_loop
+
+PELVIS = ALL_KEY_JOINTS.index("pelvis")
+
+
+def impute(
+    pred: torch.Tensor, x0: torch.Tensor, root_known: torch.Tensor, has_pelvis: torch.Tensor
+) -> torch.Tensor:
+    """pred (B, D, N) with the root channels from `root_known` (B, 3, N) where `has_pelvis`
+    (B,) and frame 0's rotations and root from x0 (the start pose), as the sampler does."""
+    out = pred.clone()
+    out[:, ROOT_SLICE] = torch.where(has_pelvis[:, None, None], root_known, pred[:, ROOT_SLICE])
+    out[:, : ROT_CH + 3, 0] = x0[:, : ROT_CH + 3, 0]
+    return out
+
+
+def distill_stage2(
+    data: MotionData,
+    teacher_path: Path,
+    student_steps: int = 4,
+    max_minutes: float = 60.0,
+    max_steps: int = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    lr: float = 1e-4,
+    out: Path | None = None,
+    log=print,
+) -> dict:
+    torch.manual_seed(seed)
+    teacher = load_stage2(teacher_path)
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    tcfg = teacher.config
+    if tcfg.sampling_steps:
+        raise ValueError(f"{teacher_path} is itself distilled ({tcfg.sampling_steps} steps)")
+    cfg = Stage2Config.from_dict({**tcfg.to_dict(), "sampling_steps": student_steps})
+    student = MotionDenoiser(cfg)
+    student.load_state_dict(teacher.state_dict())
+    sampler = WindowSampler(data, "train", mirror_prob=0.5)
+    sched = cosine_schedule(cfg.diffusion_steps)
+    grid = student_grid(sched, student_steps)
+    gen = torch.Generator().manual_seed(seed)
+    log(f"distilling {teacher_path.name} to {student_steps} DDIM steps: grid {grid.tolist()}")
+
+    def loss_fn(step: int):
+        b = sampler.sample(batch, gen)
+        pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], b["offsets"][:, None])
+        feats = augment(key_joint_features(pos, grot, ALL_KEY_JOINTS), gen)
+        mask = joint_masks(batch, gen)
+        con = b["contacts"] if cfg.contacts else None
+        x0 = student.normalize(motion_tensor(b["rot6d"], b["root"], con))
+        k = torch.randint(0, student_steps, (batch,), generator=gen)
+        t, t_next = grid[k], grid[k + 1]
+        x_t = sched.q_sample(x0, t, torch.randn(x0.shape, generator=gen)).float()
+        shape, hint = b["shape"], student.hint(feats, mask)
+        root_known = (
+            (feats[:, :, PELVIS, :3] - student.mean[ROOT_SLICE]) / student.std[ROOT_SLICE]
+        ).transpose(1, 2)
+        has_pelvis = mask[:, PELVIS] > 0
+
+        def denoise(x: torch.Tensor, tt: torch.Tensor) -> torch.Tensor:
+            return impute(teacher(x, tt, shape, hint), x0, root_known, has_pelvis)
+
+        target = two_step_target(denoise, sched, x_t, t, t_next)
+        pred = impute(student(x_t, t, shape, hint), x0, root_known, has_pelvis)
+        loss = (pred - target).square().mean()
+        return loss, {"to_data": float((pred - x0).square().mean().detach())}
+
+    ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
+    out = out or teacher_path.with_name(f"{teacher_path.stem}_ddim{student_steps}.pt")
+    png = loss_png(history, out.with_suffix(".loss.png"), "Stage 2 distillation")
+    teacher_card = json.loads(teacher_path.with_suffix(".json").read_text())
+    card = {
+        "data_key": data.key,
+        "windows": len(sampler),
+        "teacher": teacher_path.name,
+        "teacher_commit": teacher_card.get("commit"),
+        "sampling_steps": student_steps,
+        "grid": grid.tolist(),
+        "steps": history[-1]["step"],
+        "train_seconds": history[-1]["seconds"],
+        "final_loss": history[-1]["loss"],
+        "batch": batch,
+        "seed": seed,
+        "lr": lr,
+        "loss_png": png.name,
+        "parameters": sum(p.numel() for p in student.parameters()),
+    }
+    save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
+    out.with_suffix(".history.json").write_text(json.dumps(history))
+    return card
