@@ -24,6 +24,14 @@ back, with the terms
 
 on the root's change dr (x, z only: no levitation), and the pelvis key joint tracked at
 `root_track` x w_track only, the hands at full weight (they stay on their goals by bending).
+
+The first term is zero, and so is its gradient, at every sample at least `margin_m` from the
+scene, which on most frames is most of the body: each push queries the SDF only at the samples
+within `margin_m + watch_m` of the scene, chosen by one query of all of them, and chooses
+again once a sample left out has moved (SDF - margin_m) / SDF_SLOPE since (the grid's
+trilinear SDF changes by at most SDF_SLOPE x the move), so no sample left out can have come
+within the margin: the same loss and gradient as querying all of them, for a tenth of the
+queries.
 """
 
 from __future__ import annotations
@@ -38,6 +46,11 @@ from models.environment import Environment, Frame
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX
+
+# a bound on the grid SDF's change per metre moved: its lattice values are distances (slope
+# <= 1 along each axis), so the trilinear interpolant's gradient is at most sqrt(3); 2 leaves
+# room for the grid's rounding where a thin sheet's distance jumps
+SDF_SLOPE = 2.0
 
 
 @dataclass(frozen=True)
@@ -68,6 +81,8 @@ class CollisionConfig:
     root_track: float = 0.05  # the pelvis key joint's tracking weight, relative to w_track
     # a sample whose SDF is its height above the floor (to this) is nearest to the floor
     floor_tol_m: float = 0.01
+    # the SDF is queried at the samples within margin + this of the scene (module doc)
+    watch_m: float = 0.2
 
 
 @dataclass
@@ -98,14 +113,21 @@ class BodyCollision:
         n = min(n, len(self.samples.face_index))
         return SurfaceSamples(self.samples.face_index[:n], self.samples.barycentric[:n])
 
+    def _posed(
+        self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, final: bool
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The samples in the world (S, N, P, 3) and the frames' joint positions (S, N, 22,
+        3) (`final`: the denser samples)."""
+        pos, grot = fk(rot, root, offsets)
+        pts = apply_lbs(joint_transforms(grot, pos, offsets), self._basis(final, offsets))
+        return self.frame.to_world_torch(pts), pos
+
     def _scene_distance(
         self, rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, final: bool
     ) -> tuple[torch.Tensor, ...]:
         """Scene SDF at the samples (S, N, P), the frames' joint positions (S, N, 22, 3) and
         the samples' heights above the floor (S, N, P) (`final`: the denser samples)."""
-        pos, grot = fk(rot, root, offsets)
-        pts = apply_lbs(joint_transforms(grot, pos, offsets), self._basis(final, offsets))
-        w = self.frame.to_world_torch(pts)
+        w, pos = self._posed(rot, root, offsets, final)
         return self.env.sdf(w), pos, w[..., 1] - self.env.floor_y
 
     def _clearance(
@@ -169,7 +191,7 @@ class BodyCollision:
         n_s, n_f = rot6d.shape[:2]
         count = torch.bincount(s_idx, minlength=n_s).clamp_min(1).to(rot6d.dtype)
         per = (1.0 / count)[s_idx][None]  # (1, P): each pair's share of its sample's mean
-        ids = [JOINT_INDEX[n] for n in target_names]
+        tracked = [JOINT_INDEX[n] for n in target_names]
         move_root = final and c.root_lr > 0
         weight = torch.tensor(
             [c.root_track if move_root and n == "pelvis" else 1.0 for n in target_names]
@@ -193,15 +215,23 @@ class BodyCollision:
             acc = (full[:, 2:] - 2 * full[:, 1:-1] + full[:, :-2]).square()
             return (acc.flatten(1).sum(1) / count).sum()
 
+        m = c.margin_m
+        watched = _Watched(self.env, m, c.watch_m, SDF_SLOPE)
         with torch.enable_grad():
             for _ in range(c.final_iters if final else c.iters):
                 r = base + torch.cat([zero, delta], dim=2)
                 rt = sub_root + droot * root_mask
-                d, pos = self._clearance(sixd_to_matrix(r), rt, offsets, final)
-                m = c.margin_m
-                loss = ((m - d).clamp_min(0.0).square().sum(-1) * per).sum() / m**2
-                if ids:
-                    err = (pos[:, :, ids] - sub_targets).square().sum(-1) * weight
+                w, pos = self._posed(sixd_to_matrix(r), rt, offsets, final)
+                pts = w.reshape(-1, 3)
+                ids = watched.update(pts)
+                near = pts[ids]
+                d = self.env.sdf(near)
+                above = near[:, 1] - self.env.floor_y > c.floor_band_m
+                d = torch.where(above, d, torch.full_like(d, float("inf")))
+                share = per[0, ids // w.shape[2]]  # each sample's pair's share
+                loss = ((m - d).clamp_min(0.0).square() * share).sum() / m**2
+                if tracked:
+                    err = (pos[:, :, tracked] - sub_targets).square().sum(-1) * weight
                     loss = loss + c.w_track * (err.mean(-1) * per).sum() / 1e-4
                 loss = loss + c.w_prox * (delta.square().mean((2, 3)) * per).sum()
                 if c.w_smooth > 0:
@@ -218,3 +248,28 @@ class BodyCollision:
         out_root = root.detach().clone()
         out_root[s_idx, f_idx] = (sub_root + droot.detach() * root_mask)[0]
         return out, out_root
+
+
+class _Watched:
+    """The indices of the points (P, 3) whose SDF was below `margin + watch` when last
+    chosen, chosen again (one query of every point, no gradient) once a point left out has
+    moved as far as its clearance allows: its SDF d less the margin, over `slope` (its SDF
+    cannot have come below the margin yet)."""
+
+    def __init__(self, env: Environment, margin: float, watch: float, slope: float) -> None:
+        self.env, self.margin, self.watch, self.slope = env, margin, watch, slope
+        self.at: torch.Tensor | None = None
+        self.room_sq = torch.zeros(0)
+        self.ids = torch.zeros(0, dtype=torch.long)
+
+    def update(self, points: torch.Tensor) -> torch.Tensor:
+        p = points.detach()
+        if self.at is None or bool(((p - self.at).square().sum(-1) >= self.room_sq).any()):
+            with torch.no_grad():
+                d = self.env.sdf(p)
+            near = d < self.margin + self.watch
+            self.ids = near.nonzero()[:, 0]
+            room = torch.where(near, float("inf"), (d - self.margin) / self.slope)
+            self.room_sq = room.square()
+            self.at = p.clone()
+        return self.ids

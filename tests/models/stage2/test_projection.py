@@ -10,7 +10,7 @@ from models.kinematics import fk
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.settings import get_settings
 from models.skeleton import FEET, FLOOR_CLEARANCE_M, JOINT_INDEX
-from models.stage2.collision import BodyCollision, CollisionConfig
+from models.stage2.collision import BodyCollision, CollisionConfig, _Watched
 from models.stage2.projection import ProjectionConfig, foot_anchors, project
 from tests.data import needs_body
 
@@ -218,3 +218,50 @@ def test_each_sample_is_pushed_on_its_own_frames_whatever_the_batch_holds():
         assert torch.allclose(both[0], alone[0], atol=1e-5)
         assert torch.allclose(both_root[0], alone_root[0], atol=1e-5)
         assert torch.equal(both[1], rot2[1]) and torch.equal(both_root[1], root2[1])
+
+
+def test_the_push_queries_the_sdf_near_the_scene_only_and_gets_what_querying_all_gets():
+    """The push's SDF is queried at the samples within margin + `watch_m` of the scene
+    (`_Watched`): the motion and root it returns are those of querying every sample, in the
+    final push whose root steps back (the samples move, the watched set is chosen again)."""
+    body, rot6d, root, off = _standing(8)
+    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
+    hip = pos[0, 0, 0].numpy()
+    env = BoxEnvironment(np.array([[hip[0], hip[1], hip[2] + 0.16, 0.5, 0.15, 0.1, 0.0]]))
+    samples = body.sample_surface_points(1024, seed=3)
+    targets = pos[:, :, [0, WRIST]]
+    calls = []
+
+    def pushed(watch_m: float):
+        coll = BodyCollision(
+            env, Frame((0.0, 0.0, 0.0), 0.0), body, samples, CollisionConfig(watch_m=watch_m)
+        )
+        sdf = env.sdf
+        env.sdf = lambda p: calls.append(p.reshape(-1, 3).shape[0]) or sdf(p)
+        try:
+            return coll.push(rot6d, root, off, targets, ("pelvis", "right_wrist"), True)
+        finally:
+            env.sdf = sdf
+
+    every = pushed(1e9)
+    n_all = max(calls)
+    calls.clear()
+    out, out_root = pushed(CollisionConfig().watch_m)
+    assert torch.equal(out, every[0]) and torch.equal(out_root, every[1])
+    assert not torch.equal(out_root, root)  # the root did step back
+    chosen = [n for n in calls if n == n_all]  # the near mask's and the watch's full queries
+    watched = [n for n in calls if n < n_all]
+    # the floor is part of this SDF: the feet are watched too, about half of the body here
+    assert len(watched) == CollisionConfig().final_iters and max(watched) < 0.6 * n_all
+    assert len(chosen) < len(watched)
+
+
+def test_a_watched_set_is_chosen_again_once_a_left_out_point_may_have_come_near():
+    env = BoxEnvironment(np.array([[0.0, 1.0, 0.0, 0.1, 0.1, 0.1, 0.0]]))  # x in [-0.1, 0.1]
+    watched = _Watched(env, margin=0.02, watch=0.2, slope=2.0)
+    far = torch.tensor([[0.6, 1.0, 0.0], [0.15, 1.0, 0.0]])  # SDF 0.5 and 0.05
+    assert watched.update(far).tolist() == [1]  # the near one
+    # the far one may move (0.5 - 0.02) / 2 = 0.24 before it could be within the margin
+    assert watched.update(far - torch.tensor([0.2, 0.0, 0.0])).tolist() == [1]
+    moved = far - torch.tensor([0.3, 0.0, 0.0])  # 0.3 >= 0.24: chosen again, now near
+    assert watched.update(moved).tolist() == [0, 1]
