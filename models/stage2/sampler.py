@@ -87,6 +87,9 @@ class Stage2Sampler:
         highest + `below_highest` (a climb: hands and feet alone let the body drift away
         from them, and the projection then cannot reach them)."""
         m = self.model
+        k = m.config.sampling_steps
+        if k and (steps != k or kind != "ddim"):
+            raise ValueError(f"this model is distilled for DDIM-{k}, not {kind.upper()}-{steps}")
         gen = torch.Generator().manual_seed(seed)
         sched = make_scheduler(kind, self.schedule, steps)
         pad = (-n_frames) % (2 ** (m.unet.levels - 1))
