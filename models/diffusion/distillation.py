@@ -16,9 +16,12 @@ so that DDIM(x_t, target, t -> t'') = x_t'' (the x~ of their Alg. 2); on the las
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
+from torch import nn
 
 from models.diffusion import make_scheduler
 from models.diffusion.schedule import NoiseSchedule
@@ -62,3 +65,37 @@ def two_step_target(
     r = ((1 - a_end) / (1 - a)).sqrt()
     target = (x_end - r * x_t) / (a_end.sqrt() - r * a.sqrt())
     return torch.where(last.view(-1, 1, 1), first, target)
+
+
+def student_of(teacher: nn.Module, teacher_path: Path, steps: int) -> nn.Module:
+    """A trainable copy of `teacher` whose config records `sampling_steps = steps`; the
+    teacher is frozen, and refused if it is itself distilled. The model class takes its
+    config (`Stage1Config` / `Stage2Config`, each with `sampling_steps`)."""
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    tcfg = teacher.config
+    if tcfg.sampling_steps:
+        raise ValueError(f"{teacher_path} is itself distilled ({tcfg.sampling_steps} steps)")
+    cfg = type(tcfg).from_dict({**tcfg.to_dict(), "sampling_steps": steps})
+    student = type(teacher)(cfg)
+    student.load_state_dict(teacher.state_dict())
+    return student
+
+
+def distillation_card(
+    teacher_path: Path, student: nn.Module, grid: torch.Tensor, history: list, **extra
+) -> dict:
+    """The JSON card's fields every distilled checkpoint has (the training run's, the
+    teacher's), then `extra`."""
+    teacher_card = json.loads(teacher_path.with_suffix(".json").read_text())
+    return {
+        "teacher": teacher_path.name,
+        "teacher_commit": teacher_card.get("commit"),
+        "sampling_steps": student.config.sampling_steps,
+        "grid": grid.tolist(),
+        "steps": history[-1]["step"],
+        "train_seconds": history[-1]["seconds"],
+        "final_loss": history[-1]["loss"],
+        "parameters": sum(p.numel() for p in student.parameters()),
+        **extra,
+    }

@@ -20,10 +20,16 @@ import torch
 
 from models.body.model import BodyModel
 from models.data.build import MotionData
-from models.diffusion.distillation import Denoise, student_grid, two_step_target
+from models.diffusion.distillation import (
+    Denoise,
+    distillation_card,
+    student_grid,
+    student_of,
+    two_step_target,
+)
 from models.diffusion.schedule import cosine_schedule
 from models.stage1.checkpoint import load_stage1
-from models.stage1.model import KeyJointDenoiser, Stage1Config
+from models.stage1.model import KeyJointDenoiser
 from models.stage1.train import TrainingSet, conditions, training_set
 from models.training import load_checkpoint, loss_png, save_checkpoint, train_loop
 
@@ -63,15 +69,8 @@ def distill_stage1(
 ) -> dict:
     torch.manual_seed(seed)
     teacher, _ = load_stage1(teacher_path)
-    teacher.eval()
-    for p in teacher.parameters():
-        p.requires_grad_(False)
-    tcfg = teacher.config
-    if tcfg.sampling_steps:
-        raise ValueError(f"{teacher_path} is itself distilled ({tcfg.sampling_steps} steps)")
-    cfg = Stage1Config.from_dict({**tcfg.to_dict(), "sampling_steps": student_steps})
-    student = KeyJointDenoiser(cfg)
-    student.load_state_dict(teacher.state_dict())
+    student = student_of(teacher.eval(), teacher_path, student_steps)
+    cfg = student.config
     ts: TrainingSet = training_set(data, body, cache_dir, cfg, log=log)
     sched = cosine_schedule(cfg.diffusion_steps)
     grid = student_grid(sched, student_steps)
@@ -96,25 +95,20 @@ def distill_stage1(
     ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or teacher_path.with_name(f"{teacher_path.stem}_ddim{student_steps}.pt")
     png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 1 ({cfg.task}) distillation")
-    teacher_card = json.loads(teacher_path.with_suffix(".json").read_text())
-    card = {
-        "task": cfg.task,
-        "data_key": data.key,
-        "episodes": len(ts),
-        "teacher": teacher_path.name,
-        "teacher_commit": teacher_card.get("commit"),
-        "sampling_steps": student_steps,
-        "grid": grid.tolist(),
-        "steps": history[-1]["step"],
-        "train_seconds": history[-1]["seconds"],
-        "final_loss": history[-1]["loss"],
-        "batch": batch,
-        "seed": seed,
-        "lr": lr,
-        "loss_png": png.name,
-        "parameters": sum(p.numel() for p in student.parameters()),
-        "box_mlp": teacher_card.get("box_mlp"),
-    }
+    card = distillation_card(
+        teacher_path,
+        student,
+        grid,
+        history,
+        task=cfg.task,
+        data_key=data.key,
+        episodes=len(ts),
+        batch=batch,
+        seed=seed,
+        lr=lr,
+        loss_png=png.name,
+        box_mlp=json.loads(teacher_path.with_suffix(".json").read_text()).get("box_mlp"),
+    )
     extra = load_checkpoint(teacher_path)["extra"]  # the teacher's box MLP, unchanged
     save_checkpoint(out, "stage1", cfg.to_dict(), ema.model.state_dict(), extra, card)
     out.with_suffix(".history.json").write_text(json.dumps(history))

@@ -22,13 +22,18 @@ import torch
 
 from models.data.build import MotionData
 from models.data.windows import WindowSampler
-from models.diffusion.distillation import student_grid, two_step_target
+from models.diffusion.distillation import (
+    distillation_card,
+    student_grid,
+    student_of,
+    two_step_target,
+)
 from models.diffusion.schedule import cosine_schedule
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
 from models.stage1.keyjoints import key_joint_features
 from models.stage2.checkpoint import load_stage2
-from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, Stage2Config, motion_tensor
+from models.stage2.model import ROOT_SLICE, ROT_CH, motion_tensor
 from models.stage2.train import augment, joint_masks
 from models.tasks import ALL_KEY_JOINTS
 from models.training import loss_png, save_checkpoint, train_loop
@@ -61,14 +66,8 @@ def distill_stage2(
 ) -> dict:
     torch.manual_seed(seed)
     teacher = load_stage2(teacher_path)
-    for p in teacher.parameters():
-        p.requires_grad_(False)
-    tcfg = teacher.config
-    if tcfg.sampling_steps:
-        raise ValueError(f"{teacher_path} is itself distilled ({tcfg.sampling_steps} steps)")
-    cfg = Stage2Config.from_dict({**tcfg.to_dict(), "sampling_steps": student_steps})
-    student = MotionDenoiser(cfg)
-    student.load_state_dict(teacher.state_dict())
+    student = student_of(teacher, teacher_path, student_steps)
+    cfg = student.config
     sampler = WindowSampler(data, "train", mirror_prob=0.5)
     sched = cosine_schedule(cfg.diffusion_steps)
     grid = student_grid(sched, student_steps)
@@ -102,23 +101,18 @@ def distill_stage2(
     ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or teacher_path.with_name(f"{teacher_path.stem}_ddim{student_steps}.pt")
     png = loss_png(history, out.with_suffix(".loss.png"), "Stage 2 distillation")
-    teacher_card = json.loads(teacher_path.with_suffix(".json").read_text())
-    card = {
-        "data_key": data.key,
-        "windows": len(sampler),
-        "teacher": teacher_path.name,
-        "teacher_commit": teacher_card.get("commit"),
-        "sampling_steps": student_steps,
-        "grid": grid.tolist(),
-        "steps": history[-1]["step"],
-        "train_seconds": history[-1]["seconds"],
-        "final_loss": history[-1]["loss"],
-        "batch": batch,
-        "seed": seed,
-        "lr": lr,
-        "loss_png": png.name,
-        "parameters": sum(p.numel() for p in student.parameters()),
-    }
+    card = distillation_card(
+        teacher_path,
+        student,
+        grid,
+        history,
+        data_key=data.key,
+        windows=len(sampler),
+        batch=batch,
+        seed=seed,
+        lr=lr,
+        loss_png=png.name,
+    )
     save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
     out.with_suffix(".history.json").write_text(json.dumps(history))
     return card

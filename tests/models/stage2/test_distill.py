@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from models.diffusion import make_scheduler
-from models.diffusion.distillation import ddim_move, two_step_target
+from models.diffusion.distillation import ddim_move, student_of, two_step_target
 from models.diffusion.schedule import cosine_schedule
 from models.skeleton import SHAPE_DIM
 from models.stage2.distill import impute
@@ -73,3 +73,16 @@ def test_a_distilled_stage2_samples_its_own_grid_only():
     for steps, kind in ((10, "ddim"), (4, "ddpm")):
         with pytest.raises(ValueError, match="distilled for DDIM-4"):
             student.sample(shape, offsets, 8, steps=steps, kind=kind)
+
+
+def test_the_student_is_a_trainable_copy_for_its_grid_and_a_student_is_no_teacher(tmp_path):
+    teacher = _teacher()
+    student = student_of(teacher, tmp_path / "stage2.pt", 4)
+    assert student.config.sampling_steps == 4 and teacher.config.sampling_steps == 0
+    assert all(
+        torch.equal(a, b) for a, b in zip(student.parameters(), teacher.parameters(), strict=True)
+    )
+    assert not any(p.requires_grad for p in teacher.parameters())
+    assert all(p.requires_grad for p in student.parameters())
+    with pytest.raises(ValueError, match="itself distilled"):
+        student_of(student, tmp_path / "stage2_ddim4.pt", 2)
