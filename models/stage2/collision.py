@@ -30,8 +30,8 @@ scene, which on most frames is most of the body: each push queries the SDF only 
 within `margin_m + watch_m` of the scene, chosen by one query of all of them, and chooses
 again once a sample left out has moved (SDF - margin_m) / SDF_SLOPE since (the grid's
 trilinear SDF changes by at most SDF_SLOPE x the move), so no sample left out can have come
-within the margin: the same loss and gradient as querying all of them, for a tenth of the
-queries.
+within the margin: the same loss and gradient as querying all of them, for about a third
+of the queries.
 """
 
 from __future__ import annotations
