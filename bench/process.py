@@ -44,7 +44,7 @@ from jobs.runtime import get_pipeline
 from jobs.settings import get_job_settings
 from worker.worker import GoalmotionWorker  # noqa: F401  (what `goalmotion worker` imports)
 get_pipeline(get_job_settings())
-print(time.perf_counter() - t0)
+print(time.perf_counter() - t0, time.time())
 """
 
 
@@ -75,17 +75,22 @@ def cli_wall(scenes_dir: Path, out: Path, runs: int = 3) -> dict:
 
 
 def worker_cold_start(runs: int = 3) -> dict:
-    walls, ready = [], []
+    """Start to ready: from spawning the process to the pipeline loaded (the child's clock at
+    that moment; its exit afterwards is not part of a worker's start)."""
+    to_ready, loads, walls = [], [], []
     for _ in range(runs):
-        t0 = time.perf_counter()
+        spawned, t0 = time.time(), time.perf_counter()
         p = subprocess.run(
             [sys.executable, "-c", _COLD], check=True, capture_output=True, text=True
         )
         walls.append(time.perf_counter() - t0)
-        ready.append(float(p.stdout.strip().splitlines()[-1]))
+        load_s, ready_at = map(float, p.stdout.strip().splitlines()[-1].split())
+        to_ready.append(ready_at - spawned)
+        loads.append(load_s)
     return {
-        "wall_s": round(statistics.median(walls), 2),
-        "imports_and_load_s": round(statistics.median(ready), 2),
+        "start_to_ready_s": round(statistics.median(to_ready), 2),
+        "imports_and_load_s": round(statistics.median(loads), 2),
+        "process_wall_s": round(statistics.median(walls), 2),
     }
 
 

@@ -82,11 +82,14 @@ def generate(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Synthesize a motion in a scene; prints its metrics and per-stage seconds."""
-    from models.pipeline import Pipeline
-    from models.request import JobRequest, PipelineError
-    from models.scene.cache import SceneCache
-    from models.scene.config import SceneConfig
-    from models.scene.errors import SceneError
+    from models.startup import loaded_once
+
+    with loaded_once():  # torch and the pipeline's modules: kept to the exit, not collected
+        from models.pipeline import Pipeline
+        from models.request import JobRequest, PipelineError
+        from models.scene.cache import SceneCache
+        from models.scene.config import SceneConfig
+        from models.scene.errors import SceneError
 
     t0 = time.perf_counter()
     s = get_settings()
@@ -118,7 +121,8 @@ def generate(
         cache = SceneCache.local(s.cache_dir / "scenes", SceneConfig())
         sc, hit = cache.get_or_build(scene, up_axis=up_axis)
         t_scene = time.perf_counter() - t0
-        pipe = Pipeline.load(s, threads=threads)
+        with loaded_once():
+            pipe = Pipeline.load(s, threads=threads)
         t_load = time.perf_counter() - t0 - t_scene
         result = pipe.generate(sc, req)
     except (SceneError, PipelineError) as e:

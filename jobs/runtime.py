@@ -24,6 +24,7 @@ from models.scene.cache import SceneCache
 from models.scene.errors import CacheCorrupt
 from models.scene.scene import Scene
 from models.scene.store import BlobStore, LocalBlobStore
+from models.startup import loaded_once
 
 if TYPE_CHECKING:
     from jobs.settings import JobSettings
@@ -108,7 +109,8 @@ def _loaded(path: str, threads: int, what: str) -> Any:
     with _lock:
         if key not in _loaded_by_path:
             t0 = time.perf_counter()
-            _loaded_by_path[key] = import_string(path)(threads=threads)
+            with loaded_once():  # its modules and models live as long as the process
+                _loaded_by_path[key] = import_string(path)(threads=threads)
             log.info("%s loaded in %.2f s (%s)", what, time.perf_counter() - t0, path)
         return _loaded_by_path[key]
 
