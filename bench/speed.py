@@ -8,9 +8,9 @@ its captured motion in the motion encoder's latent space (reach-random only: rea
 captured motion). Seconds are the pipeline's own per-stage figures (Stage 1, Stage 2, metrics)
 for one returned motion, so ratios between rows are measured in the same process.
 
-`NEW` is the service's defaults (the full reach model at its task default of DDIM-8),
-`PREVIOUS` the defaults before (DDIM-15), `DISTILLED` the reach model distilled to those 8
-DDIM steps (`models/stage1/distill.py`): what distillation buys over the full model there;
+`NEW` is the service's defaults (the full reach model at its task default of DDIM-6),
+`PREVIOUS` the defaults before (DDIM-8), `DISTILLED` the reach model distilled to 8 DDIM
+steps (`models/stage1/distill.py`): what distillation buys over the full model there;
 `STAGE2_4` Stage 2 at DDIM-4 (what fewer Stage 2 steps cost in FID).
 
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
@@ -41,14 +41,14 @@ from models.environment import SceneEnvironment
 from models.pipeline import Pipeline
 from models.training import git_commit
 
-NEW = "default (DDIM-8 / DDIM-10)"
-PREVIOUS = "previous default (DDIM-15 / DDIM-10)"
+NEW = "default (DDIM-6 / DDIM-10)"
+PREVIOUS = "previous default (DDIM-8 / DDIM-10)"
 DISTILLED = "distilled Stage 1 at DDIM-8"
 STAGE2_4 = "Stage 2 at DDIM-4"
 PAPER = "paper config (DDPM-100 both stages, 1 draw)"
 CONFIGS: dict[str, dict] = {  # name -> request options
     NEW: {},
-    PREVIOUS: {"stage1_steps": 15},
+    PREVIOUS: {"stage1_steps": 8},
     # stage1_reach_ddim8.pt (`goalmotion train stage1-distill`)
     DISTILLED: {"stage1_steps": 8, "distilled": True},
     STAGE2_4: {"stage2_steps": 4},

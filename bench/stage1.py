@@ -34,7 +34,7 @@ from models.tasks import ALL_KEY_JOINTS
 SUCCESS_GOAL_M = 0.10
 SUCCESS_PEN_M = 0.04
 
-FAST = "full (DDIM-15, best-of-4)"  # the pipeline's default configuration
+FAST = "full (DDIM-15, best-of-4)"  # the pipeline's default when this was made (reach: now 6)
 CONFIGS = {
     FAST: {"kind": "ddim", "steps": 15, "path": True, "collision": True, "draws": 4},
     "full (DDIM-15, 1 draw)": {

@@ -183,7 +183,7 @@ def speed(
     threads: int = 2,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
-    """The defaults vs the previous defaults (DDIM-15) vs the distilled Stage 1 vs Stage 2 at
+    """The defaults vs the previous defaults (DDIM-8) vs the distilled Stage 1 vs Stage 2 at
     DDIM-4 vs the paper's configuration, in one run."""
     from bench.speed import run_speed_bench
     from models.body import load_body

@@ -23,9 +23,12 @@ class TaskSpec:
     path_joint: str | None  # the joint whose suggestive path (A*) conditions Stage 1
     summary: str
     # Stage 1's DDIM steps when a request does not say (`options.stage1_steps`): the fewest
-    # that kept the task's benchmark (README, Performance): reach and sit lose nothing at 8;
-    # at 8 contact misses more goals (goals within 10 cm 0.63 vs 0.83 at 15) and climb moves
-    # less smoothly (joint acceleration 26.4 vs 23.1 m/s^2, the same success)
+    # that kept the task's benchmark (README, Performance): reach loses nothing at 6 (70 real
+    # episodes: success 98.6 vs 97.1 % at 8, collision frames 0.02 vs 0.04 %; 80 clutter
+    # episodes: 80.0 % both, FID 71.9 vs 71.5), but at 5 and 4 it succeeds less often on the
+    # real scenes (94.3 %) and collides more at 4 (0.27 %); sit loses nothing at 8; at 8
+    # contact misses more goals (goals within 10 cm 0.63 vs 0.83 at 15) and climb moves less
+    # smoothly (joint acceleration 26.4 vs 23.1 m/s^2, the same success)
     stage1_steps: int = 15
 
     def as_dict(self) -> dict:
@@ -48,7 +51,7 @@ TASKS: dict[str, TaskSpec] = {
         "last",
         "right_wrist",
         "Walk to and put the right hand on a point.",
-        stage1_steps=8,
+        stage1_steps=6,
     ),
     "climb": TaskSpec(
         "climb",

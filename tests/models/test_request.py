@@ -11,7 +11,7 @@ GOAL = {"joint": "right_wrist", "position": [0.5, 1.0, 1.0]}
 
 
 @pytest.mark.parametrize(
-    ("task", "steps"), [("reach", 8), ("sit", 8), ("contact", 15), ("climb", 15)]
+    ("task", "steps"), [("reach", 6), ("sit", 8), ("contact", 15), ("climb", 15)]
 )
 def test_an_unset_stage1_steps_is_the_tasks_default(task, steps):
     req = JobRequest(task=task, goals=[GOAL])
