@@ -27,6 +27,16 @@ def _standing(frames: int = 12):
     return body, rot6d, root.clone(), off
 
 
+def _through_the_hips():
+    """The standing body over 8 frames, its joint positions, and a slab 4 cm deep into the
+    body's front at hip height in every frame (the push leaves frame 0, the start, as is)."""
+    body, rot6d, root, off = _standing(8)
+    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
+    hip = pos[0, 0, 0].numpy()
+    env = BoxEnvironment(np.array([[hip[0], hip[1], hip[2] + 0.16, 0.5, 0.15, 0.1, 0.0]]))
+    return body, rot6d, root, off, pos, env
+
+
 def test_foot_anchors_hold_the_first_contact_position_per_segment():
     x = torch.arange(6, dtype=torch.float32)
     ankle = torch.stack([x, torch.full_like(x, 0.1), -x], dim=-1)[None, :, None]  # (1, 6, 1, 3)
@@ -167,11 +177,7 @@ def test_the_smoothness_term_spreads_the_push_over_neighbouring_frames():
 def test_the_final_push_steps_the_body_back_out_of_a_slab_through_its_hips():
     """A slab through the pelvis cannot be left by bending: on the last step the root moves
     back horizontally (not up), frame 0 stays, and the wrist keeps its key joint."""
-    body, rot6d, root, off = _standing(8)
-    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
-    hip = pos[0, 0, 0].numpy()
-    # a slab 4 cm deep into the body's front at hip height, frames 1.. (frame 0 is the start)
-    env = BoxEnvironment(np.array([[hip[0], hip[1], hip[2] + 0.16, 0.5, 0.15, 0.1, 0.0]]))
+    body, rot6d, root, off, pos, env = _through_the_hips()
     samples = body.sample_surface_points(1024, seed=3)
     targets = pos[:, :, [0, WRIST]]
 
@@ -199,10 +205,7 @@ def test_each_sample_is_pushed_on_its_own_frames_whatever_the_batch_holds():
     """A batch of two samples, one clear of the slab: the colliding one moves as it does
     alone (to float rounding), the clear one not at all (it used to be optimized on the
     other's frames, and every term averaged over their union)."""
-    body, rot6d, root, off = _standing(8)
-    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
-    hip = pos[0, 0, 0].numpy()
-    env = BoxEnvironment(np.array([[hip[0], hip[1], hip[2] + 0.16, 0.5, 0.15, 0.1, 0.0]]))
+    body, rot6d, root, off, pos, env = _through_the_hips()
     clear = root.clone()
     clear[..., 2] -= 1.0  # a metre back: nothing near
     rot2, root2 = rot6d.expand(2, -1, -1, -1), torch.cat([root, clear])
@@ -224,10 +227,7 @@ def test_the_push_queries_the_sdf_near_the_scene_only_and_gets_what_querying_all
     """The push's SDF is queried at the samples within margin + `watch_m` of the scene
     (`_Watched`): the motion and root it returns are those of querying every sample, in the
     final push whose root steps back (the samples move, the watched set is chosen again)."""
-    body, rot6d, root, off = _standing(8)
-    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
-    hip = pos[0, 0, 0].numpy()
-    env = BoxEnvironment(np.array([[hip[0], hip[1], hip[2] + 0.16, 0.5, 0.15, 0.1, 0.0]]))
+    body, rot6d, root, off, pos, env = _through_the_hips()
     samples = body.sample_surface_points(1024, seed=3)
     targets = pos[:, :, [0, WRIST]]
     calls = []
