@@ -59,35 +59,39 @@ def solve_ik(
     var = sorted({j for t in target_joints for j in chain(t)})
     joints = ancestors(target_joints)  # what FK must compute
     at = {j: i for i, j in enumerate(joints)}
-    t_at, v_at = [at[t] for t in target_joints], [at[j] for j in var]
-    parents = [at[PARENTS[j]] for j in var]
+    # gathers by index_select (a plain indexed copy: at these sizes advanced indexing costs
+    # more than the arithmetic)
+    t_at = torch.tensor([at[t] for t in target_joints])
+    v_at = torch.tensor([at[j] for j in var])
+    parents = torch.tensor([at[PARENTS[j]] for j in var])
+    var_at = torch.tensor(var)
     cost = torch.tensor(
         [SPINE_COST if JOINT_NAMES[j] in SPINE else 1.0 for j in var], dtype=rot.dtype
     ).repeat_interleave(3)
     # which variable moves which target
     moves = torch.tensor(
         [[float(j in chain(t)) for j in var] for t in target_joints], dtype=rot.dtype
-    )
-    act = torch.ones(targets.shape[:-1], dtype=rot.dtype) if active is None else active
+    )[:, :, None, None]
     n_t, n_v = len(target_joints), len(var)
     eye = torch.eye(3 * n_t, dtype=rot.dtype)
-    rot = rot.clone()
     for _ in range(iters):
         pos, grot = fk_subset(rot, root, offsets, joints)
-        p_t = pos[..., t_at, :]  # (..., T, 3)
-        e = (targets - p_t) * act[..., None]
+        p_t = pos.index_select(-2, t_at)  # (..., T, 3)
+        e = targets - p_t
+        if active is not None:
+            e = e * active[..., None]
         if max_error_m is not None:
             n = e.norm(dim=-1, keepdim=True)
             e = e * (n.clamp(max=max_error_m) / n.clamp_min(1e-9))
         # J: (..., 3T, 3V)
-        diff = pos[..., None, v_at, :] - p_t[..., :, None, :]  # (..., T, V, 3)
-        blocks = skew(diff) * (moves[:, :, None, None] * act[..., None, None, None])
+        diff = pos.index_select(-2, v_at)[..., None, :, :] - p_t[..., :, None, :]  # (..., T, V, 3)
+        blocks = skew(diff) * (moves if active is None else moves * active[..., None, None, None])
         jac = blocks.transpose(-3, -2).reshape(*blocks.shape[:-4], 3 * n_t, 3 * n_v)
         jc = jac / cost
         a = jc @ jac.transpose(-1, -2) + damping * eye
         y = torch.linalg.solve(a, e.reshape(*e.shape[:-2], 3 * n_t, 1))
         dw = (jc.transpose(-1, -2) @ y)[..., 0].unflatten(-1, (n_v, 3))  # (..., V, 3)
-        gp = grot[..., parents, :, :]  # every update uses this iteration's FK
+        gp = grot.index_select(-3, parents)  # every update uses this iteration's FK
         delta = gp.transpose(-1, -2) @ axis_angle_to_matrix(dw) @ gp
-        rot[..., var, :, :] = delta @ rot[..., var, :, :]
+        rot = rot.index_copy(-3, var_at, delta @ rot.index_select(-3, var_at))
     return rot

@@ -43,21 +43,34 @@ def fk_subset(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """`fk` of `joints` only (sorted, the root and every ancestor included): positions
     (..., len(joints), 3) and global rotations in that order. IK on the legs needs 9 of the
-    22 joints: the same arithmetic for those, none for the rest."""
+    22 joints: the same arithmetic for those, none for the rest.
+
+    The batch dimensions are flattened into one and every joint's slices taken by one
+    `unbind`, so each joint costs two `bmm`s and an add: a broadcasting `matmul` on (..., 3,
+    3) folds its batch and slices every operand anew on each call, and at these sizes those
+    views cost more than the products (the same `bmm` kernel either way, so the same bits,
+    forward and backward)."""
     at = {j: i for i, j in enumerate(joints)}
-    offsets = offsets.to(local_rot.dtype).expand(*local_rot.shape[:-3], local_rot.shape[-3], 3)
+    batch = local_rot.shape[:-3]
+    n_j, b = local_rot.shape[-3], batch.numel()
+    rots = local_rot.reshape(b, n_j, 3, 3).unbind(1)
+    offs = offsets.to(local_rot.dtype).expand(*batch, n_j, 3).reshape(b, n_j, 3, 1).unbind(1)
     glob_r: list[torch.Tensor] = []
     glob_p: list[torch.Tensor] = []
     for j in joints:
         p = PARENTS[j]
         if p < 0:
-            glob_r.append(local_rot[..., j, :, :])
-            glob_p.append(root_translation)
+            glob_r.append(rots[j])
+            glob_p.append(root_translation.expand(*batch, 3).reshape(b, 3))
         else:
             gr = glob_r[at[p]]
-            glob_r.append(gr @ local_rot[..., j, :, :])
-            glob_p.append(glob_p[at[p]] + (gr @ offsets[..., j, :, None])[..., 0])
-    return torch.stack(glob_p, dim=-2), torch.stack(glob_r, dim=-3)
+            glob_r.append(torch.bmm(gr, rots[j]))
+            glob_p.append(glob_p[at[p]] + torch.bmm(gr, offs[j])[..., 0])
+    n = len(joints)
+    return (
+        torch.stack(glob_p, dim=1).reshape(*batch, n, 3),
+        torch.stack(glob_r, dim=1).reshape(*batch, n, 3, 3),
+    )
 
 
 def fk_6d(

@@ -2,7 +2,15 @@ import numpy as np
 import roma
 import torch
 
-from models.kinematics import canonicalize, facing_yaw, fk, fk_6d, local_from_global
+from models.kinematics import (
+    ancestors,
+    canonicalize,
+    facing_yaw,
+    fk,
+    fk_6d,
+    fk_subset,
+    local_from_global,
+)
 from models.rotations import (
     axis_angle_to_matrix,
     matrix_to_6d,
@@ -11,7 +19,7 @@ from models.rotations import (
     sixd_to_matrix,
     yaw_matrix,
 )
-from models.skeleton import NUM_JOINTS, canonical_directions, rest_positions
+from models.skeleton import NUM_JOINTS, PARENTS, canonical_directions, rest_positions
 
 
 def _offsets() -> torch.Tensor:
@@ -75,6 +83,45 @@ def test_fk_batched_and_differentiable():
             assert torch.allclose(
                 (pos[..., j, :] - pos[..., p, :]).norm(dim=-1), off_len[j].expand(2, 5), atol=1e-9
             )
+
+
+def test_fk_is_the_parent_recursion_for_any_batch_shape_and_subset():
+    """p_j = p_parent + G_parent o_j, G_j = G_parent R_j, written out per frame, against fk
+    and fk_subset for unbatched, batched and broadcast inputs (a shared root, offsets per
+    sample), values and gradients."""
+    g = torch.Generator().manual_seed(2)
+
+    def recursion(rot, root, off):  # (J, 3, 3), (3,), (J, 3) one frame
+        pos, glob = [root], [rot[0]]
+        for j in range(1, NUM_JOINTS):
+            p = PARENTS[j]
+            glob.append(glob[p] @ rot[j])
+            pos.append(pos[p] + glob[p] @ off[j])
+        return torch.stack(pos), torch.stack(glob)
+
+    for batch in ((), (7,), (2, 5)):
+        rot = roma.random_rotmat((*batch, NUM_JOINTS), generator=g).double()
+        root = torch.randn(*batch, 3, generator=g, dtype=torch.float64)
+        per = batch[:1] + (1,) * (len(batch) - 1)  # one body per sample, shared by its frames
+        off = _offsets() * (1 + torch.rand(*per, NUM_JOINTS, 1, generator=g).double())
+        pos, glob = fk(rot.requires_grad_(True), root, off)
+        flat = rot.reshape(-1, NUM_JOINTS, 3, 3)
+        roots, offs = (
+            root.reshape(-1, 3),
+            off.expand(*batch, NUM_JOINTS, 3).reshape(-1, NUM_JOINTS, 3),
+        )
+        for i in range(flat.shape[0]):
+            ref_p, ref_g = recursion(flat[i], roots[i], offs[i])
+            assert torch.allclose(pos.reshape(-1, NUM_JOINTS, 3)[i], ref_p, atol=1e-12)
+            assert torch.allclose(glob.reshape(-1, NUM_JOINTS, 3, 3)[i], ref_g, atol=1e-12)
+        legs = ancestors([10, 11])
+        sub_p, sub_g = fk_subset(rot, root, off, legs)
+        assert torch.equal(sub_p, pos[..., legs, :]) and torch.equal(sub_g, glob[..., legs, :, :])
+        (a,) = torch.autograd.grad(sub_p.sum(), rot, retain_graph=True)
+        (b,) = torch.autograd.grad(pos[..., legs, :].sum(), rot)
+        assert torch.allclose(a, b, atol=1e-12)
+    shared = fk(rot, torch.zeros(3, dtype=rot.dtype), off)[0]  # one root for every frame
+    assert torch.allclose(shared, fk(rot, torch.zeros(2, 5, 3, dtype=rot.dtype), off)[0])
 
 
 def test_local_from_global_inverts_fk():
