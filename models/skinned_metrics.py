@@ -113,11 +113,13 @@ def body_parts(body: BodyModel) -> np.ndarray:
     return np.asarray(body.dense_weights).argmax(1)
 
 
-def _far_parts(env: Environment, verts: np.ndarray, parts: np.ndarray, band: float) -> np.ndarray:
+def _far_parts(
+    env: Environment, verts: torch.Tensor, parts: np.ndarray, band: float
+) -> np.ndarray:
     """(F, V) bool: vertices whose part the grid proves at least `band` from the scene in
-    that frame (see the module's doc). In float32 torch: its rounding (< 0.01 mm at 10 m) is
-    far inside EXACT_MARGIN_M."""
-    v = torch.from_numpy(np.asarray(verts)).float()  # (F, V, 3)
+    that frame (see the module's doc), from float32 vertices (F, V, 3): their rounding (< 0.01
+    mm at 10 m) is far inside EXACT_MARGIN_M."""
+    v = verts
     part = torch.from_numpy(np.asarray(parts, dtype=np.int64))
     n = int(part.max()) + 1
     count = torch.bincount(part, minlength=n).clamp_min(1).float()
@@ -236,12 +238,12 @@ def corner_bounds(scene, sd, p: np.ndarray, to_sheet: np.ndarray) -> tuple[np.nd
 
 def skinned_world_vertices(
     body: BodyModel, frame: Frame, rot6d: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor
-) -> np.ndarray:
-    """(F, V, 3) world vertices of a canonical motion (posed and moved in float32, as the
-    skinning is: < 1 um at 10 m; then float64 for the exact queries)."""
+) -> torch.Tensor:
+    """(F, V, 3) float32 world vertices of a canonical motion (posed and moved in float32, as
+    the skinning is: < 1 um at 10 m; `vertex_report` takes the float64 values the exact
+    queries need from it)."""
     with torch.no_grad():
-        v = frame.to_world_torch(body.skin(rot6d, root, offsets))
-    return v.double().numpy()
+        return frame.to_world_torch(body.skin(rot6d, root, offsets))
 
 
 def skinned_report(
@@ -259,23 +261,40 @@ def skinned_report(
 
 def vertex_report(
     env: Environment,
-    verts: np.ndarray,
+    verts: np.ndarray | torch.Tensor,
     feet: list[np.ndarray],
     parts: np.ndarray | None = None,
 ) -> SkinnedReport:
     """The report of world vertices (F, V, 3) of a body whose feet are the vertex ids `feet`
-    (left, right): the pipeline's own skinning or a viewer's (bench/glb_skin.py). `parts`
-    (V,) int: each vertex's body part, for culling (None: every vertex is queried)."""
+    (left, right): the pipeline's own skinning (float32 torch: each value is taken to float64
+    where the exact queries and the heights need it, the same numbers as a float64 copy of the
+    whole array) or a viewer's (float64 numpy, bench/glb_skin.py). `parts` (V,) int: each
+    vertex's body part, for culling (None: every vertex is queried)."""
     f, v = verts.shape[:2]
     band = exact_band(env)
-    flat = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
-    h = flat[:, 1].reshape(f, v) - env.floor_y  # height above the floor
+    if isinstance(verts, torch.Tensor):
+        v32 = verts.detach().float()
+        flat32 = v32.reshape(-1, 3)
+        y = v32[..., 1].double().numpy()
+
+        def exact_points(ids: np.ndarray) -> np.ndarray:
+            return flat32[torch.from_numpy(ids)].double().numpy()
+    else:
+        flat = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+        flat32 = torch.from_numpy(flat).float()
+        v32 = flat32.reshape(f, v, 3)
+        y = flat[:, 1].reshape(f, v)
+
+        def exact_points(ids: np.ndarray) -> np.ndarray:
+            return flat[ids]
+
+    h = y - env.floor_y  # height above the floor
     below = np.maximum(-h.min(1), 0.0)  # (F,) the deepest vertex under the floor
     if parts is None:
-        query = np.arange(len(flat))
+        query = np.arange(f * v)
     else:
-        query = np.flatnonzero(~_far_parts(env, verts, parts, band))
-    grid = env.sdf(torch.from_numpy(flat[query]).float()).double().numpy()
+        query = np.flatnonzero(~_far_parts(env, v32, parts, band))
+    grid = env.sdf(flat32[torch.from_numpy(query)]).double().numpy()
     height, frame_of = h.reshape(-1)[query], query // v
     # per frame: the deepest vertex inside the scene as the grid sees it (above the floor) ...
     grid_depth = below.copy()
@@ -285,7 +304,7 @@ def vertex_report(
     near = (grid < band) & (np.abs(grid - height) > FLOOR_ONLY_M) & (height > 0)
     depth = below.copy()
     if near.any():
-        raise_to_exact_depth(env, flat[query[near]], frame_of[near], depth)
+        raise_to_exact_depth(env, exact_points(query[near]), frame_of[near], depth)
     soles = np.stack([h[:, ids].min(1) for ids in feet], -1)  # (F, 2)
     lowest = h.min(1)
     return SkinnedReport(

@@ -83,6 +83,11 @@ class CollisionConfig:
     floor_tol_m: float = 0.01
     # the SDF is queried at the samples within margin + this of the scene (module doc)
     watch_m: float = 0.2
+    # stop the Adam steps at the first iterate with no sample within the margin and every
+    # tracked joint within `track_tol_m` of its key joint (weighted as tracked); it is
+    # returned as it is
+    stop_when_clear: bool = True
+    track_tol_m: float = 0.01
 
 
 @dataclass
@@ -228,10 +233,12 @@ class BodyCollision:
                 d = self.env.sdf(near)
                 above = near[:, 1] - self.env.floor_y > c.floor_band_m
                 d = torch.where(above, d, torch.full_like(d, float("inf")))
+                err = (pos[:, :, tracked] - sub_targets).square().sum(-1) * weight
+                if c.stop_when_clear and self._clear(d, err):
+                    break
                 share = per[0, ids // w.shape[2]]  # each sample's pair's share
                 loss = ((m - d).clamp_min(0.0).square() * share).sum() / m**2
                 if tracked:
-                    err = (pos[:, :, tracked] - sub_targets).square().sum(-1) * weight
                     loss = loss + c.w_track * (err.mean(-1) * per).sum() / 1e-4
                 loss = loss + c.w_prox * (delta.square().mean((2, 3)) * per).sum()
                 if c.w_smooth > 0:
@@ -248,6 +255,14 @@ class BodyCollision:
         out_root = root.detach().clone()
         out_root[s_idx, f_idx] = (sub_root + droot.detach() * root_mask)[0]
         return out, out_root
+
+    def _clear(self, d: torch.Tensor, err: torch.Tensor) -> bool:
+        """No watched sample within the margin (`d`, their SDF) and every tracked joint
+        within `track_tol_m` of its key joint (`err`, weighted squared distances)."""
+        c = self.config
+        if bool((d < c.margin_m).any()):
+            return False
+        return err.numel() == 0 or bool(err.max() < c.track_tol_m**2)
 
 
 class _Watched:

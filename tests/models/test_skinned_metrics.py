@@ -3,6 +3,7 @@ sets: a thin slab the 8 cm grid cannot see, the floor, a hovering and a sunk bod
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 from models.environment import BoxEnvironment, SceneEnvironment
@@ -99,7 +100,7 @@ def test_culling_far_parts_gives_the_same_report(slab_env, which):
     verts = np.concatenate([_body((0.0, 0.0), [], frames), cloud.reshape(frames, -1, 3)], 1)
     parts = np.r_[np.zeros(4, dtype=int), np.repeat([1, 2], per)]
     full, culled = vertex_report(env, verts, FEET), vertex_report(env, verts, FEET, parts)
-    skipped = _far_parts(env, verts, parts, exact_band(env))
+    skipped = _far_parts(env, torch.from_numpy(verts).float(), parts, exact_band(env))
     assert skipped[:, 4 : 4 + per].any() and skipped[:, 4 + per :].all()
     assert (full.penetration > 0.01).sum() >= 3  # the low parts dip into the top
     np.testing.assert_array_equal(full.penetration, culled.penetration)

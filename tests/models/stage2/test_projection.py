@@ -265,3 +265,31 @@ def test_a_watched_set_is_chosen_again_once_a_left_out_point_may_have_come_near(
     assert watched.update(far - torch.tensor([0.2, 0.0, 0.0])).tolist() == [1]
     moved = far - torch.tensor([0.3, 0.0, 0.0])  # 0.3 >= 0.24: chosen again, now near
     assert watched.update(moved).tolist() == [0, 1]
+
+
+def test_the_push_stops_at_an_iterate_clear_of_the_scene_with_its_key_joints_on_target():
+    """A slab 6 cm in front of a standing body (its frames near the scene, no sample within
+    the margin): with the wrist 5 mm off its key joint the push returns the motion as it is
+    (`stop_when_clear`); with the rule off, or the wrist 3 cm off, the tracking term moves it
+    (and then the wrist ends nearer its key joint)."""
+    body, rot6d, root, off = _standing(4)
+    pos, _ = fk(sixd_to_matrix(rot6d), root, off)
+    front = float(body.skin(rot6d, root, off)[..., 2].max())
+    env = BoxEnvironment(np.array([[0.0, 1.0, front + 0.06 + 0.05, 1.0, 1.0, 0.05, 0.0]]))
+    samples = body.sample_surface_points(1024, seed=3)
+
+    def push(offset_m: float, stop: bool):
+        coll = BodyCollision(
+            env, Frame((0.0, 0.0, 0.0), 0.0), body, samples, CollisionConfig(stop_when_clear=stop)
+        )
+        assert coll.near_frames(rot6d, root, off).tolist() == [0, 1, 2, 3]
+        assert float(coll.penalty(rot6d, root, off)) == 0.0
+        targets = pos[:, :, [WRIST]] + torch.tensor([offset_m, 0.0, 0.0])
+        out, _ = coll.push(rot6d, root, off, targets, ("right_wrist",))
+        wrist = fk(sixd_to_matrix(out), root, off)[0][:, :, WRIST]
+        return out, float((wrist - targets[:, :, 0]).norm(dim=-1).max())
+
+    assert torch.equal(push(0.005, True)[0], rot6d)
+    assert not torch.equal(push(0.005, False)[0], rot6d)
+    moved, miss = push(0.03, True)
+    assert not torch.equal(moved, rot6d) and miss < 0.03
