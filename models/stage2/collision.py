@@ -31,7 +31,11 @@ within `margin_m + watch_m` of the scene, chosen by one query of all of them, an
 again once a sample left out has moved (SDF - margin_m) / SDF_SLOPE since (the grid's
 trilinear SDF changes by at most SDF_SLOPE x the move), so no sample left out can have come
 within the margin: the same loss and gradient as querying all of them, for about a third
-of the queries.
+of the queries. A push stops at the first iterate with no sample within the margin and every
+tracked joint within `track_tol_m` of its key joint (`stop_when_clear`): that iterate is
+returned (stopping on the first condition alone left the wrist 10-13 cm off its goal in 5 of
+150 benchmark reaches: on the last step the push's tracking is what puts the wrist back on its
+key joint after the temporal low-pass).
 """
 
 from __future__ import annotations
