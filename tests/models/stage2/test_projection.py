@@ -280,7 +280,11 @@ def test_the_push_stops_at_an_iterate_clear_of_the_scene_with_its_key_joints_on_
 
     def push(offset_m: float, stop: bool):
         coll = BodyCollision(
-            env, Frame((0.0, 0.0, 0.0), 0.0), body, samples, CollisionConfig(stop_when_clear=stop)
+            env,
+            Frame((0.0, 0.0, 0.0), 0.0),
+            body,
+            samples,
+            CollisionConfig(iters=12, stop_when_clear=stop),
         )
         assert coll.near_frames(rot6d, root, off).tolist() == [0, 1, 2, 3]
         assert float(coll.penalty(rot6d, root, off)) == 0.0
