@@ -59,10 +59,7 @@ SDF_SLOPE = 2.0
 
 @dataclass(frozen=True)
 class CollisionConfig:
-    # Adam steps per guided denoising step before the last; 3 (was 6): all 70 real-scene and
-    # 80 clutter reaches, interleaved: success 98.6 vs 97.1 % and 81.2 vs 81.2 %, clutter FID
-    # 70.3 vs 70.8, collision frames 0.02 vs 0.07 % (real), Stage 2 0.94x (README, Performance)
-    iters: int = 3
+    iters: int = 6  # Adam steps per guided denoising step
     # on the last one (its x_0 is the output); 24: at 12 a hip stayed 7 cm in a sofa's seat
     final_iters: int = 24
     last_steps: int = 4  # guide the last k denoising steps
