@@ -113,11 +113,10 @@ def body_parts(body: BodyModel) -> np.ndarray:
     return np.asarray(body.dense_weights).argmax(1)
 
 
-def _far_parts(env: Environment, verts: torch.Tensor, parts: np.ndarray, band: float) -> np.ndarray:
+def _far_parts(env: Environment, v: torch.Tensor, parts: np.ndarray, band: float) -> np.ndarray:
     """(F, V) bool: vertices whose part the grid proves at least `band` from the scene in
-    that frame (see the module's doc), from float32 vertices (F, V, 3): their rounding (< 0.01
-    mm at 10 m) is far inside EXACT_MARGIN_M."""
-    v = verts
+    that frame (see the module's doc), from float32 vertices `v` (F, V, 3): their rounding
+    (< 0.01 mm at 10 m) is far inside EXACT_MARGIN_M."""
     part = torch.from_numpy(np.asarray(parts, dtype=np.int64))
     n = int(part.max()) + 1
     count = torch.bincount(part, minlength=n).clamp_min(1).float()
