@@ -1824,8 +1824,8 @@ components:
             minimum: 2.0
           - type: 'null'
           title: Stage1 Steps
-          description: 'Stage 1 denoising steps; null: the task''s default (`GET /v1/tasks`: `stage1_steps`,
-            8 for reach and sit, 15 for contact and climb).'
+          description: 'Stage 1 denoising steps; null: the task''s default (`GET /v1/tasks`: `stage1_steps`:
+            6 for reach, 8 for sit, 15 for contact and climb).'
         distilled:
           type: boolean
           title: Distilled

@@ -53,7 +53,7 @@ from models.stage1.keyjoints import key_joint_features
 from models.stage1.pathfeatures import path_condition, scene_basis
 from models.stage1.sampler import Stage1Sampler
 from models.stage2.checkpoint import load_stage2, stage2_path
-from models.stage2.collision import BodyCollision
+from models.stage2.collision import BodyCollision, CollisionConfig
 from models.stage2.grounding import ground_feet
 from models.stage2.projection import ProjectionConfig
 from models.stage2.sampler import Stage2Sampler
@@ -62,6 +62,7 @@ from models.tasks import (
     ALL_KEY_JOINTS,
     GOAL_JOINT,
     TASK_KEY_JOINTS,
+    TASKS,
     stage1_distilled_checkpoints,
 )
 from models.validation import Prepared, Validator
@@ -476,7 +477,13 @@ class Pipeline:
             opt.sampler,
             req.seed + 1,
             projection=self._projection(req, prep) if opt.projection else None,
-            collision=BodyCollision(env, frame, self.body, self.samples)
+            collision=BodyCollision(
+                env,
+                frame,
+                self.body,
+                self.samples,
+                CollisionConfig(iters=TASKS[req.task].collision_iters),
+            )
             if opt.body_collision
             else None,
             start=(start_rot6d, start_root),

@@ -161,7 +161,7 @@ class Options(BaseModel):
         ge=2,
         le=1000,
         description="Stage 1 denoising steps; null: the task's default (`GET /v1/tasks`: "
-        "`stage1_steps`, 8 for reach and sit, 15 for contact and climb).",
+        "`stage1_steps`: 6 for reach, 8 for sit, 15 for contact and climb).",
     )
     distilled: bool = Field(
         False,

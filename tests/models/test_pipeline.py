@@ -16,6 +16,8 @@ from models.pipeline import Pipeline
 from models.request import JobCanceled, JobRequest, PipelineError
 from models.rotations import sixd_to_matrix
 from models.skeleton import JOINT_INDEX, PARENTS
+from models.stage2.collision import BodyCollision
+from models.tasks import TASKS
 from tests.data import needs_body
 
 pytestmark = needs_body
@@ -146,6 +148,23 @@ def test_the_key_joint_projection_is_what_makes_stage2_track(pipe, env):
     bare = pipe.generate(env, request(options=opts)).motions[0]
     proj = pipe.generate(env, request(options={**opts, "projection": True})).motions[0]
     assert _wrist_error(proj).mean() * 3 < _wrist_error(bare).mean()
+
+
+def test_the_collision_push_runs_the_tasks_adam_steps(pipe, env, monkeypatch):
+    """A reach's pushes before the last denoising step run its task's 3 Adam steps
+    (`TaskSpec.collision_iters`), the last one its 24; contact and climb keep 6
+    (tests/models/test_climb_task.py: at 3 a limb ended 30 cm off its hold)."""
+    seen = []
+    push = BodyCollision.push
+
+    def spy(self, *args, final=False, **kw):
+        seen.append((final, self.config.final_iters if final else self.config.iters))
+        return push(self, *args, final=final, **kw)
+
+    monkeypatch.setattr(BodyCollision, "push", spy)
+    pipe.generate(env, request())
+    assert seen == [(False, 3)] * 3 + [(True, 24)]
+    assert TASKS["climb"].collision_iters == TASKS["contact"].collision_iters == 6
 
 
 def test_the_smoothing_lowers_jitter_and_keeps_the_hand_on_its_goal(pipe, env):
