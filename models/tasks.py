@@ -33,11 +33,11 @@ class TaskSpec:
     # Stage 2's collision push: Adam steps on each guided denoising step before the last
     # (`CollisionConfig.iters`; the last step's push keeps its own 24). Reach loses nothing at 3
     # (70 real episodes: success 98.6 vs 97.1 % at 6, collision frames 0.02 vs 0.07 %; 80
-    # clutter episodes: 81.2 % both, FID 70.25 vs 70.83; Stage 2 0.93x), nor sit (`bench sit`:
-    # 8 of 12 episodes meet the targets at both, the pelvis 1.7 vs 1.9 cm from its goal on the
-    # chair and the stool); at 3 contact misses more goals (within 10 cm 0.80 vs 0.87 of 30
-    # episodes) and a climb left a limb 30 cm off its hold (the four limbs are kept on their
-    # holds by these pushes' tracking term): README, Performance
+    # clutter episodes: 81.2 % both, FID 70.25 vs 70.83; Stage 2 0.94x / 0.93x), nor sit
+    # (`bench sit`: 8 of 12 episodes meet the targets at both, the pelvis 1.7 vs 1.9 cm from
+    # its goal on the chair and the stool); at 3 contact misses more goals (within 10 cm 0.80
+    # vs 0.87 of 30 episodes) and a climb left a limb 30 cm off its hold (the four limbs are
+    # kept on their holds by these pushes' tracking term): README, Performance
     collision_iters: int = 6
 
     def as_dict(self) -> dict:
