@@ -42,6 +42,7 @@ from scipy import ndimage
 from models.scene.config import SceneConfig
 from models.scene.grid import GridSpec, SdfGrid
 from models.scene.parts import PartKind, Parts
+from models.scene.trees import track
 from models.scene.walkable import Floor
 
 # libigl's `fast_winding_number(V, F, Q)` defaults: Taylor order 2, accuracy scale 2
@@ -127,7 +128,12 @@ class SignedDistance:
                         tree = igl.FastWindingNumberBVH()
                         tree.init(self.v, getattr(self, name), WINDING_ORDER)
                     self._trees[name] = tree
+                    track(self)
         return tree
+
+    def release_trees(self) -> None:
+        with self._lock:
+            self._trees.clear()
 
     def unsigned(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact distance to the nearest triangle and whether that triangle is a thin sheet."""

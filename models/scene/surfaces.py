@@ -7,6 +7,7 @@ import igl
 import numpy as np
 
 from models.scene.parts import PartKind, face_components
+from models.scene.trees import track
 
 
 class Surfaces:
@@ -34,7 +35,11 @@ class Surfaces:
         if self._tree is None:
             self._tree = igl.AABB()
             self._tree.init(self.vertices, self.faces)
+            track(self)
         return self._tree
+
+    def release_trees(self) -> None:
+        self._tree = None
 
     def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Squared distance from points [N, 3] to the nearest triangle, and that triangle."""
