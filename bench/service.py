@@ -46,6 +46,11 @@ JOB = {
     "seed": 0,
 }
 TARGETS = {"queue_overhead_ms": 50.0, "status_p99_ms": 20.0, "two_worker_speedup": 1.8}
+# how often the benchmark reads its pending jobs' records: the figures come from the records'
+# own timestamps (created, started, finished), so a slower check changes none of them; at
+# 10 ms the check of 12 pending jobs was ~1,200 Redis reads a second on the cores the two
+# workers share
+WAIT_POLL_S = 0.1
 
 
 def _free_port() -> int:
@@ -219,7 +224,7 @@ def _wait_done(dep: Deployment, ids: list[str], timeout: float) -> dict[str, dic
                     done[job_id] = rec
         if time.monotonic() - t0 > timeout:
             raise RuntimeError(f"jobs did not finish in {timeout} s; logs in {dep.tmp}")
-        time.sleep(0.01)
+        time.sleep(WAIT_POLL_S)
     failed = [r for r in done.values() if r.get("status") != "succeeded"]
     if failed:
         raise RuntimeError(f"{len(failed)} job(s) did not succeed: {failed[0].get('error')}")
