@@ -1831,7 +1831,7 @@ components:
           title: Distilled
           description: 'Use the Stage 1 model distilled for `stage1_steps` DDIM steps where one is installed
             (`stage1_steps=8` for reach: slower than the full model at the reach default of 6 steps and
-            less often successful; README, Performance); off: the task''s full model at any steps.'
+            less often successful; docs/performance.md); off: the task''s full model at any steps.'
           default: false
         stage2_steps:
           type: integer

@@ -167,7 +167,7 @@ class Options(BaseModel):
         False,
         description="Use the Stage 1 model distilled for `stage1_steps` DDIM steps where one "
         "is installed (`stage1_steps=8` for reach: slower than the full model at the reach "
-        "default of 6 steps and less often successful; README, Performance); off: the task's "
+        "default of 6 steps and less often successful; docs/performance.md); off: the task's "
         "full model at any steps.",
     )
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")

@@ -23,7 +23,7 @@ class TaskSpec:
     path_joint: str | None  # the joint whose suggestive path (A*) conditions Stage 1
     summary: str
     # Stage 1's DDIM steps when a request does not say (`options.stage1_steps`): the fewest
-    # that kept the task's benchmark (README, Performance): reach loses nothing at 6 (70 real
+    # that kept the task's benchmark (docs/performance.md): reach loses nothing at 6 (70 real
     # episodes: success 98.6 vs 97.1 % at 8, collision frames 0.02 vs 0.04 %; 80 clutter
     # episodes: 80.0 % both, FID 71.9 vs 71.5), but at 5 and 4 it succeeds less often on the
     # real scenes (94.3 %) and collides more at 4 (0.27 %); sit loses nothing at 8; at 8
@@ -37,7 +37,7 @@ class TaskSpec:
     # (`bench sit`: 8 of 12 episodes meet the targets at both, the pelvis 1.7 vs 1.9 cm from
     # its goal on the chair and the stool); at 3 contact misses more goals (within 10 cm 0.80
     # vs 0.87 of 30 episodes) and a climb left a limb 30 cm off its hold (the four limbs are
-    # kept on their holds by these pushes' tracking term): README, Performance
+    # kept on their holds by these pushes' tracking term): docs/performance.md
     collision_iters: int = 6
 
     def as_dict(self) -> dict:

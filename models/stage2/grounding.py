@@ -43,7 +43,7 @@ from models.temporal import gaussian_smooth, median_filter_bool
 class GroundingConfig:
     rounds: int = 8  # measure-and-solve rounds (at 4 a toe stayed 2.1 cm under the floor)
     # IK iterations per round: 2 (was 4) lands the feet as well or better in half the solves,
-    # the round's re-measure does the rest (README, Performance: 70 real-scene and 80 clutter
+    # the round's re-measure does the rest (docs/performance.md: 70 real-scene and 80 clutter
     # reaches, interleaved: deepest foot vertex 0.13 vs 0.42 cm real, success 97.1 vs 97.1 % and
     # 81.2 vs 78.8 %, clutter FID 70.8 vs 71.6, Stage 2 0.92x)
     iters: int = 2
