@@ -30,6 +30,7 @@ def stage1(
     init: Annotated[
         Path | None, typer.Option(help="climb: the contact checkpoint it is fine-tuned from.")
     ] = None,
+    base: Annotated[int, typer.Option(help="reach / contact: the U-Net's base width.")] = 32,
 ) -> None:
     """Train the Stage 1 key-joint denoiser + box MLP on clutter episodes (climb: fine-tune
     the contact model on the climbing takes)."""
@@ -70,6 +71,7 @@ def stage1(
         seed,
         out=out,
         log=_log,
+        base=base,
     )
     print(json.dumps(card))
 

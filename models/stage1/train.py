@@ -152,9 +152,10 @@ def train_stage1(
     log=print,
     stride: int = TRAIN_STRIDE,
     grounded: bool = True,
+    base: int = Stage1Config.base,
 ) -> dict:
     torch.manual_seed(seed)
-    cfg = Stage1Config(task=task)
+    cfg = Stage1Config(task=task, base=base)
     ts = training_set(data, body, cache_dir, cfg, stride, grounded, log)
     path_task = ts.path_task
     model = KeyJointDenoiser(cfg)
