@@ -30,7 +30,9 @@ def stage1(
     init: Annotated[
         Path | None, typer.Option(help="climb: the contact checkpoint it is fine-tuned from.")
     ] = None,
-    base: Annotated[int, typer.Option(help="reach / contact: the U-Net's base width.")] = 32,
+    base: Annotated[
+        int, typer.Option(help="reach / contact: the U-Net's base width (sit, climb: 32).")
+    ] = 32,
 ) -> None:
     """Train the Stage 1 key-joint denoiser + box MLP on clutter episodes (climb: fine-tune
     the contact model on the climbing takes)."""
@@ -40,6 +42,8 @@ def stage1(
 
     if task not in ("reach", "contact", "climb", "sit"):
         raise typer.BadParameter(f"unknown task {task!r}", param_hint="--task")
+    if task in ("climb", "sit") and base != 32:
+        raise typer.BadParameter(f"{task} trains at base 32 only", param_hint="--base")
     import torch
 
     torch.set_num_threads(threads)
