@@ -1,1 +1,2 @@
-"""The `goalmotion` command line (cli.app:app): one Typer sub-app or command per module."""
+"""The `goalmotion` command line (the script: cli.app:main, over the Typer app cli.app:app):
+one Typer sub-app or command per module."""

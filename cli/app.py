@@ -2,6 +2,7 @@
 
 import typer
 
+from cli import fast_exit
 from cli.bench import app as bench_app
 from cli.data import app as data_app
 from cli.generate import generate
@@ -20,5 +21,20 @@ app.command("generate")(generate)
 app.command("serve")(serve)
 app.command("worker")(worker)
 
+
+def main() -> None:
+    """The `goalmotion` script: `app`, and after a command that asked for it and succeeded
+    (`goalmotion generate`), the end of the process without the interpreter's teardown
+    (`cli/fast_exit.py`)."""
+    try:
+        app()
+    except SystemExit as e:
+        if e.code in (0, None) and fast_exit.requested():
+            fast_exit.leave(0)
+        raise
+    if fast_exit.requested():
+        fast_exit.leave(0)
+
+
 if __name__ == "__main__":
-    app()
+    main()

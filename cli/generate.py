@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from cli import fast_exit
 from models.settings import get_settings
 
 
@@ -150,3 +151,4 @@ def generate(
             f"{m['max_penetration_m']} m, collision frames {m['collision_frame_ratio']}, "
             f"foot skating {m['foot_skating_ratio']}; seconds {summary['seconds']}"
         )
+    fast_exit.request()  # its files are written: the process may end without the teardown

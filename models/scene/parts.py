@@ -30,8 +30,6 @@ from enum import IntEnum
 
 import igl
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from models.scene.config import SceneConfig
 
@@ -64,12 +62,23 @@ class Parts:
 
 
 def face_components(faces: np.ndarray, n_vertices: int) -> tuple[int, np.ndarray]:
-    """Connected components of faces that share a vertex; returns (count, label per face)."""
-    rows = np.repeat(faces[:, 0], 2)
-    cols = faces[:, 1:].reshape(-1)
-    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n_vertices,) * 2)
-    n, vlabel = connected_components(graph, directed=False)
-    return n, vlabel[faces[:, 0]].astype(np.int32)
+    """Connected components of faces that share a vertex; returns (count, label per face).
+
+    The count includes every vertex no face uses (a component of its own). Components are
+    numbered in the order of their lowest vertex index, as a graph search over the vertices
+    in order numbers them (`classify_parts` draws each part's probes in that order). libigl
+    rather than SciPy's graph search: SciPy's `csgraph` (and the `linalg` it imports) was
+    0.05-0.1 s of every process's imports."""
+    comp = np.full(n_vertices, -1, dtype=np.int64)
+    if len(faces):  # libigl: the components of the vertices the faces connect
+        c = igl.vertex_components(np.ascontiguousarray(faces, dtype=np.int64))
+        comp[: len(c)] = c
+    lone = comp < 0  # vertices past the highest one a face uses
+    comp[lone] = comp.max(initial=-1) + 1 + np.arange(int(lone.sum()))
+    _, first, inverse = np.unique(comp, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(len(first))
+    return len(first), rank[inverse][faces[:, 0]].astype(np.int32)
 
 
 def classify_parts(vertices: np.ndarray, faces: np.ndarray, config: SceneConfig) -> Parts:
