@@ -25,15 +25,13 @@ app.command("worker")(worker)
 def main() -> None:
     """The `goalmotion` script: `app`, and after a command that asked for it and succeeded
     (`goalmotion generate`), the end of the process without the interpreter's teardown
-    (`cli/fast_exit.py`)."""
+    (`cli/fast_exit.py`). Typer's standalone mode ends every run with `SystemExit`."""
     try:
         app()
     except SystemExit as e:
         if e.code in (0, None) and fast_exit.requested():
             fast_exit.leave(0)
         raise
-    if fast_exit.requested():
-        fast_exit.leave(0)
 
 
 if __name__ == "__main__":
