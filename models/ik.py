@@ -48,12 +48,14 @@ def solve_ik(
     iters: int = 4,
     damping: float = 1e-3,
     max_error_m: float | None = None,
+    posed: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """rot (..., 22, 3, 3) local rotations, root (..., 3), targets (..., T, 3) for
     `target_joints`, active (..., T) in [0, 1] (None: all) -> new local rotations.
     `max_error_m`: each iteration moves toward a target at most this far (the error vector
     clamped, Buss & Kim 2005: a far or unreachable target then pulls steadily instead of
-    swinging the chain)."""
+    swinging the chain). `posed`: `fk_subset(rot, root, offsets, ancestors(target_joints))`
+    where the caller has it already (the first iteration's FK is then not redone)."""
     if not target_joints:
         return rot
     var = sorted({j for t in target_joints for j in chain(t)})
@@ -74,8 +76,11 @@ def solve_ik(
     )[:, :, None, None]
     n_t, n_v = len(target_joints), len(var)
     eye = torch.eye(3 * n_t, dtype=rot.dtype)
-    for _ in range(iters):
-        pos, grot = fk_subset(rot, root, offsets, joints)
+    for it in range(iters):
+        if it == 0 and posed is not None:
+            pos, grot = posed
+        else:
+            pos, grot = fk_subset(rot, root, offsets, joints)
         p_t = pos.index_select(-2, t_at)  # (..., T, 3)
         e = targets - p_t
         if active is not None:

@@ -90,11 +90,19 @@ class Soles:
         self.rest = rest_positions_torch(offsets)[..., weighted, :]
 
     def __call__(self, rot: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+        return self.measure(rot, root)[0]
+
+    def measure(
+        self, rot: torch.Tensor, root: torch.Tensor
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """The heights (..., N, 2) and the FK they came from: `fk_subset` of `fk_joints`
+        (positions, global rotations), which the grounding's IK reuses."""
         pos, grot = fk_subset(rot, root, self.offsets, self.fk_joints)
         r, p = grot[..., self.at, :, :], pos[..., self.at, :]
         mats = torch.cat([r, (p - (r @ self.rest[..., None])[..., 0])[..., None]], dim=-1)
         v = apply_lbs(mats, self.basis, axis=1)  # (..., N, V) heights
-        return torch.stack([v[..., : self.n].min(-1).values, v[..., self.n :].min(-1).values], -1)
+        low = torch.stack([v[..., : self.n].min(-1).values, v[..., self.n :].min(-1).values], -1)
+        return low, (pos, grot)
 
 
 def _joint_positions(
@@ -132,23 +140,26 @@ def planted(
 
 def lock_offsets(xz: torch.Tensor, on: torch.Tensor, cfg: GroundingConfig) -> torch.Tensor:
     """xz (S, N, J, 2), on (S, N, J) -> (S, N, J, 2) horizontal moves that hold each planted
-    segment at its anchor, faded out over `release` frames after it."""
-    off = torch.zeros_like(xz)
-    anchor = xz[:, 0].clone()
-    last = torch.zeros_like(anchor)  # the offset at the last planted frame
-    since = torch.full(on.shape[::2], cfg.release + 1.0)  # frames since lift-off (S, J)
-    prev = torch.zeros_like(on[:, 0])
-    for t in range(xz.shape[1]):
-        here = xz[:, t]
-        far = (here - anchor).norm(dim=-1) > cfg.lock_drift
-        anchor = torch.where((on[:, t] & (~prev | far))[..., None], here, anchor)
+    segment at its anchor, faded out over `release` frames after it. A scan over the frames
+    (an anchor depends on the one before), in NumPy: its ~10 operations a frame on (S, J)
+    arrays cost ~1 us each there, ~10 us as torch calls (the same float32 arithmetic)."""
+    x, down = xz.detach().cpu().numpy(), on.cpu().numpy()
+    off = np.zeros_like(x)
+    anchor = x[:, 0].copy()
+    last = np.zeros_like(anchor)  # the offset at the last planted frame
+    since = np.full(down.shape[::2], cfg.release + 1.0, dtype=x.dtype)  # since lift-off
+    prev = np.zeros_like(down[:, 0])
+    for t in range(x.shape[1]):
+        here, now = x[:, t], down[:, t]
+        far = np.sqrt((np.square(here - anchor)).sum(-1)) > cfg.lock_drift
+        anchor = np.where((now & (~prev | far))[..., None], here, anchor)
         held = anchor - here
-        since = torch.where(on[:, t], torch.zeros_like(since), since + 1)
-        fade = (1.0 - since / (cfg.release + 1)).clamp_min(0.0)
-        last = torch.where(on[:, t, :, None], held, last)
-        off[:, t] = torch.where(on[:, t, :, None], held, last * fade[..., None])
-        prev = on[:, t]
-    return off
+        since = np.where(now, np.zeros_like(since), since + 1)
+        fade = np.maximum(1.0 - since / (cfg.release + 1), 0.0).astype(x.dtype)
+        last = np.where(now[..., None], held, last)
+        off[:, t] = np.where(now[..., None], held, last * fade[..., None])
+        prev = now
+    return torch.from_numpy(off).to(xz.dtype)
 
 
 def ground_feet(
@@ -230,34 +241,53 @@ def _ground(
     """The measure-and-solve rounds; `hold` (S, N, 4, 2): horizontal targets of the foot
     joints (None: as they are). A sample whose corrections are all within `tolerance_m` is
     done (after the first round with `hold`) and is not solved again: each sample's rounds
-    are its own, whatever the others in the batch need."""
+    are its own, whatever the others in the batch need. With `keep_first` frame 0 is not
+    corrected, so its correction does not count either (a start pose with a toe a few mm
+    under the floor kept every round running). Each round's FK is the measure's (`Soles`),
+    reused by the IK's first iteration."""
     active = torch.ones(rot.shape[0], dtype=torch.bool)
+    shared = soles.fk_joints == ancestors(joints)  # the measure's FK is the IK's first one
+    at = [soles.fk_joints.index(j) for j in joints] if shared else []
     for k in range(cfg.rounds):
-        move = corrections(soles(rot[active], root[active]), cfg)
-        if hold is None or k > 0:
-            still = move.flatten(1).abs().max(1).values >= cfg.tolerance_m
-            move = move[still]
-            active = active.clone()
-            active[active.clone()] = still
-            if not bool(active.any()):
-                break
         sub_rot, sub_root = rot[active], root[active]
+        heights, measured = soles.measure(sub_rot, sub_root)
+        posed: tuple[torch.Tensor, torch.Tensor] | None = measured if shared else None
+        move = corrections(heights, cfg)
         if keep_first:
             move[:, 0] = 0.0
         smooth = gaussian_smooth(move[..., None], cfg.sigma)[..., 0]
         # keep the full correction where a foot sinks: the filter must not leave it below
-        move = torch.where(move > 0, torch.maximum(move, smooth), smooth)
+        smooth = torch.where(move > 0, torch.maximum(move, smooth), smooth)
         if keep_first:  # the start pose stays exact
-            move[:, 0] = 0.0
-        pos = _joint_positions(sub_rot, sub_root, offsets, joints)
+            smooth[:, 0] = 0.0
+        if posed is not None:
+            pos = posed[0][..., at, :]
+        else:
+            pos = _joint_positions(sub_rot, sub_root, offsets, joints)
         target = pos.clone()
-        target[..., 1] += move[:, :, side_of]
+        target[..., 1] += smooth[:, :, side_of]
         if hold is not None:
             target[..., 0], target[..., 2] = hold[active, ..., 0], hold[active, ..., 1]
             if keep_first:
                 target[:, 0] = pos[:, 0]
+        if hold is None or k > 0:
+            still = move.flatten(1).abs().max(1).values >= cfg.tolerance_m
+            if not bool(still.any()):
+                break
+            sub_rot, sub_root, target = sub_rot[still], sub_root[still], target[still]
+            if posed is not None:
+                posed = (posed[0][still], posed[1][still])
+            active = active.clone()
+            active[active.clone()] = still
         rot = rot.clone()
         rot[active] = solve_ik(
-            sub_rot, sub_root, offsets, joints, target, iters=cfg.iters, damping=cfg.damping
+            sub_rot,
+            sub_root,
+            offsets,
+            joints,
+            target,
+            iters=cfg.iters,
+            damping=cfg.damping,
+            posed=posed,
         )
     return rot

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import torch
 
 from models.ik import solve_ik
-from models.kinematics import fk
+from models.kinematics import ancestors, fk_subset
 from models.rotations import matrix_to_6d, sixd_to_matrix
 from models.skeleton import FEET, FLOOR_CLEARANCE_M, JOINT_INDEX
 from models.temporal import gaussian_smooth, median_filter_bool
@@ -141,15 +141,17 @@ def project(
     rot = sixd_to_matrix(rot6d)
     feet = [f for f in FEET if f not in joints]
     if feet and (cfg.foot_lock or cfg.floor):  # the legs first, strongly damped
-        pos, _ = fk(rot, root, offsets)
+        legs = ancestors(feet)
+        posed = fk_subset(rot, root, offsets, legs)  # the IK's first FK too
         rot = solve_ik(
             rot,
             root,
             offsets,
             feet,
-            foot_targets(pos[:, :, feet], feet, contacts, cfg),
+            foot_targets(posed[0][:, :, [legs.index(f) for f in feet]], feet, contacts, cfg),
             iters=iters,
             damping=cfg.foot_damping,
+            posed=posed,
         )
     if joints:
         rot = solve_ik(

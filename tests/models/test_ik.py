@@ -64,3 +64,17 @@ def test_inactive_targets_leave_the_pose_alone():
     keep = [f for f in range(rot.shape[0]) if f != 3]
     assert torch.allclose(p2[keep], pos[keep], atol=1e-5)
     assert (p2[3, WRIST] - target[3, 0]).norm() < (pos[3, WRIST] - target[3, 0]).norm() / 4
+
+
+def test_a_given_first_fk_gives_the_same_solve():
+    """`posed`: the caller's FK of the chain, reused by the first iteration (the grounding
+    measures it anyway): the same rotations to the bit."""
+    from models.kinematics import ancestors, fk_subset
+
+    rot, root, off = _pose()
+    pos, _ = fk(rot, root, off)
+    target = pos[:, [WRIST]] + torch.tensor([0.05, -0.04, 0.08])
+    posed = fk_subset(rot, root, off, ancestors([WRIST]))
+    plain = solve_ik(rot, root, off, [WRIST], target, iters=3)
+    reused = solve_ik(rot, root, off, [WRIST], target, iters=3, posed=posed)
+    assert torch.equal(plain, reused)

@@ -159,3 +159,23 @@ def test_a_sample_is_grounded_as_it_is_alone_whatever_the_batch_holds(body):
         body, matrix_to_6d(torch.cat([bent, rot])), torch.cat([root, sunk]), off, keep_first=False
     )
     assert torch.equal(both[0], alone[0])
+
+
+def test_a_sunk_start_frame_alone_does_not_keep_the_rounds_going(body, monkeypatch):
+    """With `keep_first` frame 0 is never corrected, so a start pose with a foot under the
+    floor is no reason for another round: a body standing on the floor but for frame 0 is
+    done after the first measure, and frame 0 keeps its depth."""
+    import models.stage2.grounding as grounding
+
+    n = 10
+    rot, root, off = _standing(body, n)
+    root = root.clone()
+    root[0, 0, 1] -= 0.02  # the start frame 2 cm into the floor, the rest on it
+    solves = []
+    real = grounding.solve_ik
+    monkeypatch.setattr(grounding, "solve_ik", lambda *a, **k: solves.append(1) or real(*a, **k))
+    out = ground_feet(body, matrix_to_6d(rot), root, off, GroundingConfig(foot_lock=False))
+    assert solves == []
+    assert torch.equal(out, matrix_to_6d(rot))
+    soles = foot_soles(body, foot_vertex_ids(body), sixd_to_matrix(out), root, off)
+    assert soles[0, 0].min() < -0.015  # the start pose as given
