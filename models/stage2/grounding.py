@@ -151,7 +151,7 @@ def lock_offsets(xz: torch.Tensor, on: torch.Tensor, cfg: GroundingConfig) -> to
     prev = np.zeros_like(down[:, 0])
     for t in range(x.shape[1]):
         here, now = x[:, t], down[:, t]
-        far = np.sqrt((np.square(here - anchor)).sum(-1)) > cfg.lock_drift
+        far = np.sqrt(np.square(here - anchor).sum(-1)) > cfg.lock_drift
         anchor = np.where((now & (~prev | far))[..., None], here, anchor)
         held = anchor - here
         since = np.where(now, np.zeros_like(since), since + 1)
@@ -242,9 +242,9 @@ def _ground(
     joints (None: as they are). A sample whose corrections are all within `tolerance_m` is
     done (after the first round with `hold`) and is not solved again: each sample's rounds
     are its own, whatever the others in the batch need. With `keep_first` frame 0 is not
-    corrected, so its correction does not count either (a start pose with a toe a few mm
-    under the floor kept every round running). Each round's FK is the measure's (`Soles`),
-    reused by the IK's first iteration."""
+    corrected, so its correction does not count either (a start pose hovering or sunk a
+    little, as captured start frames are, kept every round running). Each round's FK is the
+    measure's (`Soles`), reused by the IK's first iteration."""
     active = torch.ones(rot.shape[0], dtype=torch.bool)
     shared = soles.fk_joints == ancestors(joints)  # the measure's FK is the IK's first one
     at = [soles.fk_joints.index(j) for j in joints] if shared else []
