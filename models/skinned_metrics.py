@@ -116,18 +116,21 @@ def body_parts(body: BodyModel) -> np.ndarray:
 def _far_parts(env: Environment, v: torch.Tensor, parts: np.ndarray, band: float) -> np.ndarray:
     """(F, V) bool: vertices whose part the grid proves at least `band` from the scene in
     that frame (see the module's doc), from float32 vertices `v` (F, V, 3): their rounding
-    (< 0.01 mm at 10 m) is far inside EXACT_MARGIN_M."""
+    (< 0.01 mm at 10 m) is far inside EXACT_MARGIN_M. The bound holds for any point c with r
+    the largest distance of the part's vertices from it, so c's rounding does not matter.
+    Computed vertex-major, (V, F x 3) rows: the sums and gathers over the vertices move whole
+    rows (0.6x of the same arithmetic frame-major)."""
     part = torch.from_numpy(np.asarray(parts, dtype=np.int64))
     n = int(part.max()) + 1
+    f, nv = v.shape[:2]
     count = torch.bincount(part, minlength=n).clamp_min(1).float()
-    centre = v.new_zeros(v.shape[0], n, 3).index_add_(1, part, v) / count[:, None]
-    dist = (v - centre[:, part]).norm(dim=-1)  # (F, V)
-    radius = v.new_zeros(v.shape[0], n).scatter_reduce_(
-        1, part.expand(v.shape[0], -1), dist, "amax"
-    )
+    rows = v.transpose(0, 1).reshape(nv, f * 3)
+    centre = rows.new_zeros(n, f * 3).index_add_(0, part, rows) / count[:, None]  # (P, F x 3)
+    dist = (rows - centre.index_select(0, part)).view(nv, f, 3).norm(dim=-1)  # (V, F)
+    radius = dist.new_zeros(n, f).scatter_reduce_(0, part[:, None].expand(nv, f), dist, "amax")
     with torch.no_grad():
-        at_c = env.sdf(centre.reshape(-1, 3)).reshape(radius.shape)
-    far_part = at_c - radius - 2.0 * grid_error_m(env) >= band  # (F, P)
+        at_c = env.sdf(centre.view(n, f, 3).transpose(0, 1).reshape(-1, 3)).reshape(f, n)
+    far_part = at_c - radius.T - 2.0 * grid_error_m(env) >= band  # (F, P)
     return far_part[:, part].numpy()
 
 
