@@ -84,26 +84,32 @@ def test_workers_killed_at_random_moments(
             if not running:
                 continue
             job, name = rng.choice(running)
+            when = time.time()  # the job was running when its record was read, before this
             procs[name].send_signal(signal.SIGKILL)
             procs[name].wait(timeout=10)
-            kills.append((time.time(), job, name))
+            kills.append((when, job, name))
             spawn()  # a process manager would restart it
 
-        assert len(kills) >= 3, "the jobs finished before enough kills happened"
         statuses = [recs[j]["status"] for j in ids]
         assert statuses == ["succeeded"] * JOBS, statuses
-        detects, reruns = [], []
+        detects, reruns, hits = [], [], 0
         for when, job, _ in kills:
             with client.stream("GET", f"/v1/jobs/{job}/events") as st:
                 events = [e for e in read_sse(st) if "event" in e]
             names = [e["event"] for e in events]
             assert names.count("succeeded") == 1 and names[-1] == "succeeded", names
+            done = _stream_ms(events[-1]["id"])
+            if done <= when:  # it finished between the read of its record and the kill
+                assert names.count("started") == recs[job]["attempts"] == 1, names
+                continue
+            hits += 1
             assert names.count("started") == recs[job]["attempts"] >= 2, names
             requeued = [_stream_ms(e["id"]) for e in events if e["event"] == "requeued"]
             restarted = [_stream_ms(e["id"]) for e in events if e["event"] == "started"]
             back = min(t for t in requeued if t > when)
             detects.append(back - when)
             reruns.append(min(t for t in restarted if t > back) - when)
+        assert hits >= 3, f"{hits} of {len(kills)} kills hit a running job"
         for j in ids:
             assert client.get(f"/v1/jobs/{j}/motion.json").status_code == 200
         stats = client.app.state.svc.backend.sync.hgetall(f"{s.key_prefix}:stats:jobs")
