@@ -119,6 +119,51 @@ def stage1_distill(
     print(json.dumps(card))
 
 
+@app.command("stage1-narrow")
+def stage1_narrow(
+    task: Annotated[str, typer.Option(help="The teacher's task (its checkpoint).")] = "reach",
+    base: Annotated[int, typer.Option(help="The student U-Net's base width.")] = 16,
+    grid_steps: Annotated[
+        int, typer.Option(help="The DDIM grid whose timesteps get half the samples.")
+    ] = 6,
+    minutes: Annotated[float, typer.Option(help="Wall-clock budget.")] = 60.0,
+    steps: Annotated[int, typer.Option(help="Step cap.")] = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+) -> None:
+    """Distill a Stage 1 checkpoint into a narrower U-Net (knowledge distillation: the
+    student learns the teacher's x_0, models/stage1/distill.py)."""
+    import torch
+
+    from models.body import load_body
+    from models.data.build import build
+    from models.stage1.checkpoint import stage1_path
+    from models.stage1.distill import distill_width
+
+    if task != "reach":
+        raise typer.BadParameter("only reach trains on the path episodes", param_hint="--task")
+    torch.set_num_threads(threads)
+    s = get_settings()
+    data = build(s.mocap_dir, s.cache_dir)
+    card = distill_width(
+        data,
+        load_body(s.body_dir),
+        s.cache_dir,
+        stage1_path(task, s.checkpoint_dir),
+        base,
+        grid_steps,
+        max_minutes=minutes,
+        max_steps=steps,
+        batch=batch,
+        seed=seed,
+        out=out,
+        log=_log,
+    )
+    print(json.dumps(card))
+
+
 @app.command("stage2-distill")
 def stage2_distill(
     student_steps: Annotated[int, typer.Option(help="DDIM steps of the student.")] = 4,
@@ -238,5 +283,44 @@ def motion_encoder(
     s = get_settings()
     card = train_motion_encoder(
         build(s.mocap_dir, s.cache_dir), minutes, steps, batch, seed, out=out, log=_log
+    )
+    print(json.dumps(card))
+
+
+@app.command("stage2-narrow")
+def stage2_narrow(
+    base: Annotated[int, typer.Option(help="The student U-Net's base width.")] = 24,
+    grid_steps: Annotated[
+        int, typer.Option(help="The DDIM grid whose timesteps get half the samples.")
+    ] = 10,
+    minutes: Annotated[float, typer.Option(help="Wall-clock budget.")] = 60.0,
+    steps: Annotated[int, typer.Option(help="Step cap.")] = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    threads: Annotated[int, typer.Option(help="torch CPU threads.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Checkpoint path.")] = None,
+) -> None:
+    """Distill the Stage 2 checkpoint into a narrower U-Net (knowledge distillation: the
+    student learns the teacher's x_0, models/stage2/distill.py)."""
+    import torch
+
+    from models.data.build import build
+    from models.stage2.checkpoint import stage2_path
+    from models.stage2.distill import distill_width
+
+    torch.set_num_threads(threads)
+    s = get_settings()
+    data = build(s.mocap_dir, s.cache_dir)
+    card = distill_width(
+        data,
+        stage2_path(s.checkpoint_dir),
+        base,
+        grid_steps,
+        max_minutes=minutes,
+        max_steps=steps,
+        batch=batch,
+        seed=seed,
+        out=out,
+        log=_log,
     )
     print(json.dumps(card))

@@ -29,8 +29,15 @@ from models.diffusion.distillation import (
 )
 from models.diffusion.schedule import cosine_schedule
 from models.stage1.checkpoint import load_stage1
+from models.stage1.episodes import GOAL_JOINT
 from models.stage1.model import KeyJointDenoiser
-from models.stage1.train import TrainingSet, conditions, training_set
+from models.stage1.train import (
+    P_NO_PATH,
+    TrainingSet,
+    conditions,
+    goal_masks,
+    training_set,
+)
 from models.training import load_checkpoint, loss_png, save_checkpoint, train_loop
 
 
@@ -113,3 +120,108 @@ def distill_stage1(
     save_checkpoint(out, "stage1", cfg.to_dict(), ema.model.state_dict(), extra, card)
     out.with_suffix(".history.json").write_text(json.dumps(history))
     return card
+
+
+def distill_width(
+    data: MotionData,
+    body: BodyModel,
+    cache_dir: Path,
+    teacher_path: Path,
+    base: int = 16,
+    grid_steps: int = 6,
+    p_grid: float = 0.5,
+    max_minutes: float = 60.0,
+    max_steps: int = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    lr: float = 3e-4,
+    out: Path | None = None,
+    log=print,
+) -> dict:
+    """Knowledge distillation of a Stage 1 teacher into a U-Net of base width `base` (same
+    steps: any DDIM / DDPM grid). The student sees what the teacher sees (a training window
+    x_0 noised to t, q_sample of DDPM eq. 4; the conditions of `models.stage1.train`, each
+    model's own path hint from the same jittered path) and learns the teacher's x_0 (MSE on
+    normalized features), not the data's: a narrower network that follows a trained one
+    inherits its behaviour instead of a fresh training run's (one command's runs differ by
+    several real-scene points). t is one of the `grid_steps`-step DDIM grid's timesteps (the
+    task's default sampling) with probability `p_grid`, else uniform over the schedule."""
+    torch.manual_seed(seed)
+    teacher, _ = load_stage1(teacher_path)
+    teacher.eval()
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    tcfg = teacher.config
+    if tcfg.sampling_steps:
+        raise ValueError(f"{teacher_path} is distilled for {tcfg.sampling_steps} steps")
+    cfg = type(tcfg).from_dict({**tcfg.to_dict(), "base": base})
+    student = KeyJointDenoiser(cfg)
+    student.mean.copy_(teacher.mean)
+    student.std.copy_(teacher.std)
+    ts: TrainingSet = training_set(data, body, cache_dir, cfg, log=log)
+    grid = student_grid(cosine_schedule(cfg.diffusion_steps), grid_steps)[:-1]
+    gen = torch.Generator().manual_seed(seed)
+    n_par = sum(p.numel() for p in student.parameters())
+    log(f"distilling {teacher_path.name} (base {tcfg.base}) into base {base}: {n_par:,} params")
+    loss_fn = width_loss(teacher, student, ts, grid, batch, p_grid, gen)
+    ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
+    out = out or teacher_path.with_name(f"{teacher_path.stem}_base{base}.pt")
+    png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 1 ({cfg.task}) base {base}")
+    teacher_card = json.loads(teacher_path.with_suffix(".json").read_text())
+    card = {
+        "teacher": teacher_path.name,
+        "teacher_commit": teacher_card.get("commit"),
+        "base": base,
+        "grid_steps": grid_steps,
+        "p_grid": p_grid,
+        "task": cfg.task,
+        "data_key": data.key,
+        "episodes": len(ts),
+        "steps": history[-1]["step"],
+        "train_seconds": history[-1]["seconds"],
+        "final_loss": history[-1]["loss"],
+        "batch": batch,
+        "seed": seed,
+        "lr": lr,
+        "parameters": n_par,
+        "loss_png": png.name,
+        "box_mlp": teacher_card.get("box_mlp"),
+    }
+    extra = load_checkpoint(teacher_path)["extra"]  # the teacher's box MLP, unchanged
+    save_checkpoint(out, "stage1", cfg.to_dict(), ema.model.state_dict(), extra, card)
+    out.with_suffix(".history.json").write_text(json.dumps(history))
+    return card
+
+
+def width_loss(
+    teacher: KeyJointDenoiser,
+    student: KeyJointDenoiser,
+    ts: TrainingSet,
+    grid: torch.Tensor,
+    batch: int,
+    p_grid: float,
+    gen: torch.Generator,
+):
+    """`distill_width`'s loss for one step: (MSE of the student's x_0 to the teacher's, to
+    the data's for the log)."""
+    cfg = student.config
+    sched = cosine_schedule(cfg.diffusion_steps)
+
+    def loss_fn(step: int):
+        idx = torch.randint(len(ts), (batch,), generator=gen)
+        x0 = student.normalize(ts.feats[idx])
+        t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
+        on_grid = torch.rand(batch, generator=gen) < p_grid
+        t = torch.where(on_grid, grid[torch.randint(len(grid), (batch,), generator=gen)], t)
+        x_t = sched.q_sample(x0, t, torch.randn(x0.shape, generator=gen)).float()
+        shape = ts.shape[idx]
+        mask = goal_masks(batch, cfg.frames, cfg.joints, GOAL_JOINT[cfg.task], gen)
+        path = ts.path[idx] + 0.02 * torch.randn(ts.path[idx].shape, generator=gen)
+        scale = (torch.rand(batch, generator=gen) >= P_NO_PATH).float()
+        with torch.no_grad():
+            target = teacher(x_t, t, x0, mask, shape, teacher.hint(path, ts.bps[idx]), scale)
+        pred = student(x_t, t, x0, mask, shape, student.hint(path, ts.bps[idx]), scale)
+        loss = (pred - target).square().mean()
+        return loss, {"to_data": float((pred - x0).square().mean().detach())}
+
+    return loss_fn

@@ -33,8 +33,8 @@ from models.kinematics import fk
 from models.rotations import sixd_to_matrix
 from models.stage1.keyjoints import key_joint_features
 from models.stage2.checkpoint import load_stage2
-from models.stage2.model import ROOT_SLICE, ROT_CH, motion_tensor
-from models.stage2.train import augment, joint_masks
+from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, motion_tensor, split_motion
+from models.stage2.train import LAMBDA_FK, P_NO_CONTROL, augment, joint_masks
 from models.tasks import ALL_KEY_JOINTS
 from models.training import loss_png, save_checkpoint, train_loop
 
@@ -113,6 +113,107 @@ def distill_stage2(
         lr=lr,
         loss_png=png.name,
     )
+    save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
+    out.with_suffix(".history.json").write_text(json.dumps(history))
+    return card
+
+
+def distill_width(
+    data: MotionData,
+    teacher_path: Path,
+    base: int = 24,
+    grid_steps: int = 10,
+    p_grid: float = 0.5,
+    max_minutes: float = 60.0,
+    max_steps: int = 30000,
+    batch: int = 32,
+    seed: int = 0,
+    lr: float = 3e-4,
+    out: Path | None = None,
+    log=print,
+) -> dict:
+    """Knowledge distillation of the Stage 2 teacher into a U-Net of base width `base` (any
+    steps). The student sees what the teacher sees (a captured window noised to t, the
+    conditions of `models.stage2.train`: augmented key joints, a task's mask, the branch off
+    with P_NO_CONTROL) and learns the teacher's x_0, both with what the sampler imputes (MSE on
+    normalized features + LAMBDA_FK x the FK joint-position error to the teacher's pose, as
+    the teacher's own training weighs it). t is one of the `grid_steps`-step DDIM grid's
+    timesteps (the default sampling) with probability `p_grid`, else uniform."""
+    torch.manual_seed(seed)
+    teacher = load_stage2(teacher_path).eval()
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    tcfg = teacher.config
+    if tcfg.sampling_steps:
+        raise ValueError(f"{teacher_path} is distilled for {tcfg.sampling_steps} steps")
+    cfg = type(tcfg).from_dict({**tcfg.to_dict(), "base": base})
+    student = MotionDenoiser(cfg)
+    for name in ("mean", "std", "key_mean", "key_std"):
+        getattr(student, name).copy_(getattr(teacher, name))
+    sampler = WindowSampler(data, "train", mirror_prob=0.5)
+    sched = cosine_schedule(cfg.diffusion_steps)
+    grid = student_grid(sched, grid_steps)[:-1]
+    gen = torch.Generator().manual_seed(seed)
+    n_par = sum(p.numel() for p in student.parameters())
+    log(f"distilling {teacher_path.name} (base {tcfg.base}) into base {base}: {n_par:,} params")
+
+    def pose(model: MotionDenoiser, x: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        rot6d, root, _ = split_motion(model.denormalize(x))
+        return fk(sixd_to_matrix(rot6d), root, offsets)[0]
+
+    def loss_fn(step: int):
+        b = sampler.sample(batch, gen)
+        offsets = b["offsets"][:, None]
+        pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], offsets)
+        feats = augment(key_joint_features(pos, grot, ALL_KEY_JOINTS), gen)
+        mask = joint_masks(batch, gen)
+        con = b["contacts"] if cfg.contacts else None
+        x0 = student.normalize(motion_tensor(b["rot6d"], b["root"], con))
+        t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
+        on_grid = torch.rand(batch, generator=gen) < p_grid
+        t = torch.where(on_grid, grid[torch.randint(len(grid), (batch,), generator=gen)], t)
+        x_t = sched.q_sample(x0, t, torch.randn(x0.shape, generator=gen)).float()
+        scale = (torch.rand(batch, generator=gen) >= P_NO_CONTROL).float()
+        root_known = (
+            (feats[:, :, PELVIS, :3] - student.mean[ROOT_SLICE]) / student.std[ROOT_SLICE]
+        ).transpose(1, 2)
+        has_pelvis = (mask[:, PELVIS] > 0) & (scale > 0)
+        shape = b["shape"]
+        with torch.no_grad():
+            target = teacher(x_t, t, shape, teacher.hint(feats, mask), scale)
+            target = impute(target, x0, root_known, has_pelvis)
+            p_target = pose(teacher, target, offsets)
+        pred = student(x_t, t, shape, student.hint(feats, mask), scale)
+        pred = impute(pred, x0, root_known, has_pelvis)
+        mse = (pred - target).square().mean()
+        l_fk = (pose(student, pred, offsets) - p_target).square().sum(-1).mean() / 0.01
+        return mse + LAMBDA_FK * l_fk, {
+            "mse": float(mse.detach()),
+            "fk": float(l_fk.detach()),
+            "to_data": float((pred - x0).square().mean().detach()),
+        }
+
+    ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
+    out = out or teacher_path.with_name(f"{teacher_path.stem}_base{base}.pt")
+    png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 2 base {base}")
+    teacher_card = json.loads(teacher_path.with_suffix(".json").read_text())
+    card = {
+        "teacher": teacher_path.name,
+        "teacher_commit": teacher_card.get("commit"),
+        "base": base,
+        "grid_steps": grid_steps,
+        "p_grid": p_grid,
+        "data_key": data.key,
+        "windows": len(sampler),
+        "steps": history[-1]["step"],
+        "train_seconds": history[-1]["seconds"],
+        "final_loss": history[-1]["loss"],
+        "batch": batch,
+        "seed": seed,
+        "lr": lr,
+        "parameters": n_par,
+        "loss_png": png.name,
+    }
     save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
     out.with_suffix(".history.json").write_text(json.dumps(history))
     return card

@@ -7,8 +7,10 @@ import torch
 from models.diffusion import make_scheduler
 from models.diffusion.distillation import ddim_move, two_step_target
 from models.diffusion.schedule import cosine_schedule
-from models.stage1.distill import imputing_teacher
+from models.stage1.distill import imputing_teacher, width_loss
 from models.stage1.model import KeyJointDenoiser, Stage1Config
+from models.stage1.train import TrainingSet
+from models.training import train_loop
 
 
 def _teacher() -> KeyJointDenoiser:
@@ -59,3 +61,48 @@ def test_on_the_last_step_the_target_is_the_teachers_x0():
     target = two_step_target(denoise, sched, x_t, t, t_next)
     with torch.no_grad():
         assert torch.allclose(target, teacher(x_t, t, x0, mask, shape), atol=1e-6)
+
+
+def _narrow_pair() -> tuple[KeyJointDenoiser, KeyJointDenoiser]:
+    torch.manual_seed(0)
+    cfg = Stage1Config(frames=40, base=16, emb_dim=16, bps_points=8, bps_width=4)
+    teacher = KeyJointDenoiser(cfg).eval()
+    for p in teacher.parameters():  # zero-initialized AdaGN / ControlNet convs: make them act
+        torch.nn.init.normal_(p, std=0.05)
+        p.requires_grad_(False)
+    torch.manual_seed(1)
+    return teacher, KeyJointDenoiser(Stage1Config.from_dict({**cfg.to_dict(), "base": 8}))
+
+
+def _episodes(n: int = 6) -> TrainingSet:
+    gen = torch.Generator().manual_seed(2)
+    cfg = Stage1Config(frames=40, bps_points=8)
+    k = len(cfg.joints)
+    return TrainingSet(
+        torch.randn(n, cfg.frames, k, 9, generator=gen),
+        torch.zeros(n, 10),
+        torch.randn(n, cfg.frames, 3, generator=gen),
+        torch.rand(n, cfg.bps_samples, cfg.bps_points, generator=gen),
+        True,
+    )
+
+
+def test_the_narrow_student_learns_the_teachers_x0_not_the_datas():
+    """`width_loss` (models/stage1/distill.py) trains the student toward the teacher's output
+    under the same conditions: a few steps bring it closer to the teacher, and the loss is
+    zero for a student that is the teacher."""
+    teacher, student = _narrow_pair()
+    ts = _episodes()
+    grid = torch.tensor([999, 833, 666, 500, 333, 166])
+
+    def loss_of(model: KeyJointDenoiser) -> float:
+        fn = width_loss(teacher, model, ts, grid, 6, 0.5, torch.Generator().manual_seed(3))
+        with torch.no_grad():
+            return float(fn(0)[0])
+
+    assert loss_of(teacher) == 0.0
+    before = loss_of(student)
+    fn = width_loss(teacher, student, ts, grid, 6, 0.5, torch.Generator().manual_seed(4))
+    _, history = train_loop(student, fn, 40, 5.0, lr=3e-3, warmup=5, log=lambda _: None)
+    assert loss_of(student) < 0.5 * before
+    assert history[-1]["to_data"] > history[-1]["loss"]  # it fits the teacher, not the data
