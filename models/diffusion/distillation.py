@@ -82,6 +82,24 @@ def student_of(teacher: nn.Module, teacher_path: Path, steps: int) -> nn.Module:
     return student
 
 
+def narrow_student_of(teacher: nn.Module, teacher_path: Path, base: int) -> nn.Module:
+    """A fresh model like `teacher` at U-Net base width `base` (any steps), with the teacher's
+    normalization buffers; the teacher is frozen, and refused if it is distilled for a grid
+    (knowledge distillation: `distill_width` of `models/stage1/distill.py` and
+    `models/stage2/distill.py`)."""
+    teacher.eval()
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    tcfg = teacher.config
+    if tcfg.sampling_steps:
+        raise ValueError(f"{teacher_path} is distilled for {tcfg.sampling_steps} steps")
+    student = type(teacher)(type(tcfg).from_dict({**tcfg.to_dict(), "base": base}))
+    buffers = dict(teacher.named_buffers())
+    for name, buf in student.named_buffers():
+        buf.copy_(buffers[name])
+    return student
+
+
 def distillation_card(
     teacher_path: Path, student: nn.Module, grid: torch.Tensor, history: list, **extra
 ) -> dict:

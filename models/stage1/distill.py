@@ -23,6 +23,7 @@ from models.data.build import MotionData
 from models.diffusion.distillation import (
     Denoise,
     distillation_card,
+    narrow_student_of,
     student_grid,
     student_of,
     two_step_target,
@@ -148,45 +149,32 @@ def distill_width(
     task's default sampling) with probability `p_grid`, else uniform over the schedule."""
     torch.manual_seed(seed)
     teacher, _ = load_stage1(teacher_path)
-    teacher.eval()
-    for p in teacher.parameters():
-        p.requires_grad_(False)
-    tcfg = teacher.config
-    if tcfg.sampling_steps:
-        raise ValueError(f"{teacher_path} is distilled for {tcfg.sampling_steps} steps")
-    cfg = type(tcfg).from_dict({**tcfg.to_dict(), "base": base})
-    student = KeyJointDenoiser(cfg)
-    student.mean.copy_(teacher.mean)
-    student.std.copy_(teacher.std)
+    student = narrow_student_of(teacher, teacher_path, base)
+    cfg = student.config
     ts: TrainingSet = training_set(data, body, cache_dir, cfg, log=log)
     grid = student_grid(cosine_schedule(cfg.diffusion_steps), grid_steps)[:-1]
     gen = torch.Generator().manual_seed(seed)
-    n_par = sum(p.numel() for p in student.parameters())
-    log(f"distilling {teacher_path.name} (base {tcfg.base}) into base {base}: {n_par:,} params")
+    log(f"distilling {teacher_path.name} (base {teacher.config.base}) into base {base}")
     loss_fn = width_loss(teacher, student, ts, grid, batch, p_grid, gen)
     ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or teacher_path.with_name(f"{teacher_path.stem}_base{base}.pt")
     png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 1 ({cfg.task}) base {base}")
-    teacher_card = json.loads(teacher_path.with_suffix(".json").read_text())
-    card = {
-        "teacher": teacher_path.name,
-        "teacher_commit": teacher_card.get("commit"),
-        "base": base,
-        "grid_steps": grid_steps,
-        "p_grid": p_grid,
-        "task": cfg.task,
-        "data_key": data.key,
-        "episodes": len(ts),
-        "steps": history[-1]["step"],
-        "train_seconds": history[-1]["seconds"],
-        "final_loss": history[-1]["loss"],
-        "batch": batch,
-        "seed": seed,
-        "lr": lr,
-        "parameters": n_par,
-        "loss_png": png.name,
-        "box_mlp": teacher_card.get("box_mlp"),
-    }
+    card = distillation_card(
+        teacher_path,
+        student,
+        grid,
+        history,
+        base=base,
+        p_grid=p_grid,
+        task=cfg.task,
+        data_key=data.key,
+        episodes=len(ts),
+        batch=batch,
+        seed=seed,
+        lr=lr,
+        loss_png=png.name,
+        box_mlp=json.loads(teacher_path.with_suffix(".json").read_text()).get("box_mlp"),
+    )
     extra = load_checkpoint(teacher_path)["extra"]  # the teacher's box MLP, unchanged
     save_checkpoint(out, "stage1", cfg.to_dict(), ema.model.state_dict(), extra, card)
     out.with_suffix(".history.json").write_text(json.dumps(history))

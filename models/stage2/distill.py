@@ -24,6 +24,7 @@ from models.data.build import MotionData
 from models.data.windows import WindowSampler
 from models.diffusion.distillation import (
     distillation_card,
+    narrow_student_of,
     student_grid,
     student_of,
     two_step_target,
@@ -140,22 +141,14 @@ def distill_width(
     the teacher's own training weighs it). t is one of the `grid_steps`-step DDIM grid's
     timesteps (the default sampling) with probability `p_grid`, else uniform."""
     torch.manual_seed(seed)
-    teacher = load_stage2(teacher_path).eval()
-    for p in teacher.parameters():
-        p.requires_grad_(False)
-    tcfg = teacher.config
-    if tcfg.sampling_steps:
-        raise ValueError(f"{teacher_path} is distilled for {tcfg.sampling_steps} steps")
-    cfg = type(tcfg).from_dict({**tcfg.to_dict(), "base": base})
-    student = MotionDenoiser(cfg)
-    for name in ("mean", "std", "key_mean", "key_std"):
-        getattr(student, name).copy_(getattr(teacher, name))
+    teacher = load_stage2(teacher_path)
+    student = narrow_student_of(teacher, teacher_path, base)
+    cfg = student.config
     sampler = WindowSampler(data, "train", mirror_prob=0.5)
     sched = cosine_schedule(cfg.diffusion_steps)
     grid = student_grid(sched, grid_steps)[:-1]
     gen = torch.Generator().manual_seed(seed)
-    n_par = sum(p.numel() for p in student.parameters())
-    log(f"distilling {teacher_path.name} (base {tcfg.base}) into base {base}: {n_par:,} params")
+    log(f"distilling {teacher_path.name} (base {teacher.config.base}) into base {base}")
 
     def pose(model: MotionDenoiser, x: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
         rot6d, root, _ = split_motion(model.denormalize(x))
@@ -196,24 +189,20 @@ def distill_width(
     ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or teacher_path.with_name(f"{teacher_path.stem}_base{base}.pt")
     png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 2 base {base}")
-    teacher_card = json.loads(teacher_path.with_suffix(".json").read_text())
-    card = {
-        "teacher": teacher_path.name,
-        "teacher_commit": teacher_card.get("commit"),
-        "base": base,
-        "grid_steps": grid_steps,
-        "p_grid": p_grid,
-        "data_key": data.key,
-        "windows": len(sampler),
-        "steps": history[-1]["step"],
-        "train_seconds": history[-1]["seconds"],
-        "final_loss": history[-1]["loss"],
-        "batch": batch,
-        "seed": seed,
-        "lr": lr,
-        "parameters": n_par,
-        "loss_png": png.name,
-    }
+    card = distillation_card(
+        teacher_path,
+        student,
+        grid,
+        history,
+        base=base,
+        p_grid=p_grid,
+        data_key=data.key,
+        windows=len(sampler),
+        batch=batch,
+        seed=seed,
+        lr=lr,
+        loss_png=png.name,
+    )
     save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
     out.with_suffix(".history.json").write_text(json.dumps(history))
     return card

@@ -2,10 +2,13 @@
 teacher of models/stage1/distill.py): one DDIM step from x_t with the student's target lands
 where two teacher steps land."""
 
+from pathlib import Path
+
+import pytest
 import torch
 
 from models.diffusion import make_scheduler
-from models.diffusion.distillation import ddim_move, two_step_target
+from models.diffusion.distillation import ddim_move, narrow_student_of, two_step_target
 from models.diffusion.schedule import cosine_schedule
 from models.stage1.distill import imputing_teacher, width_loss
 from models.stage1.model import KeyJointDenoiser, Stage1Config
@@ -70,8 +73,11 @@ def _narrow_pair() -> tuple[KeyJointDenoiser, KeyJointDenoiser]:
     for p in teacher.parameters():  # zero-initialized AdaGN / ControlNet convs: make them act
         torch.nn.init.normal_(p, std=0.05)
         p.requires_grad_(False)
+    teacher.mean.normal_()  # the student takes the teacher's normalization
     torch.manual_seed(1)
-    return teacher, KeyJointDenoiser(Stage1Config.from_dict({**cfg.to_dict(), "base": 8}))
+    student = narrow_student_of(teacher, Path("teacher.pt"), 8)
+    assert student.config.base == 8 and torch.equal(student.mean, teacher.mean)
+    return teacher, student
 
 
 def _episodes(n: int = 6) -> TrainingSet:
@@ -85,6 +91,13 @@ def _episodes(n: int = 6) -> TrainingSet:
         torch.rand(n, cfg.bps_samples, cfg.bps_points, generator=gen),
         True,
     )
+
+
+def test_a_grid_distilled_teacher_has_no_narrow_student():
+    teacher, _ = _narrow_pair()
+    cfg = Stage1Config.from_dict({**teacher.config.to_dict(), "sampling_steps": 8})
+    with pytest.raises(ValueError, match="distilled for 8 steps"):
+        narrow_student_of(KeyJointDenoiser(cfg), Path("t.pt"), 8)
 
 
 def test_the_narrow_student_learns_the_teachers_x0_not_the_datas():
