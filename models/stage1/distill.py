@@ -9,6 +9,9 @@ Conditions (start, goals, the suggestive-path hint and its dropout) are drawn as
 `models.stage1.train`. Loss: MSE of the student's x_0 to the target on normalized features.
 The checkpoint's config records `sampling_steps = K`: the student is only meant for that grid
 (`Stage1Sampler` samples it there).
+
+`distill_width`: knowledge distillation into a narrower U-Net at any steps (the student learns
+the teacher's x_0; `goalmotion train stage1-narrow`; measured and not used: docs/performance.md).
 """
 
 from __future__ import annotations

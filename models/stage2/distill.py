@@ -11,6 +11,9 @@ baseline keeps the teacher). Both teacher steps, and the student's x_0 in the lo
 the start frame (rotations and root). Loss: MSE of the student's x_0 to the target on
 normalized features. The checkpoint's config records `sampling_steps = K`: the student is only
 meant for that grid (`Stage2Sampler` refuses another).
+
+`distill_width`: knowledge distillation into a narrower U-Net at any steps (the student learns
+the teacher's x_0; `goalmotion train stage2-narrow`; measured and not used: docs/performance.md).
 """
 
 from __future__ import annotations
