@@ -35,10 +35,9 @@ from models.diffusion.distillation import (
 from models.diffusion.schedule import cosine_schedule
 from models.kinematics import fk
 from models.rotations import sixd_to_matrix
-from models.stage1.keyjoints import key_joint_features
 from models.stage2.checkpoint import load_stage2
-from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, motion_tensor, split_motion
-from models.stage2.train import LAMBDA_FK, P_NO_CONTROL, augment, joint_masks
+from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, split_motion
+from models.stage2.train import LAMBDA_FK, P_NO_CONTROL, training_batch
 from models.tasks import ALL_KEY_JOINTS
 from models.training import loss_png, save_checkpoint, train_loop
 
@@ -54,6 +53,14 @@ def impute(
     out[:, ROOT_SLICE] = torch.where(has_pelvis[:, None, None], root_known, pred[:, ROOT_SLICE])
     out[:, : ROT_CH + 3, 0] = x0[:, : ROT_CH + 3, 0]
     return out
+
+
+def known_root(model: MotionDenoiser, feats: torch.Tensor) -> torch.Tensor:
+    """(B, 3, N) the root channels the sampler imputes from the pelvis key joint of `feats`
+    (B, N, 5, 9), normalized as `model` normalizes the root."""
+    return ((feats[:, :, PELVIS, :3] - model.mean[ROOT_SLICE]) / model.std[ROOT_SLICE]).transpose(
+        1, 2
+    )
 
 
 def distill_stage2(
@@ -79,19 +86,13 @@ def distill_stage2(
     log(f"distilling {teacher_path.name} to {student_steps} DDIM steps: grid {grid.tolist()}")
 
     def loss_fn(step: int):
-        b = sampler.sample(batch, gen)
-        pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], b["offsets"][:, None])
-        feats = augment(key_joint_features(pos, grot, ALL_KEY_JOINTS), gen)
-        mask = joint_masks(batch, gen)
-        con = b["contacts"] if cfg.contacts else None
-        x0 = student.normalize(motion_tensor(b["rot6d"], b["root"], con))
+        tb = training_batch(student, sampler, batch, gen)
+        feats, mask, x0 = tb.feats, tb.mask, tb.x0
         k = torch.randint(0, student_steps, (batch,), generator=gen)
         t, t_next = grid[k], grid[k + 1]
         x_t = sched.q_sample(x0, t, torch.randn(x0.shape, generator=gen)).float()
-        shape, hint = b["shape"], student.hint(feats, mask)
-        root_known = (
-            (feats[:, :, PELVIS, :3] - student.mean[ROOT_SLICE]) / student.std[ROOT_SLICE]
-        ).transpose(1, 2)
+        shape, hint = tb.b["shape"], student.hint(feats, mask)
+        root_known = known_root(student, feats)
         has_pelvis = mask[:, PELVIS] > 0
 
         def denoise(x: torch.Tensor, tt: torch.Tensor) -> torch.Tensor:
@@ -158,23 +159,16 @@ def distill_width(
         return fk(sixd_to_matrix(rot6d), root, offsets)[0]
 
     def loss_fn(step: int):
-        b = sampler.sample(batch, gen)
-        offsets = b["offsets"][:, None]
-        pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], offsets)
-        feats = augment(key_joint_features(pos, grot, ALL_KEY_JOINTS), gen)
-        mask = joint_masks(batch, gen)
-        con = b["contacts"] if cfg.contacts else None
-        x0 = student.normalize(motion_tensor(b["rot6d"], b["root"], con))
+        tb = training_batch(student, sampler, batch, gen)
+        offsets, feats, mask, x0 = tb.offsets, tb.feats, tb.mask, tb.x0
         t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
         on_grid = torch.rand(batch, generator=gen) < p_grid
         t = torch.where(on_grid, grid[torch.randint(len(grid), (batch,), generator=gen)], t)
         x_t = sched.q_sample(x0, t, torch.randn(x0.shape, generator=gen)).float()
         scale = (torch.rand(batch, generator=gen) >= P_NO_CONTROL).float()
-        root_known = (
-            (feats[:, :, PELVIS, :3] - student.mean[ROOT_SLICE]) / student.std[ROOT_SLICE]
-        ).transpose(1, 2)
+        root_known = known_root(student, feats)
         has_pelvis = (mask[:, PELVIS] > 0) & (scale > 0)
-        shape = b["shape"]
+        shape = tb.b["shape"]
         with torch.no_grad():
             target = teacher(x_t, t, shape, teacher.hint(feats, mask), scale)
             target = impute(target, x0, root_known, has_pelvis)

@@ -14,6 +14,7 @@ what makes FK of the output land on the key joints.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -68,6 +69,35 @@ def augment(feats: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     return feats + noise
 
 
+@dataclass
+class Batch:
+    """One training batch: the sampler's windows `b`, their offsets (B, 1, 22, 3), FK joint
+    positions (B, N, 22, 3), the augmented key-joint condition (B, N, 5, 9), its mask (B, 5)
+    and x_0 (B, D, N) normalized by `model`."""
+
+    b: dict
+    offsets: torch.Tensor
+    pos: torch.Tensor
+    feats: torch.Tensor
+    mask: torch.Tensor
+    x0: torch.Tensor
+
+
+def training_batch(
+    model: MotionDenoiser, sampler: WindowSampler, batch: int, gen: torch.Generator
+) -> Batch:
+    """A batch drawn as the module docstring says (shared by the training and the
+    distillations, `models/stage2/distill.py`)."""
+    b = sampler.sample(batch, gen)
+    offsets = b["offsets"][:, None]
+    pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], offsets)
+    feats = augment(key_joint_features(pos, grot, ALL_KEY_JOINTS), gen)
+    mask = joint_masks(batch, gen)
+    con = b["contacts"] if model.config.contacts else None
+    x0 = model.normalize(motion_tensor(b["rot6d"], b["root"], con))
+    return Batch(b, offsets, pos, feats, mask, x0)
+
+
 def train_stage2(
     data: MotionData,
     max_minutes: float = 70.0,
@@ -116,13 +146,8 @@ def train_stage2(
     log(f"stage2 model: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters")
 
     def loss_fn(step: int):
-        b = sampler.sample(batch, gen)
-        offsets = b["offsets"][:, None]
-        pos, grot = fk(sixd_to_matrix(b["rot6d"]), b["root"], offsets)
-        feats = augment(key_joint_features(pos, grot, ALL_KEY_JOINTS), gen)
-        mask = joint_masks(batch, gen)
-        con = b["contacts"] if contacts else None
-        x0 = model.normalize(motion_tensor(b["rot6d"], b["root"], con))
+        tb = training_batch(model, sampler, batch, gen)
+        b, offsets, pos, feats, mask, x0 = tb.b, tb.offsets, tb.pos, tb.feats, tb.mask, tb.x0
         t = torch.randint(0, cfg.diffusion_steps, (batch,), generator=gen)
         noise = torch.randn(x0.shape, generator=gen)
         x_t = sched.q_sample(x0, t, noise).float()
