@@ -1237,6 +1237,13 @@ components:
           description: 'Guidance gradient through the denoiser (d L / d x_t, the paper''s); off: d L /
             d x_0 on the estimate itself (no backward pass).'
           default: true
+        control_gradient:
+          type: boolean
+          title: Control Gradient
+          description: 'With `through_denoiser`, the gradient also through the suggestive-path ControlNet
+            branch; off: its residuals are constants to the backward pass (a cheaper backward, through
+            the base U-Net only).'
+          default: true
         guide_after:
           type: number
           title: Guide After

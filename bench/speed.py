@@ -1,17 +1,29 @@
 """`goalmotion bench speed`: sampler configurations side by side, in one run, on one machine.
 
 The same episodes (the first `clutter` of the paper benchmark's reach-random set and the first
-`real` of its reach-real set, `bench.paper`) go through each configuration of `CONFIGS` with
-the same seeds; every motion is scored as the paper benchmark scores it (`bench.paper.score`:
-the motion JSON's skinned metrics, success, acceleration) and the set's FID is taken against
-its captured motion in the motion encoder's latent space (reach-random only: reach-real has no
-captured motion). Seconds are the pipeline's own per-stage figures (Stage 1, Stage 2, metrics)
-for one returned motion, so ratios between rows are measured in the same process.
+`real` of its reach-real set, `bench.paper`) go through each configuration with the same seeds;
+every motion is scored as the paper benchmark scores it (`bench.paper.score`: the motion JSON's
+skinned metrics, success, acceleration) and the set's FID is taken against its captured motion
+in the motion encoder's latent space (reach-random only: reach-real has no captured motion).
+Seconds are the pipeline's own per-stage figures (Stage 1, Stage 2, metrics) for one returned
+motion. Each episode runs through every configuration before the next episode, in an order that
+turns by one from episode to episode, so the machine's drift falls on every row alike and ratios
+between rows are measured in the same process.
 
-`NEW` is the service's defaults (the full reach model at its task default of DDIM-6),
-`PREVIOUS` the defaults before (DDIM-8), `DISTILLED` the reach model distilled to 8 DDIM
-steps (`models/stage1/distill.py`): what distillation buys over the full model there;
-`STAGE2_4` Stage 2 at DDIM-4 (what fewer Stage 2 steps cost in FID).
+`seeds` > 1 runs every episode at `seeds` sampling seeds (the episode's index + 1000 k): a set of
+70 episodes moves by ~4 success points with the seed alone, so a configuration is judged
+against the defaults on the same (episode, seed) pairs: the difference in success points with
+a 95 % interval from a bootstrap over episodes (`paired`), and the pairs only one of the two
+gets right.
+
+Configurations (`CONFIGS`, by key): `new` the service's defaults (the full reach model at its
+task default of DDIM-6), `previous` the defaults before (DDIM-8), `distilled` the reach model
+distilled to 8 DDIM steps (`models/stage1/distill.py`), `stage2-4` Stage 2 at DDIM-4,
+`control-constant` Stage 1's guidance gradient through the base U-Net only (the ControlNet
+branch's residuals constant to the backward pass), `paper` the paper's configuration (DDPM-100,
+one draw; on the first `paper` episodes). `candidates` add rows that run the defaults with
+another checkpoint in place of the committed one (a reach Stage 1 or a Stage 2: a student of
+`goalmotion train stage1-narrow | stage2-narrow`, say).
 
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
 episodes (Stage 1 draws max(samples, best_of) either way; Stage 2 and the metrics run on each
@@ -20,13 +32,17 @@ returned motion in one batch).
 
 from __future__ import annotations
 
+import copy
 import time
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from bench.paper import (
     PAPER_OPTIONS,
+    Episode,
     FidSpace,
     aggregate,
     clutter_set,
@@ -38,24 +54,65 @@ from bench.paper import (
 from models.body import BodyModel
 from models.data.build import MotionData
 from models.environment import SceneEnvironment
-from models.pipeline import Pipeline
+from models.pipeline import LazyStage1, Pipeline
+from models.stage2.checkpoint import load_stage2
+from models.stage2.sampler import Stage2Sampler
 from models.training import git_commit
 
-NEW = "default (DDIM-6 / DDIM-10)"
-PREVIOUS = "previous default (DDIM-8 / DDIM-10)"
-DISTILLED = "distilled Stage 1 at DDIM-8"
-STAGE2_4 = "Stage 2 at DDIM-4"
-PAPER = "paper config (DDPM-100 both stages, 1 draw)"
-CONFIGS: dict[str, dict] = {  # name -> request options
+NEW = "new"
+PAPER = "paper"
+LABELS = {
+    NEW: "default (DDIM-6 / DDIM-10)",
+    "previous": "previous default (DDIM-8 / DDIM-10)",
+    "distilled": "distilled Stage 1 at DDIM-8",
+    "stage2-4": "Stage 2 at DDIM-4",
+    "control-constant": "guidance gradient through the base U-Net only",
+    PAPER: "paper config (DDPM-100 both stages, 1 draw)",
+}
+CONFIGS: dict[str, dict] = {  # key -> request options
     NEW: {},
-    PREVIOUS: {"stage1_steps": 8},
+    "previous": {"stage1_steps": 8},
     # stage1_reach_ddim8.pt (`goalmotion train stage1-distill`)
-    DISTILLED: {"stage1_steps": 8, "distilled": True},
-    STAGE2_4: {"stage2_steps": 4},
+    "distilled": {"stage1_steps": 8, "distilled": True},
+    "stage2-4": {"stage2_steps": 4},
+    "control-constant": {"guidance": {"control_gradient": False}},
     PAPER: PAPER_OPTIONS,
 }
 SAMPLES = 4
 STAGES = ("stage1", "stage2", "metrics", "total")
+SEED_STRIDE = 1000  # seed k of an episode: its index + k * SEED_STRIDE
+BOOTSTRAP = 2000  # resamples of the episodes for the paired interval
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """The defaults with another checkpoint: `stage` 1 (reach) or 2, from `path`."""
+
+    stage: int
+    path: Path
+
+    @property
+    def key(self) -> str:
+        return f"stage{self.stage}:{self.path.stem}"
+
+    def pipeline(self, pipe: Pipeline) -> Pipeline:
+        out = copy.copy(pipe)
+        if self.stage == 1:
+            out.stage1 = LazyStage1({"reach": self.path})
+        else:
+            out.stage2 = Stage2Sampler(load_stage2(self.path))
+        return out
+
+
+@dataclass
+class Row:
+    key: str
+    label: str
+    options: dict
+    pipe: Pipeline
+    episodes: int  # the first this many of the set
+    scored: list[dict] = field(default_factory=list)  # (episode, seed) order
+    pos: list[np.ndarray] = field(default_factory=list)
 
 
 def run_speed_bench(
@@ -67,77 +124,128 @@ def run_speed_bench(
     paper: int = 10,
     samples_episodes: int = 10,
     threads: int = 2,
-    configs: dict[str, dict] | None = None,
+    configs: tuple[str, ...] | None = None,
+    candidates: tuple[Candidate, ...] = (),
+    seeds: int = 1,
     log=print,
 ) -> dict:
     from models.fid.train import load_motion_encoder
 
     t_all = time.perf_counter()
     torch.set_num_threads(threads)
-    configs = configs or CONFIGS
+    keys = configs or tuple(CONFIGS)
+    unknown = [k for k in keys if k not in CONFIGS]
+    if unknown or NEW not in keys:
+        raise ValueError(f"configurations must include {NEW!r}, from {sorted(CONFIGS)}: {unknown}")
     pipe = Pipeline.load(threads=threads)
     fid = FidSpace(load_motion_encoder(), data)
-    sets = {"reach-random": clutter_set("reach-random", data, body, cache_dir, clutter)}
-    sets["reach-real"] = real_set(pipe, real, log)
+    sets = {}
+    if clutter > 0:
+        sets["reach-random"] = clutter_set("reach-random", data, body, cache_dir, clutter)
+    if real > 0:
+        sets["reach-real"] = real_set(pipe, real, log)
     for eps in sets.values():
         for ep in eps:  # the SDF grid and planners, built before timing
             if not isinstance(ep.env, SceneEnvironment):
                 _ = ep.env.planner, ep.env.walkable
-    out: dict = {"commit": git_commit(), "threads": threads, "sets": {}}
+    variants = [(c.key, c.key, {}, c.pipeline(pipe)) for c in candidates]
+    out: dict = {"commit": git_commit(), "threads": threads, "seeds": seeds, "sets": {}}
     for name, eps in sets.items():
-        captured = None
-        if eps and eps[0].gt_positions is not None:
-            captured = fid.embed(np.stack([ep.gt_positions for ep in eps]))
-        rows = []
-        for cfg, options in configs.items():
-            use = eps[:paper] if options is PAPER_OPTIONS else eps
-            scored, pos = [], []
-            for ep in use:
-                s = run_learned(pipe, ep, options, ep.index)[0]
-                p = positions(s, ep.prep.offsets)
-                scored.append(score(ep, body, s, p))
-                pos.append(p.astype(np.float32))
-            feats = fid.embed(np.stack(pos))
-            cap = None if captured is None else captured[: len(use)]
-            row = {"config": cfg, "options": options, **aggregate(scored, feats, fid, cap)}
-            if len(use) < len(eps):  # the new default on the same (fewer) episodes
-                row["new_default_on_these"] = _same_episodes(rows, len(use))
-            rows.append(row | {"_rows": scored})
-            log(f"{name} {cfg}: {_brief(row)}")
-        out["sets"][name] = {"episodes": len(eps), "rows": [_public(r) for r in rows]}
-        out["sets"][name]["ratios"] = _ratios(rows)
-    if samples_episodes > 0:
+        rows = [
+            Row(k, LABELS[k], CONFIGS[k], pipe, paper if k == PAPER else len(eps)) for k in keys
+        ]
+        rows += [Row(k, label, opt, p, len(eps)) for k, label, opt, p in variants]
+        run_interleaved(eps, rows, body, seeds)
+        out["sets"][name] = set_table(eps, rows, fid, seeds)
+        for r in out["sets"][name]["rows"]:
+            log(f"{name} {r['config']}: {_brief(r)}")
+    if samples_episodes > 0 and "reach-random" in sets:
         out["samples"] = _samples(pipe, sets["reach-random"][:samples_episodes], log)
     out["seconds"] = round(time.perf_counter() - t_all, 1)
     return out
 
 
-def _same_episodes(rows: list[dict], n: int) -> dict:
-    first = next(r for r in rows if r["config"] == NEW)
-    sub = aggregate(first["_rows"][:n])
-    return {k: sub[k] for k in ("success_pct", "goal_cm", "seconds_total")}
+def run_interleaved(eps: list[Episode], rows: list[Row], body: BodyModel, seeds: int) -> None:
+    """Every (episode, seed) through every row that covers the episode, the rows' order turned
+    by one from one pair to the next."""
+    turn = 0
+    for i, ep in enumerate(eps):
+        for k in range(seeds):
+            these = [r for r in rows if i < r.episodes]
+            turn += 1
+            for r in these[turn % len(these) :] + these[: turn % len(these)]:
+                s = run_learned(r.pipe, ep, r.options, ep.index + k * SEED_STRIDE)[0]
+                p = positions(s, ep.prep.offsets)
+                r.scored.append(score(ep, body, s, p) | {"episode": i, "seed_k": k})
+                r.pos.append(p.astype(np.float32))
 
 
-def _public(row: dict) -> dict:
-    return {k: v for k, v in row.items() if not k.startswith("_")}
+def set_table(eps: list[Episode], rows: list[Row], fid: FidSpace, seeds: int) -> dict:
+    """Each row aggregated over its (episode, seed) pairs, the paired comparison with the
+    defaults on the same pairs and every stage's seconds over the defaults'."""
+    captured = None
+    if eps and eps[0].gt_positions is not None:
+        captured = fid.embed(np.stack([ep.gt_positions for ep in eps]))
+    new = next(r for r in rows if r.key == NEW)
+    table = []
+    for r in rows:
+        cap = None if captured is None else np.repeat(captured[: r.episodes], seeds, axis=0)
+        figures = figures_of(r, r.episodes)
+        row = {"config": r.label, "key": r.key, "options": r.options}
+        row |= aggregate(figures, fid.embed(np.stack(r.pos)), fid, cap)
+        row |= {"episodes": r.episodes, "motions": len(figures)}
+        row["success_by_seed"] = [
+            round(100 * float(np.mean([x["success"] for x in r.scored if x["seed_k"] == k])), 1)
+            for k in range(seeds)
+        ]
+        row["failed"] = [[x["episode"], x["seed_k"]] for x in r.scored if not x["success"]]
+        base = aggregate(figures_of(new, r.episodes))
+        row["ratios"] = {
+            k: round(row[f"seconds_{k}"] / max(base[f"seconds_{k}"], 1e-9), 2) for k in STAGES
+        }
+        if r is not new:
+            row["paired"] = paired(new.scored, r.scored)
+        table.append(row)
+    return {"episodes": len(eps), "rows": table}
+
+
+def figures_of(row: Row, episodes: int) -> list[dict]:
+    return [
+        {k: v for k, v in x.items() if k not in ("episode", "seed_k")}
+        for x in row.scored
+        if x["episode"] < episodes
+    ]
+
+
+def paired(base: list[dict], other: list[dict], resamples: int = BOOTSTRAP) -> dict:
+    """`other`'s success minus `base`'s on the (episode, seed) pairs both ran, in points, with
+    a 95 % percentile interval from resampling whole episodes (a seed's outcomes on one
+    episode are not independent), and the pairs only one of them gets right."""
+    b = {(x["episode"], x["seed_k"]): x["success"] for x in base}
+    both = [x for x in other if (x["episode"], x["seed_k"]) in b]
+    ep = np.array([x["episode"] for x in both])
+    d = np.array([x["success"] - b[x["episode"], x["seed_k"]] for x in both], dtype=float)
+    episodes = np.unique(ep)
+    per = np.array([d[ep == e].sum() for e in episodes])
+    counts = np.array([(ep == e).sum() for e in episodes])
+    rng = np.random.default_rng(0)
+    pick = rng.integers(0, len(episodes), size=(resamples, len(episodes)))
+    boot = 100 * per[pick].sum(1) / counts[pick].sum(1)
+    return {
+        "pairs": len(both),
+        "success_diff_pts": round(100 * float(d.mean()), 1),
+        "ci95_pts": [
+            round(float(np.percentile(boot, 2.5)), 1),
+            round(float(np.percentile(boot, 97.5)), 1),
+        ],
+        "only_base": int((d < 0).sum()),
+        "only_this": int((d > 0).sum()),
+    }
 
 
 def _brief(row: dict) -> dict:
-    keys = ("episodes", "success_pct", "fid", "accel_mps2", "goal_cm", "seconds_total")
+    keys = ("episodes", "success_pct", "fid", "accel_mps2", "goal_cm", "seconds_total", "paired")
     return {k: row.get(k) for k in keys}
-
-
-def _ratios(rows: list[dict]) -> dict:
-    """Seconds of every row over the new default's (per stage), on the row's own episodes."""
-    new = next(r for r in rows if r["config"] == NEW)
-    out = {}
-    for r in rows:
-        n = r["episodes"]
-        base = aggregate(new["_rows"][:n])
-        out[r["config"]] = {
-            k: round(r[f"seconds_{k}"] / max(base[f"seconds_{k}"], 1e-9), 2) for k in STAGES
-        }
-    return out
 
 
 def _samples(pipe: Pipeline, eps: list, log) -> dict:

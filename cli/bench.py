@@ -180,15 +180,38 @@ def speed(
     real: Annotated[int, typer.Option(help="reach-real episodes (the first N).")] = 20,
     paper: Annotated[int, typer.Option(help="Episodes per set for the paper config.")] = 10,
     samples_episodes: Annotated[int, typer.Option(help="Episodes for samples 1 vs 4.")] = 10,
+    seeds: Annotated[int, typer.Option(min=1, help="Sampling seeds per episode.")] = 1,
+    configs: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated configuration keys (default: all; `new` required)."),
+    ] = None,
+    stage1: Annotated[
+        list[Path] | None, typer.Option(help="A reach Stage 1 checkpoint to run as a row.")
+    ] = None,
+    stage2: Annotated[
+        list[Path] | None, typer.Option(help="A Stage 2 checkpoint to run as a row.")
+    ] = None,
     threads: int = 2,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
     """The defaults vs the previous defaults (DDIM-8) vs the distilled Stage 1 vs Stage 2 at
-    DDIM-4 vs the paper's configuration, in one run."""
-    from bench.speed import run_speed_bench
+    DDIM-4 vs the guidance through the base U-Net only vs the paper's configuration (and any
+    other checkpoints), in one run, on the same episodes and seeds."""
+    from bench.speed import CONFIGS, Candidate, run_speed_bench
     from models.body import load_body
     from models.data.build import build
 
+    keys = None if configs is None else tuple(k.strip() for k in configs.split(",") if k.strip())
+    if keys is not None and ("new" not in keys or set(keys) - set(CONFIGS)):
+        raise typer.BadParameter(
+            f"keys from {', '.join(CONFIGS)}, `new` among them", param_hint="--configs"
+        )
+    cands = tuple(Candidate(1, p) for p in stage1 or []) + tuple(
+        Candidate(2, p) for p in stage2 or []
+    )
+    for c in cands:
+        if not c.path.is_file():
+            raise typer.BadParameter(f"no checkpoint at {c.path}", param_hint=f"--stage{c.stage}")
     s = get_settings()
     res = run_speed_bench(
         build(s.mocap_dir, s.cache_dir),
@@ -199,11 +222,18 @@ def speed(
         paper=paper,
         samples_episodes=samples_episodes,
         threads=threads,
+        configs=keys,
+        candidates=cands,
+        seeds=seeds,
         log=_log,
     )
-    res["command"] = (
-        f"goalmotion bench speed --clutter {clutter} --real {real} --paper {paper} "
-        f"--samples-episodes {samples_episodes} --threads {threads}"
+    res["command"] = " ".join(
+        [
+            f"goalmotion bench speed --clutter {clutter} --real {real} --paper {paper}",
+            f"--samples-episodes {samples_episodes} --seeds {seeds} --threads {threads}",
+            *([f"--configs {','.join(keys)}"] if keys else []),
+            *[f"--stage{c.stage} {c.path}" for c in cands],
+        ]
     )
     out = s.artifacts_dir / "bench-speed.json"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -213,8 +243,8 @@ def speed(
         return
     for name, st in res["sets"].items():
         for row in st["rows"]:
-            keys = ("success_pct", "fid", "accel_mps2", "goal_cm", "seconds_total")
-            print(name, row["config"], {k: row.get(k) for k in keys})
+            keys_ = ("success_pct", "fid", "accel_mps2", "goal_cm", "seconds_total", "paired")
+            print(name, row["config"], {k: row.get(k) for k in keys_})
 
 
 @app.command("process")

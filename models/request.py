@@ -36,6 +36,12 @@ class GuidanceConfig(BaseModel):
         description="Guidance gradient through the denoiser (d L / d x_t, the "
         "paper's); off: d L / d x_0 on the estimate itself (no backward pass).",
     )
+    control_gradient: bool = Field(
+        True,
+        description="With `through_denoiser`, the gradient also through the suggestive-path "
+        "ControlNet branch; off: its residuals are constants to the backward pass (a "
+        "cheaper backward, through the base U-Net only).",
+    )
     guide_after: float = Field(
         0.0, description="Fraction of the denoising steps run before guidance starts."
     )

@@ -93,9 +93,13 @@ class KeyJointDenoiser(nn.Module):
         shape: torch.Tensor,
         hint: torch.Tensor | None = None,
         control_scale: torch.Tensor | None = None,
+        control_grad: bool = True,
     ) -> torch.Tensor:
+        """x_0 from x_t; `control_grad` off: the branch's residuals are constants to autograd
+        (a backward pass through the base U-Net only)."""
         inp = torch.cat([x_t, known * mask, mask], dim=1)
         control = None
         if hint is not None:
-            control = self.control(inp, t, shape, hint, control_scale)
+            with torch.set_grad_enabled(control_grad and torch.is_grad_enabled()):
+                control = self.control(inp, t, shape, hint, control_scale)
         return self.unet(inp, t, shape, control)

@@ -5,7 +5,9 @@ best-of-N ranking.
 Per step t (paper Alg. 1 with x_0 parameterization):
   x_0 = D(x_t, t, c)                       (one forward pass, graph kept when guiding)
   g   = d L(x_0) / d x_t                   (L = `Objective.total`, backprop through D;
-                                            `through_denoiser` off: d L / d x_0, no backward)
+                                            `through_denoiser` off: d L / d x_0, no backward;
+                                            `control_gradient` off: the ControlNet branch's
+                                            residuals constant, the base U-Net's backward only)
   x_0 <- x_0 - scale * clip(g / ||g||_rms) (normalized step, clipped per entry)
   x_0[:, :, 0] <- start                    (imputation of the start frame)
   x_{t-1} = scheduler.step(x_0, t, x_t)    (DDPM posterior or DDIM eq. 12)
@@ -106,7 +108,7 @@ class Stage1Sampler:
                 with torch.enable_grad():
                     if cfg.through_denoiser:  # d L / d x_t
                         var = x.detach().requires_grad_(True)
-                        x0 = m(var, tt, known, mask, shape, h)
+                        x0 = m(var, tt, known, mask, shape, h, control_grad=cfg.control_gradient)
                     else:  # d L / d x_0
                         with torch.no_grad():
                             x0 = m(x, tt, known, mask, shape, h)
