@@ -18,12 +18,13 @@ gets right.
 
 Configurations (`CONFIGS`, by key): `new` the service's defaults (the full reach model at its
 task default of DDIM-6), `previous` the defaults before (DDIM-8), `distilled` the reach model
-distilled to 8 DDIM steps (`models/stage1/distill.py`), `stage2-4` Stage 2 at DDIM-4,
+distilled to 8 DDIM steps (`models/stage1/distill.py`), `stage2-4` / `stage2-6` Stage 2 at
+DDIM-4 / DDIM-6, `best-of-3` three Stage 1 draws instead of four,
 `control-constant` Stage 1's guidance gradient through the base U-Net only (the ControlNet
 branch's residuals constant to the backward pass), `paper` the paper's configuration (DDPM-100,
-one draw; on the first `paper` episodes). `candidates` add rows that run the defaults with
-another checkpoint in place of the committed one (a reach Stage 1 or a Stage 2: a student of
-`goalmotion train stage1-narrow | stage2-narrow`, say).
+one draw; on the first `paper` episodes); without `configs`, `DEFAULT_KEYS`. `candidates`
+add rows that run the defaults with another checkpoint in place of the committed one (a reach
+Stage 1 or a Stage 2: a student of `goalmotion train stage1-narrow | stage2-narrow`, say).
 
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
 episodes (Stage 1 draws max(samples, best_of) either way; Stage 2 and the metrics run on each
@@ -66,6 +67,8 @@ LABELS = {
     "previous": "previous default (DDIM-8 / DDIM-10)",
     "distilled": "distilled Stage 1 at DDIM-8",
     "stage2-4": "Stage 2 at DDIM-4",
+    "stage2-6": "Stage 2 at DDIM-6",
+    "best-of-3": "best of 3 Stage 1 draws",
     "control-constant": "guidance gradient through the base U-Net only",
     PAPER: "paper config (DDPM-100 both stages, 1 draw)",
 }
@@ -75,9 +78,12 @@ CONFIGS: dict[str, dict] = {  # key -> request options
     # stage1_reach_ddim8.pt (`goalmotion train stage1-distill`)
     "distilled": {"stage1_steps": 8, "distilled": True},
     "stage2-4": {"stage2_steps": 4},
+    "stage2-6": {"stage2_steps": 6},
+    "best-of-3": {"best_of": 3},
     "control-constant": {"guidance": {"control_gradient": False}},
     PAPER: PAPER_OPTIONS,
 }
+DEFAULT_KEYS = (NEW, "previous", "distilled", "stage2-4", PAPER)  # without --configs
 SAMPLES = 4
 STAGES = ("stage1", "stage2", "metrics", "total")
 SEED_STRIDE = 1000  # seed k of an episode: its index + k * SEED_STRIDE
@@ -133,7 +139,7 @@ def run_speed_bench(
 
     t_all = time.perf_counter()
     torch.set_num_threads(threads)
-    keys = configs or tuple(CONFIGS)
+    keys = configs or DEFAULT_KEYS
     unknown = [k for k in keys if k not in CONFIGS]
     if unknown or NEW not in keys:
         raise ValueError(f"configurations must include {NEW!r}, from {sorted(CONFIGS)}: {unknown}")

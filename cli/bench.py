@@ -183,7 +183,9 @@ def speed(
     seeds: Annotated[int, typer.Option(min=1, help="Sampling seeds per episode.")] = 1,
     configs: Annotated[
         str | None,
-        typer.Option(help="Comma-separated configuration keys (default: all; `new` required)."),
+        typer.Option(
+            help="Comma-separated configuration keys (bench/speed.py CONFIGS; `new` required)."
+        ),
     ] = None,
     stage1: Annotated[
         list[Path] | None, typer.Option(help="A reach Stage 1 checkpoint to run as a row.")
