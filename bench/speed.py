@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bench import metrics as M
 from bench.paper import (
     PAPER_OPTIONS,
     Episode,
@@ -198,13 +199,20 @@ def set_table(eps: list[Episode], rows: list[Row], fid: FidSpace, seeds: int) ->
         cap = None if captured is None else np.repeat(captured[: r.episodes], seeds, axis=0)
         figures = figures_of(r, r.episodes)
         row = {"config": r.label, "key": r.key, "options": r.options}
-        row |= aggregate(figures, fid.embed(np.stack(r.pos)), fid, cap)
+        feats = fid.embed(np.stack(r.pos))
+        row |= aggregate(figures, feats, fid, cap)
         row |= {"episodes": r.episodes, "motions": len(figures)}
         row["success_by_seed"] = [
             round(100 * float(np.mean([x["success"] for x in r.scored if x["seed_k"] == k])), 1)
             for k in range(seeds)
         ]
         row["failed"] = [[x["episode"], x["seed_k"]] for x in r.scored if not x["success"]]
+        if cap is not None and seeds > 1:  # the FID's own spread: each seed's motions apart
+            seed_k = np.array([x["seed_k"] for x in r.scored])
+            row["fid_by_seed"] = [
+                round(M.frechet_distance(feats[seed_k == k], cap[seed_k == k]), 2)
+                for k in range(seeds)
+            ]
         base = aggregate(figures_of(new, r.episodes))
         row["ratios"] = {
             k: round(row[f"seconds_{k}"] / max(base[f"seconds_{k}"], 1e-9), 2) for k in STAGES
