@@ -217,6 +217,10 @@ def set_table(eps: list[Episode], rows: list[Row], fid: FidSpace, seeds: int) ->
         row["ratios"] = {
             k: round(row[f"seconds_{k}"] / max(base[f"seconds_{k}"], 1e-9), 2) for k in STAGES
         }
+        if r.episodes < len(eps):  # the defaults on the same (fewer) episodes
+            row["new_default_on_these"] = {
+                k: base[k] for k in ("success_pct", "goal_cm", "seconds_total")
+            }
         if r is not new:
             row["paired"] = paired(new.scored, r.scored)
         table.append(row)

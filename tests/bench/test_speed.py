@@ -36,3 +36,33 @@ def test_only_the_pairs_both_ran_are_compared():
     other = _rows({(e, 0): 0.0 for e in range(2)})  # the first two episodes only
     p = paired(base, other)
     assert p["pairs"] == 2 and p["success_diff_pts"] == -100.0
+
+
+def test_every_pair_runs_through_every_row_in_a_turning_order(monkeypatch):
+    import numpy as np
+
+    import bench.speed as S
+
+    calls: list[tuple[str, int]] = []
+
+    class Ep:
+        def __init__(self, i):
+            self.index, self.prep = i, type("P", (), {"offsets": None})()
+
+    def run(pipe, ep, options, seed):
+        calls.append((options["name"], seed))
+        return [None]
+
+    monkeypatch.setattr(S, "run_learned", run)
+    monkeypatch.setattr(S, "positions", lambda s, off: np.zeros((2, 22, 3)))
+    monkeypatch.setattr(S, "score", lambda ep, body, s, p: {"success": 1.0})
+    rows = [S.Row(k, k, {"name": k}, None, n) for k, n in (("new", 3), ("a", 3), ("paper", 1))]
+    S.run_interleaved([Ep(i) for i in range(3)], rows, None, seeds=2)
+    assert [x["seed_k"] for x in rows[0].scored] == [0, 1, 0, 1, 0, 1]
+    assert len(rows[2].scored) == 2  # the first episode only, at both seeds
+    assert sorted(calls) == sorted(
+        [(k, i + 1000 * s) for i in range(3) for s in range(2) for k in ("new", "a")]
+        + [("paper", 0), ("paper", 1000)]
+    )
+    firsts = [calls[0][0], calls[3][0]]  # the first row run on the first two pairs
+    assert firsts[0] != firsts[1]
