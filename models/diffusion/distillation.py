@@ -25,6 +25,7 @@ from torch import nn
 
 from models.diffusion import make_scheduler
 from models.diffusion.schedule import NoiseSchedule
+from models.training import loss_png, save_checkpoint
 
 Denoise = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (x_t, t) -> x_0
 
@@ -117,3 +118,26 @@ def distillation_card(
         "parameters": sum(p.numel() for p in student.parameters()),
         **extra,
     }
+
+
+def save_student(
+    out: Path,
+    kind: str,
+    student: nn.Module,
+    weights: dict,
+    teacher_path: Path,
+    grid: torch.Tensor,
+    history: list,
+    title: str,
+    extra: dict | None = None,
+    **card_fields,
+) -> dict:
+    """A distilled student written as every checkpoint is: its loss curve, its card
+    (`distillation_card` + `card_fields`), the weights (with the teacher's `extra`, a box MLP
+    say) and the history beside it; returns the card."""
+    png = loss_png(history, out.with_suffix(".loss.png"), title)
+    card = distillation_card(teacher_path, student, grid, history, **card_fields)
+    card["loss_png"] = png.name
+    save_checkpoint(out, kind, student.config.to_dict(), weights, extra or {}, card)
+    out.with_suffix(".history.json").write_text(json.dumps(history))
+    return card

@@ -25,8 +25,8 @@ from models.body.model import BodyModel
 from models.data.build import MotionData
 from models.diffusion.distillation import (
     Denoise,
-    distillation_card,
     narrow_student_of,
+    save_student,
     student_grid,
     student_of,
     two_step_target,
@@ -42,7 +42,7 @@ from models.stage1.train import (
     goal_masks,
     training_set,
 )
-from models.training import load_checkpoint, loss_png, save_checkpoint, train_loop
+from models.training import load_checkpoint, train_loop
 
 
 def imputing_teacher(
@@ -105,25 +105,24 @@ def distill_stage1(
 
     ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or teacher_path.with_name(f"{teacher_path.stem}_ddim{student_steps}.pt")
-    png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 1 ({cfg.task}) distillation")
-    card = distillation_card(
-        teacher_path,
+    return save_student(
+        out,
+        "stage1",
         student,
+        ema.model.state_dict(),
+        teacher_path,
         grid,
         history,
+        f"Stage 1 ({cfg.task}) distillation",
+        load_checkpoint(teacher_path)["extra"],  # the teacher's box MLP, unchanged
         task=cfg.task,
         data_key=data.key,
         episodes=len(ts),
         batch=batch,
         seed=seed,
         lr=lr,
-        loss_png=png.name,
-        box_mlp=json.loads(teacher_path.with_suffix(".json").read_text()).get("box_mlp"),
+        box_mlp=_box_mlp_card(teacher_path),
     )
-    extra = load_checkpoint(teacher_path)["extra"]  # the teacher's box MLP, unchanged
-    save_checkpoint(out, "stage1", cfg.to_dict(), ema.model.state_dict(), extra, card)
-    out.with_suffix(".history.json").write_text(json.dumps(history))
-    return card
 
 
 def distill_width(
@@ -161,12 +160,16 @@ def distill_width(
     loss_fn = width_loss(teacher, student, ts, grid, batch, p_grid, gen)
     ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or teacher_path.with_name(f"{teacher_path.stem}_base{base}.pt")
-    png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 1 ({cfg.task}) base {base}")
-    card = distillation_card(
-        teacher_path,
+    return save_student(
+        out,
+        "stage1",
         student,
+        ema.model.state_dict(),
+        teacher_path,
         grid,
         history,
+        f"Stage 1 ({cfg.task}) base {base}",
+        load_checkpoint(teacher_path)["extra"],  # the teacher's box MLP, unchanged
         base=base,
         p_grid=p_grid,
         task=cfg.task,
@@ -175,13 +178,13 @@ def distill_width(
         batch=batch,
         seed=seed,
         lr=lr,
-        loss_png=png.name,
-        box_mlp=json.loads(teacher_path.with_suffix(".json").read_text()).get("box_mlp"),
+        box_mlp=_box_mlp_card(teacher_path),
     )
-    extra = load_checkpoint(teacher_path)["extra"]  # the teacher's box MLP, unchanged
-    save_checkpoint(out, "stage1", cfg.to_dict(), ema.model.state_dict(), extra, card)
-    out.with_suffix(".history.json").write_text(json.dumps(history))
-    return card
+
+
+def _box_mlp_card(teacher_path: Path) -> dict | None:
+    """The teacher card's box MLP entry (a Stage 1 student keeps the teacher's box MLP)."""
+    return json.loads(teacher_path.with_suffix(".json").read_text()).get("box_mlp")
 
 
 def width_loss(

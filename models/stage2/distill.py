@@ -18,7 +18,6 @@ the teacher's x_0; `goalmotion train stage2-narrow`; measured and not used: docs
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
@@ -26,8 +25,8 @@ import torch
 from models.data.build import MotionData
 from models.data.windows import WindowSampler
 from models.diffusion.distillation import (
-    distillation_card,
     narrow_student_of,
+    save_student,
     student_grid,
     student_of,
     two_step_target,
@@ -39,7 +38,7 @@ from models.stage2.checkpoint import load_stage2
 from models.stage2.model import ROOT_SLICE, ROT_CH, MotionDenoiser, split_motion
 from models.stage2.train import LAMBDA_FK, P_NO_CONTROL, training_batch
 from models.tasks import ALL_KEY_JOINTS
-from models.training import loss_png, save_checkpoint, train_loop
+from models.training import train_loop
 
 PELVIS = ALL_KEY_JOINTS.index("pelvis")
 
@@ -105,22 +104,21 @@ def distill_stage2(
 
     ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or teacher_path.with_name(f"{teacher_path.stem}_ddim{student_steps}.pt")
-    png = loss_png(history, out.with_suffix(".loss.png"), "Stage 2 distillation")
-    card = distillation_card(
-        teacher_path,
+    return save_student(
+        out,
+        "stage2",
         student,
+        ema.model.state_dict(),
+        teacher_path,
         grid,
         history,
+        "Stage 2 distillation",
         data_key=data.key,
         windows=len(sampler),
         batch=batch,
         seed=seed,
         lr=lr,
-        loss_png=png.name,
     )
-    save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
-    out.with_suffix(".history.json").write_text(json.dumps(history))
-    return card
 
 
 def distill_width(
@@ -185,12 +183,15 @@ def distill_width(
 
     ema, history = train_loop(student, loss_fn, max_steps, max_minutes, lr=lr, log=log)
     out = out or teacher_path.with_name(f"{teacher_path.stem}_base{base}.pt")
-    png = loss_png(history, out.with_suffix(".loss.png"), f"Stage 2 base {base}")
-    card = distillation_card(
-        teacher_path,
+    return save_student(
+        out,
+        "stage2",
         student,
+        ema.model.state_dict(),
+        teacher_path,
         grid,
         history,
+        f"Stage 2 base {base}",
         base=base,
         p_grid=p_grid,
         data_key=data.key,
@@ -198,8 +199,4 @@ def distill_width(
         batch=batch,
         seed=seed,
         lr=lr,
-        loss_png=png.name,
     )
-    save_checkpoint(out, "stage2", cfg.to_dict(), ema.model.state_dict(), {}, card)
-    out.with_suffix(".history.json").write_text(json.dumps(history))
-    return card
