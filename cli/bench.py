@@ -249,6 +249,40 @@ def speed(
             print(name, row["config"], {k: row.get(k) for k in keys_})
 
 
+@app.command("profile")
+def profile(
+    rounds: Annotated[int, typer.Option(min=1, help="Timed warm reaches.")] = 6,
+    sampled: Annotated[int, typer.Option(min=1, help="Reaches under the stack sampler.")] = 20,
+    top: Annotated[int, typer.Option(min=1, help="Functions listed per table.")] = 25,
+    interval: Annotated[float, typer.Option(min=0.001, help="Seconds between samples.")] = 0.005,
+    threads: int = 2,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Where a warm reach's time goes: the README's living-room reach, each stage's seconds
+    and the functions that take them (an in-process stack sampler)."""
+    from bench.profile import living_room_reach, run_profile
+
+    s = get_settings()
+    generate = living_room_reach(s.scenes_dir, s.cache_dir, threads)
+    res = run_profile(generate, rounds=rounds, sampled=sampled, interval=interval, top=top)
+    res["command"] = (
+        f"goalmotion bench profile --rounds {rounds} --sampled {sampled} --top {top} "
+        f"--interval {interval} --threads {threads}"
+    )
+    out = s.artifacts_dir / "bench-profile.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res))
+    if as_json:
+        print(json.dumps(res))
+        return
+    print("seconds a reach (mean / min of", rounds, "warm reaches):", res["seconds"])
+    print(f"{res['samples']} samples over {sampled} reaches")
+    for which in ("inclusive", "self"):
+        print(f"-- {which} share")
+        for name, share in res[which]:
+            print(f"{100 * share:5.1f} %  {name}")
+
+
 @app.command("process")
 def process(
     runs: Annotated[int, typer.Option(help="Fresh processes per timing (median).")] = 3,
