@@ -18,8 +18,8 @@ gets right.
 
 Configurations (`CONFIGS`, by key): `new` the service's defaults (the full reach model at its
 task default of DDIM-6), `previous` the defaults before (DDIM-8), `distilled` the reach model
-distilled to 8 DDIM steps (`models/stage1/distill.py`), `stage2-4` / `stage2-6` Stage 2 at
-DDIM-4 / DDIM-6, `best-of-3` three Stage 1 draws instead of four,
+distilled to 8 DDIM steps (`models/stage1/distill.py`), `stage2-4` / `stage2-6` / `stage2-8`
+Stage 2 at DDIM-4 / DDIM-6 / DDIM-8, `best-of-3` three Stage 1 draws instead of four,
 `control-constant` Stage 1's guidance gradient through the base U-Net only (the ControlNet
 branch's residuals constant to the backward pass), `paper` the paper's configuration (DDPM-100,
 one draw; on the first `paper` episodes); without `configs`, `DEFAULT_KEYS`. `candidates`
@@ -69,6 +69,7 @@ LABELS = {
     "distilled": "distilled Stage 1 at DDIM-8",
     "stage2-4": "Stage 2 at DDIM-4",
     "stage2-6": "Stage 2 at DDIM-6",
+    "stage2-8": "Stage 2 at DDIM-8",
     "best-of-3": "best of 3 Stage 1 draws",
     "control-constant": "guidance gradient through the base U-Net only",
     PAPER: "paper config (DDPM-100 both stages, 1 draw)",
@@ -80,6 +81,7 @@ CONFIGS: dict[str, dict] = {  # key -> request options
     "distilled": {"stage1_steps": 8, "distilled": True},
     "stage2-4": {"stage2_steps": 4},
     "stage2-6": {"stage2_steps": 6},
+    "stage2-8": {"stage2_steps": 8},
     "best-of-3": {"best_of": 3},
     "control-constant": {"guidance": {"control_gradient": False}},
     PAPER: PAPER_OPTIONS,
