@@ -18,6 +18,17 @@ def _log(msg) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def _save(result: dict, name: str, as_json: bool) -> bool:
+    """`result` written to `artifacts/<name>.json`, and printed as JSON with `--json` (then
+    True: the caller prints nothing else)."""
+    out = get_settings().artifacts_dir / f"{name}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result))
+    if as_json:
+        print(json.dumps(result))
+    return as_json
+
+
 def _print(result: dict, as_json: bool) -> None:
     if as_json:
         print(json.dumps(result))
@@ -237,11 +248,7 @@ def speed(
             *[f"--stage{c.stage} {c.path}" for c in cands],
         ]
     )
-    out = s.artifacts_dir / "bench-speed.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res))
-    if as_json:
-        print(json.dumps(res))
+    if _save(res, "bench-speed", as_json):
         return
     for name, st in res["sets"].items():
         for row in st["rows"]:
@@ -269,11 +276,7 @@ def profile(
         f"goalmotion bench profile --rounds {rounds} --sampled {sampled} --top {top} "
         f"--interval {interval} --threads {threads}"
     )
-    out = s.artifacts_dir / "bench-profile.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res))
-    if as_json:
-        print(json.dumps(res))
+    if _save(res, "bench-profile", as_json):
         return
     print("seconds a reach (mean / min of", rounds, "warm reaches):", res["seconds"])
     print(f"{res['samples']} samples over {sampled} reaches")
