@@ -28,12 +28,19 @@ SCENES = (  # (mesh under the scenes folder, up axis): three real meshes of ../s
     ("drake_furnished_living_room_composite/furnished_living_room_geometry_yup.glb", "y"),
     ("habitat_simple_room/simple_room.glb", "z"),
 )
-GENERATE = (  # the README's living-room reach
+# the README's living-room reach, on SCENES[1]: as a request (`goalmotion bench profile`) and
+# as `goalmotion generate`'s arguments
+REACH_GOAL, REACH_START = (-2.15, 1.0, -1.19), (-2.5, -1.79, 0.0)
+REACH = {
+    "start": {"position": list(REACH_START[:2]), "facing_deg": REACH_START[2]},
+    "goals": [{"joint": "right_wrist", "position": list(REACH_GOAL)}],
+}
+GENERATE = (
     "--scene",
     "{scenes}/" + SCENES[1][0],
     "--goal",
-    "right_wrist=-2.15,1.0,-1.19",
-    "--start=-2.5,-1.79,0",
+    "right_wrist=" + ",".join(f"{v:g}" for v in REACH_GOAL),
+    "--start=" + ",".join(f"{v:g}" for v in REACH_START),
 )
 CHECKPOINTS = (1, 10, 25, 50, 100)
 

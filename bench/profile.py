@@ -22,13 +22,9 @@ from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
-from bench.process import SCENES
+from bench.process import REACH, SCENES
 
 ROOT = "Pipeline.generate"  # samples whose stack holds this function count
-REACH = {  # the README's living-room reach (bench/process.py GENERATE)
-    "start": {"position": [-2.5, -1.79], "facing_deg": 0.0},
-    "goals": [{"joint": "right_wrist", "position": [-2.15, 1.0, -1.19]}],
-}
 _REPO = str(Path(__file__).resolve().parents[1]) + "/"
 
 
