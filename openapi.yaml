@@ -1852,9 +1852,22 @@ components:
           enum:
           - ddim
           - ddpm
+          - dpmpp
           title: Sampler
-          description: DDIM or (respaced) DDPM.
+          description: DDIM, (respaced) DDPM or DPM-Solver++(2M) (`dpmpp`, Lu et al. 2022), for both stages
+            unless `stage2_sampler` is given.
           default: ddim
+        stage2_sampler:
+          anyOf:
+          - type: string
+            enum:
+            - ddim
+            - ddpm
+            - dpmpp
+          - type: 'null'
+          title: Stage2 Sampler
+          description: 'Stage 2''s sampler; null: `sampler`. (`dpmpp` at `stage2_steps=6`: Stage 2 0.84x,
+            a better FID than DDIM-6, not yet that of DDIM-10; docs/performance.md.)'
         best_of:
           type: integer
           maximum: 16.0

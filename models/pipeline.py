@@ -474,7 +474,7 @@ class Pipeline:
             mask,
             len(keep),
             opt.stage2_steps,
-            opt.sampler,
+            opt.stage2_sampler or opt.sampler,
             req.seed + 1,
             projection=self._projection(req, prep) if opt.projection else None,
             collision=BodyCollision(

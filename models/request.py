@@ -177,7 +177,17 @@ class Options(BaseModel):
         "full model at any steps.",
     )
     stage2_steps: int = Field(10, ge=2, le=1000, description="Stage 2 denoising steps.")
-    sampler: Literal["ddim", "ddpm"] = Field("ddim", description="DDIM or (respaced) DDPM.")
+    sampler: Literal["ddim", "ddpm", "dpmpp"] = Field(
+        "ddim",
+        description="DDIM, (respaced) DDPM or DPM-Solver++(2M) (`dpmpp`, Lu et al. 2022), "
+        "for both stages unless `stage2_sampler` is given.",
+    )
+    stage2_sampler: Literal["ddim", "ddpm", "dpmpp"] | None = Field(
+        None,
+        description="Stage 2's sampler; null: `sampler`. (`dpmpp` at `stage2_steps=6`: "
+        "Stage 2 0.84x, a better FID than DDIM-6, not yet that of DDIM-10; "
+        "docs/performance.md.)",
+    )
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")
     path_feature: bool = Field(True, description="Use the suggestive-path ControlNet branch.")
     collision_guidance: bool = Field(True, description="Use the collision guidance term.")

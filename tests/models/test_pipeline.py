@@ -226,6 +226,38 @@ def test_progress_reports_every_step_and_the_stage1_preview(result):
     assert len(previews) == 1 and len(previews[0].preview["right_wrist"]) == 120
 
 
+def test_stage2_on_dpm_solver_takes_its_steps_and_reaches_the_goal(pipe, env, monkeypatch):
+    """`stage2_sampler=dpmpp` puts Stage 2 alone on DPM-Solver++(2M) (Stage 1 keeps `sampler`):
+    6 Stage 2 steps, second order between the first and the last two, and grounded motions on
+    their goal, out of the table, on four seeds (seed 0 leaves 6 cm of a limb in it: DDIM-10
+    2.5 cm, DDIM-6 2.9 cm)."""
+    from models.diffusion import dpmsolver
+
+    orders: list[int] = []
+    step = dpmsolver.DPMSolverPlusPlusScheduler.step
+
+    def spy(self, *a, **k):
+        out = step(self, *a, **k)
+        orders.append(out.order)
+        return out
+
+    monkeypatch.setattr(dpmsolver.DPMSolverPlusPlusScheduler, "step", spy)
+    events = []
+    req = request(options={"stage2_sampler": "dpmpp", "stage2_steps": 6})
+    res = pipe.generate(env, req, progress=events.append)
+    assert orders == [1, 2, 2, 2, 1, 1]  # Stage 2's 6 steps only: Stage 1 stayed on DDIM
+    assert [e.step for e in events if e.stage == "stage2"] == list(range(1, 7))
+    monkeypatch.undo()
+    motions = [res.motions[0]]
+    motions += [
+        pipe.generate(env, request(seed=s, options=req.options)).motions[0] for s in (1, 2, 3)
+    ]
+    for m in motions:  # the criterion of the defaults' test above, on the same four seeds
+        assert m["metrics"]["dist_to_goal_m"][0] <= 0.10 and m["metrics"]["grounded"]
+    pens = [m["metrics"]["max_penetration_m"] for m in motions]
+    assert sum(p > 0.04 for p in pens) <= 1 and np.median(pens) <= 0.02
+
+
 def test_cancel_stops_within_a_step(pipe, env):
     calls = []
 

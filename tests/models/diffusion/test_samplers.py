@@ -6,6 +6,7 @@ import torch
 from models.diffusion import make_scheduler
 from models.diffusion.ddim import DDIMScheduler
 from models.diffusion.ddpm import DDPMScheduler
+from models.diffusion.dpmsolver import DPMSolverPlusPlusScheduler
 from models.diffusion.schedule import cosine_schedule
 from models.diffusion.scheduler import Scheduler
 
@@ -94,12 +95,70 @@ def test_respaced_ddpm_uses_the_respaced_betas_and_lands_on_x0():
     assert torch.allclose(x, target, atol=1e-9)  # the last step (to t = -1) is noise-free
 
 
-def test_make_scheduler_builds_both_kinds_and_rejects_unknown_ones():
+def test_make_scheduler_builds_every_kind_and_rejects_unknown_ones():
     s = cosine_schedule(100)
     ddim = make_scheduler("ddim", s, 10)
     assert isinstance(ddim, DDIMScheduler) and ddim.eta == 0.0 and len(ddim.timesteps) == 10
     ddpm = make_scheduler("ddpm", s, 20)
     assert isinstance(ddpm, DDPMScheduler) and isinstance(ddpm, Scheduler)
     assert ddpm.timesteps == DDPMScheduler(s, 20).timesteps
+    dpm = make_scheduler("dpmpp", s, 6)
+    assert isinstance(dpm, DPMSolverPlusPlusScheduler)
+    assert dpm.timesteps == DDIMScheduler(s, 6).timesteps
     with pytest.raises(ValueError, match="unknown sampler"):
         make_scheduler("euler", s, 10)
+
+
+def _gaussian_x0(mu: float, sd: float, s):
+    """The exact x_0 predictor E[x_0 | x_t] of 1-D data N(mu, sd^2) under schedule s."""
+
+    def x0(x: torch.Tensor, t: int) -> torch.Tensor:
+        abar = s.alphas_cumprod[t]
+        a, var = abar.sqrt(), 1 - abar
+        return mu + a * sd**2 / (abar * sd**2 + var) * (x - a * mu)
+
+    return x0
+
+
+def _solve(sched, x0_fn, x: torch.Tensor) -> torch.Tensor:
+    for t in sched.timesteps:
+        x = sched.step(x0_fn(x, t), t, x).prev_sample
+    return x
+
+
+def test_dpm_solver_first_step_is_ddim_and_an_oracle_x0_lands_on_it():
+    s = cosine_schedule(1000)
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3, 4, generator=g, dtype=torch.float64)
+    x0 = torch.randn(3, 4, generator=g, dtype=torch.float64)
+    dpm, ddim = DPMSolverPlusPlusScheduler(s, 6), DDIMScheduler(s, 6)
+    t = dpm.timesteps[0]
+    a, b = dpm.step(x0, t, x), ddim.step(x0, t, x)
+    assert a.order == 1 and torch.allclose(a.prev_sample, b.prev_sample, atol=1e-12)
+    t1 = dpm.timesteps[1]
+    assert dpm.step(x0, t1, a.prev_sample).order == 2  # from the second step on
+    # a constant x_0 makes the second-order term vanish: the DDIM path, ending on x_0
+    dpm = DPMSolverPlusPlusScheduler(s, 6)
+    y = x
+    for t in dpm.timesteps:
+        out = dpm.step(x0, t, y)
+        ref = DDIMScheduler(s, 6).step(x0, t, y).prev_sample
+        assert torch.allclose(out.prev_sample, ref, atol=1e-9)
+        y = out.prev_sample
+    assert torch.equal(y, x0)
+
+
+def test_dpm_solver_follows_the_probability_flow_ode_closer_than_ddim():
+    """For Gaussian data the probability-flow ODE is solved in closed form: the standardized
+    sample (x_t - alpha_t mu) / sqrt(abar_t sd^2 + 1 - abar_t) is constant along it. At few
+    steps the second-order solver lands nearer that endpoint than DDIM (first order)."""
+    s = cosine_schedule(1000)
+    mu, sd = 0.0, 1.0  # the denoisers' data are normalized
+    x0_fn = _gaussian_x0(mu, sd, s)
+    x_T = torch.randn(512, generator=torch.Generator().manual_seed(7), dtype=torch.float64)
+    abar = s.alphas_cumprod[999]
+    exact = mu + sd * (x_T - abar.sqrt() * mu) / (abar * sd**2 + 1 - abar).sqrt()
+    for steps in (5, 6, 10):
+        e_ddim = (_solve(DDIMScheduler(s, steps), x0_fn, x_T) - exact).abs().max()
+        e_dpm = (_solve(DPMSolverPlusPlusScheduler(s, steps), x0_fn, x_T) - exact).abs().max()
+        assert e_dpm < 0.8 * e_ddim, (steps, float(e_dpm), float(e_ddim))
