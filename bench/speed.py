@@ -22,11 +22,11 @@ distilled to 8 DDIM steps (`models/stage1/distill.py`), `stage2-4` / `stage2-6` 
 Stage 2 at DDIM-4 / DDIM-6 / DDIM-8, `best-of-3` three Stage 1 draws instead of four,
 `control-constant` Stage 1's guidance gradient through the base U-Net only (the ControlNet
 branch's residuals constant to the backward pass), `dpmpp` DPM-Solver++(2M) in both stages at
-the default steps, `stage2-dpmpp-6` Stage 2 at DPM-Solver++(2M)-6 (Stage 1 DDIM-6), `paper`
-the paper's configuration (DDPM-100, one draw; on the first `paper` episodes); without
-`configs`, `DEFAULT_KEYS`. `candidates` add rows that run the defaults with another checkpoint
-in place of the committed one (a reach Stage 1 or a Stage 2: a student of `goalmotion train
-stage1-narrow | stage2-narrow`, say).
+the default steps, `stage2-dpmpp-6` / `stage2-dpmpp-8` Stage 2 at DPM-Solver++(2M)-6 / -8
+(Stage 1 DDIM-6), `paper` the paper's configuration (DDPM-100, one draw; on the first `paper`
+episodes); without `configs`, `DEFAULT_KEYS`. `candidates` add rows that run the defaults
+with another checkpoint in place of the committed one (a reach Stage 1 or a Stage 2: a student
+of `goalmotion train stage1-narrow | stage2-narrow`, say).
 
 `samples`: the new default asked for 1 and for `SAMPLES` motions per request on the first
 episodes (Stage 1 draws max(samples, best_of) either way; Stage 2 and the metrics run on each
@@ -76,6 +76,7 @@ LABELS = {
     "control-constant": "guidance gradient through the base U-Net only",
     "dpmpp": "DPM-Solver++(2M) 6 / 10 (both stages)",
     "stage2-dpmpp-6": "Stage 2 at DPM-Solver++(2M)-6",
+    "stage2-dpmpp-8": "Stage 2 at DPM-Solver++(2M)-8",
     PAPER: "paper config (DDPM-100 both stages, 1 draw)",
 }
 CONFIGS: dict[str, dict] = {  # key -> request options
@@ -90,6 +91,7 @@ CONFIGS: dict[str, dict] = {  # key -> request options
     "control-constant": {"guidance": {"control_gradient": False}},
     "dpmpp": {"sampler": "dpmpp"},
     "stage2-dpmpp-6": {"stage2_sampler": "dpmpp", "stage2_steps": 6},
+    "stage2-dpmpp-8": {"stage2_sampler": "dpmpp", "stage2_steps": 8},
     PAPER: PAPER_OPTIONS,
 }
 DEFAULT_KEYS = (NEW, "previous", "distilled", "stage2-4", PAPER)  # without --configs
