@@ -1,4 +1,5 @@
-"""The interface both samplers (`DDIMScheduler`, `DDPMScheduler`) implement.
+"""The interface every sampler (`DDIMScheduler`, `DDPMScheduler`, `DPMSolverPlusPlusScheduler`)
+implements.
 
 A scheduler walks `timesteps`, an evenly spaced subsequence of the training schedule's steps
 from the noisiest (T - 1) down to 0; `step(pred_x0, t, x_t, generator)` maps x_t and the
