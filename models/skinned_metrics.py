@@ -49,7 +49,9 @@ import torch
 from models.body import BodyModel
 from models.body.mesh import foot_vertex_ids
 from models.environment import BoxEnvironment, Environment, Frame, SceneEnvironment
+from models.kinematics import fk
 from models.metrics import COLLISION_DEPTH_M
+from models.rotations import sixd_to_matrix
 
 EXACT_MARGIN_M = 0.005  # on top of the grid's error bound (float16 rounding: < 0.1 mm)
 BOX_BAND_M = 0.002  # procedural boxes: their "grid" is the analytic SDF in float32
@@ -241,9 +243,16 @@ def skinned_world_vertices(
 ) -> torch.Tensor:
     """(F, V, 3) float32 world vertices of a canonical motion (posed and moved in float32, as
     the skinning is: < 1 um at 10 m; `vertex_report` takes the float64 values the exact
-    queries need from it)."""
+    queries need from it). The frame moves the joints, not the vertices: each joint's global
+    rotation and position go to the world before the skinning, whose maps are then the world's
+    (the same vertices to float32 rounding, without a pass over the 120 x 13,380 of them)."""
     with torch.no_grad():
-        return frame.to_world_torch(body.skin(rot6d, root, offsets))
+        rot = sixd_to_matrix(rot6d)
+        off = offsets.to(rot.dtype)
+        pos, grot = fk(rot, root.to(rot.dtype), off)
+        yaw = frame.rotation_torch(rot.dtype)
+        verts = body.skin_from_globals(yaw @ grot, frame.to_world_torch(pos), off)
+        return verts.contiguous()  # frame-major, as the report's reads want it
 
 
 def skinned_report(

@@ -308,3 +308,24 @@ def test_the_parsed_body_is_kept_in_the_cache_and_a_damaged_copy_is_parsed_again
     again = load_body_data(BODY_DIR, tmp_path)
     assert np.array_equal(again.rest_vertices, fresh["rest_vertices"])
     assert cached.read_bytes()[:2] == b"PK"  # rewritten
+
+
+def test_the_metrics_world_vertices_are_the_skin_moved_to_the_world(body: BodyModel) -> None:
+    """`skinned_world_vertices` moves the joints to the world before the skinning: the same
+    vertices as skinning in the canonical frame and moving every vertex, to float32 rounding,
+    frame-major and contiguous (the report reads them as (F x V, 3) rows)."""
+    from models.frame import Frame
+    from models.skinned_metrics import skinned_world_vertices
+
+    gen = torch.Generator().manual_seed(3)
+    axis = torch.randn(30, NUM_JOINTS, 3, generator=gen) * 0.4
+    rot6d = matrix_to_6d(axis_angle_to_matrix(axis)).float()
+    root = torch.randn(30, 3, generator=gen) * 0.5 + torch.tensor([0.0, 0.9, 0.0])
+    offsets = torch.as_tensor(body.rest_offsets, dtype=torch.float32)
+    frame = Frame(origin=(7.5, 0.02, -3.25), yaw=2.1)
+    got = skinned_world_vertices(body, frame, rot6d, root, offsets)
+    want = frame.to_world_torch(body.skin(rot6d, root, offsets))
+    assert got.shape == (30, body.num_vertices, 3) and got.is_contiguous()
+    assert (got - want).abs().max().item() < 1e-5
+    # a frame that matters: the world vertices are not the canonical ones
+    assert (got - body.skin(rot6d, root, offsets)).abs().max().item() > 1.0
