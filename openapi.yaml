@@ -1867,8 +1867,8 @@ components:
           - type: 'null'
           title: Stage2 Sampler
           description: 'Stage 2''s sampler; null: `sampler`. (`dpmpp` at `stage2_steps=8`: 0.97x of a
-            reach at the defaults'' success and FID on the reach benchmarks; at 6 0.93x, FID 3.8 points
-            worse; docs/performance.md.)'
+            reach at the defaults'' success and FID on the reach benchmarks, but contact misses more goals
+            and climb moves more abruptly; docs/performance.md.)'
         best_of:
           type: integer
           maximum: 16.0

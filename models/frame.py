@@ -33,7 +33,7 @@ class Frame:
         return ((p.reshape(-1, 3) - np.asarray(self.origin)) @ self._r()).reshape(p.shape)
 
     def to_world_torch(self, p: torch.Tensor) -> torch.Tensor:
-        # as (n, 3) rows, one GEMM: a (..., n, 3) @ (3, 3) matmul is 1.9x slower on the
+        # as (n, 3) rows, one GEMM: a (..., n, 3) @ (3, 3) matmul is 1.8x slower on the
         # skinned mesh (120 x 13,380 vertices), with the same values
         rows = p.reshape(-1, 3) @ p.new_tensor(self._r()).T + p.new_tensor(self.origin)
         return rows.reshape(p.shape)

@@ -185,8 +185,8 @@ class Options(BaseModel):
     stage2_sampler: Literal["ddim", "ddpm", "dpmpp"] | None = Field(
         None,
         description="Stage 2's sampler; null: `sampler`. (`dpmpp` at `stage2_steps=8`: 0.97x "
-        "of a reach at the defaults' success and FID on the reach benchmarks; at 6 0.93x, "
-        "FID 3.8 points worse; docs/performance.md.)",
+        "of a reach at the defaults' success and FID on the reach benchmarks, but contact "
+        "misses more goals and climb moves more abruptly; docs/performance.md.)",
     )
     best_of: int = Field(4, ge=1, le=16, description="Stage 1 draws ranked per returned sample.")
     path_feature: bool = Field(True, description="Use the suggestive-path ControlNet branch.")
